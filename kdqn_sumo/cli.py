@@ -1,0 +1,63 @@
+"""The ``kdqn-sumo`` command line (INTERFACE.md).
+
+Each sub-command lives in the module of its part and exposes ``add_arguments(parser)`` and
+``main(args) -> int``. Bad input raises :class:`~kdqn_sumo.errors.UserError`, reported here as
+one line with exit status 2 and no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from kdqn_sumo.errors import UserError
+
+# sub-command -> (module, help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "net": ("sumo_net.generate", "(re)generate the roundabout network"),
+    "run": ("kdqn_sumo.run", "headless episodes with a policy (idm, random or a checkpoint)"),
+    "train": ("kdqn_sumo.train", "train an agent and write checkpoints, config and CSV"),
+    "eval": ("kdqn_sumo.evaluate", "greedy evaluation of a checkpoint on held-out seeds"),
+    "report": ("kdqn_sumo.report", "tables and plots from run folders"),
+    "bench": ("kdqn_sumo.bench", "performance figures (env, kan, mpc)"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own status)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="kdqn-sumo", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name, (module, help_text) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            continue  # a part that is not built yet has no sub-command
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        mod.add_arguments(p)
+        p.set_defaults(_main=mod.main)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._main(args) or 0)
+    except UserError as exc:
+        print(f"kdqn-sumo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"kdqn-sumo {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""Roundabout geometry (paper Sec. II and VI, Fig. 1): pure maths, no SUMO.
+
+The roundabout has ``n_arms`` arms at polar angles ``arm_angle(i)`` (arm 0 points south, then
+counter-clockwise: east, north, west). Each arm is split into an entrance on the right and an
+outlet on the left (right-hand traffic, counter-clockwise circulation), so on the ring a vehicle
+meets an arm's diverge point (outlet) just before its merge point (entrance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap an angle [rad] to (-pi, pi]."""
+    a = math.fmod(a + math.pi, TWO_PI)
+    if a <= 0.0:
+        a += TWO_PI
+    return a - math.pi
+
+
+def ccw_delta(from_angle: float, to_angle: float) -> float:
+    """Counter-clockwise angular distance [rad] from one polar angle to another, in [0, 2 pi)."""
+    return math.fmod(to_angle - from_angle, TWO_PI) % TWO_PI
+
+
+@dataclass(frozen=True, slots=True)
+class RoundaboutGeometry:
+    """Dimensions of the two-lane roundabout. Defaults are the paper's (Sec. VI)."""
+
+    inner_radius: float = 20.0  # [m] inner edge of the carriageway
+    outer_radius: float = 28.0  # [m] outer edge of the carriageway
+    lane_width: float = 4.0  # [m]
+    n_arms: int = 4
+    arm_length: float = 100.0  # [m] length of each entrance/outlet road
+    port_half_angle_deg: float = 12.0  # [deg] angle between an arm's axis and its merge/diverge point
+    speed_limit: float = 25.0  # [m/s] on every edge
+    first_arm_angle_deg: float = -90.0  # [deg] arm 0 points south
+
+    def __post_init__(self) -> None:
+        if not (self.inner_radius > 0.0 and self.outer_radius > self.inner_radius):
+            raise ValueError(
+                f"outer radius ({self.outer_radius} m) must exceed inner radius "
+                f"({self.inner_radius} m) > 0"
+            )
+        if self.lane_width <= 0.0:
+            raise ValueError(f"lane width must be positive, got {self.lane_width} m")
+        n_lanes = (self.outer_radius - self.inner_radius) / self.lane_width
+        if abs(n_lanes - round(n_lanes)) > 1e-9 or round(n_lanes) != 2:
+            raise ValueError(
+                f"the ring ({self.outer_radius} - {self.inner_radius} m) must hold exactly two "
+                f"lanes of {self.lane_width} m"
+            )
+        if self.n_arms < 2:
+            raise ValueError(f"need at least 2 arms, got {self.n_arms}")
+        if self.arm_length < 10.0:
+            raise ValueError(f"arm length must be at least 10 m, got {self.arm_length} m")
+        if not 0.0 < self.port_half_angle_deg < 180.0 / self.n_arms:
+            raise ValueError(f"port half-angle {self.port_half_angle_deg} deg out of range")
+        if self.speed_limit <= 0.0:
+            raise ValueError(f"speed limit must be positive, got {self.speed_limit} m/s")
+
+    @property
+    def centre_radius(self) -> float:
+        """Radius of the carriageway's centre line [m] (between the two lanes)."""
+        return 0.5 * (self.inner_radius + self.outer_radius)
+
+    def lane_radius(self, ring_lane: int) -> float:
+        """Centre-line radius of a ring lane [m]: 0 is the outer lane, 1 the inner lane."""
+        if ring_lane not in (0, 1):
+            raise ValueError(f"ring lane must be 0 (outer) or 1 (inner), got {ring_lane}")
+        return self.outer_radius - (ring_lane + 0.5) * self.lane_width
+
+    def arm_angle(self, arm: int) -> float:
+        """Polar angle of an arm's axis [rad]."""
+        return wrap_angle(math.radians(self.first_arm_angle_deg) + TWO_PI * arm / self.n_arms)
+
+    def merge_angle(self, arm: int) -> float:
+        """Polar angle where the arm's entrance joins the ring [rad]."""
+        return wrap_angle(self.arm_angle(arm) + math.radians(self.port_half_angle_deg))
+
+    def diverge_angle(self, arm: int) -> float:
+        """Polar angle where the arm's outlet leaves the ring [rad]."""
+        return wrap_angle(self.arm_angle(arm) - math.radians(self.port_half_angle_deg))
+
+    def ring_distance(self, from_angle: float, to_angle: float, ring_lane: int) -> float:
+        """Arc length [m] driven counter-clockwise on a ring lane between two polar angles."""
+        return ccw_delta(from_angle, to_angle) * self.lane_radius(ring_lane)
+
+    def exits_between(self, entry_arm: int, exit_arm: int) -> int:
+        """How many quarter turns (arms) separate an entrance from an outlet, in 1..n_arms."""
+        k = (exit_arm - entry_arm) % self.n_arms
+        return k if k else self.n_arms

@@ -1,0 +1,161 @@
+"""Per-episode metrics and the per-episode CSV (INTERFACE.md), written outside the env.
+
+:class:`EpisodeRecorder` folds the ``info`` dict of every ``env.step`` into one row;
+:class:`EpisodeCsv` writes rows atomically (the whole file is rewritten through a temporary
+file, so an interrupted run never leaves half a row behind).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from kdqn_sumo.io import atomic_write_text, check_writable_file
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "algo",
+    "mode",
+    "seed",
+    "episode",
+    "phase",
+    "steps",
+    "sim_time_s",
+    "reward",
+    "collision",
+    "arrived",
+    "truncated",
+    "avg_speed_mps",
+    "travel_time_s",
+    "lane_changes",
+    "inspector_overrides",
+    "mpc_fallbacks",
+    "min_ttc_s",
+    "speed_std_mps",
+    "end_reason",
+    "entry_arm",
+    "exit_arm",
+)
+
+
+@dataclass
+class EpisodeRecorder:
+    """Accumulates one episode from ``(reward, terminated, truncated, info)`` of each step.
+
+    Works with any gymnasium env; the roundabout-specific fields fall back to neutral values
+    when ``info`` lacks them (e.g. on CartPole).
+    """
+
+    algo: str
+    mode: str
+    seed: int
+    episode: int
+    phase: str = "train"
+    steps: int = 0
+    reward: float = 0.0
+    collision: bool = False
+    arrived: bool = False
+    truncated: bool = False
+    lane_changes: int = 0
+    inspector_overrides: int = 0
+    mpc_fallbacks: int = 0
+    min_ttc_s: float = math.inf
+    sim_time_s: float = 0.0
+    end_reason: str = ""
+    entry_arm: int | str = ""
+    exit_arm: int | str = ""
+    _speed_sum: float = 0.0
+    _speed_sq_sum: float = 0.0
+    _speed_n: int = 0
+    _travel_time_s: float | None = field(default=None, repr=False)
+
+    def start(self, info: Mapping[str, Any]) -> None:
+        """Record what ``reset`` returned."""
+        self.entry_arm = info.get("entry_arm", "")
+        self.exit_arm = info.get("exit_arm", "")
+
+    def step(self, reward: float, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
+        self.steps += 1
+        self.reward += float(reward)
+        self.collision |= bool(info.get("collision", False))
+        self.arrived |= bool(info.get("arrived", False))
+        self.truncated = bool(truncated) and not terminated
+        self.lane_changes += int(info.get("lane_change", 0))
+        self.inspector_overrides += int(bool(info.get("inspector_override", False)))
+        self.mpc_fallbacks += int(info.get("mpc_fallbacks_step", info.get("mpc_fallback", 0)))
+        ttc = info.get("min_ttc_s")
+        if ttc is not None:
+            self.min_ttc_s = min(self.min_ttc_s, float(ttc))
+        # Speed samples: one per simulation step when the env provides them, else per action.
+        samples = info.get("speed_samples")
+        if samples is None and "speed" in info:
+            samples = (info["speed"],)
+        for v in samples or ():
+            self._speed_sum += v
+            self._speed_sq_sum += v * v
+            self._speed_n += 1
+        self.sim_time_s = float(info.get("sim_time_s", self.steps))
+        if terminated or truncated:
+            self.end_reason = str(info.get("end_reason", "terminated" if terminated else "truncated"))
+            if self.arrived:
+                self._travel_time_s = float(info.get("travel_time_s", self.sim_time_s))
+
+    @property
+    def avg_speed(self) -> float:
+        return self._speed_sum / self._speed_n if self._speed_n else 0.0
+
+    @property
+    def speed_std(self) -> float:
+        if self._speed_n < 2:
+            return 0.0
+        mean = self.avg_speed
+        var = max(0.0, self._speed_sq_sum / self._speed_n - mean * mean)
+        return math.sqrt(var)
+
+    def row(self) -> dict[str, Any]:
+        return {
+            "algo": self.algo,
+            "mode": self.mode,
+            "seed": self.seed,
+            "episode": self.episode,
+            "phase": self.phase,
+            "steps": self.steps,
+            "sim_time_s": round(self.sim_time_s, 3),
+            "reward": round(self.reward, 6),
+            "collision": int(self.collision),
+            "arrived": int(self.arrived),
+            "truncated": int(self.truncated),
+            "avg_speed_mps": round(self.avg_speed, 4),
+            "travel_time_s": "" if self._travel_time_s is None else round(self._travel_time_s, 3),
+            "lane_changes": self.lane_changes,
+            "inspector_overrides": self.inspector_overrides,
+            "mpc_fallbacks": self.mpc_fallbacks,
+            "min_ttc_s": "" if math.isinf(self.min_ttc_s) else round(self.min_ttc_s, 4),
+            "speed_std_mps": round(self.speed_std, 4),
+            "end_reason": self.end_reason,
+            "entry_arm": self.entry_arm,
+            "exit_arm": self.exit_arm,
+        }
+
+
+class EpisodeCsv:
+    """The per-episode CSV. Every :meth:`append` rewrites the file atomically."""
+
+    def __init__(self, path: Path, rows: Iterable[Mapping[str, Any]] = ()) -> None:
+        self.path = check_writable_file(Path(path))
+        self.rows: list[dict[str, Any]] = [dict(r) for r in rows]
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        self.rows.append(dict(row))
+        self.flush()
+
+    def flush(self) -> None:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(self.rows)
+        atomic_write_text(self.path, buf.getvalue())
