@@ -36,7 +36,7 @@ class RoundaboutGeometry:
     lane_width: float = 4.0  # [m]
     n_arms: int = 4
     arm_length: float = 100.0  # [m] length of each entrance/outlet road
-    port_half_angle_deg: float = 12.0  # [deg] angle between an arm's axis and its merge/diverge point
+    port_half_angle_deg: float = 12.0  # [deg] arm axis to merge/diverge point: 5 m lateral offset
     speed_limit: float = 25.0  # [m/s] on every edge
     first_arm_angle_deg: float = -90.0  # [deg] arm 0 points south
 

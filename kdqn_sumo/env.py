@@ -1,0 +1,535 @@
+"""The roundabout environment on SUMO (paper Sec. III-C), registered as ``kdqn_sumo/Roundabout-v0``.
+
+Description:
+    An ego vehicle, driven by our controller through libsumo, crosses a two-lane, four-arm
+    roundabout with circulating and merging HDVs (SUMO's IDM, entry yield, the paper's inner-lane
+    rule). It starts on an entrance approach and must leave by its target outlet.
+
+Action Space:
+    ``Discrete(5)`` in highway-env's order: ``0 LANE_LEFT`` (towards the inner lane),
+    ``1 IDLE``, ``2 LANE_RIGHT`` (towards the outer lane), ``3 FASTER``, ``4 SLOWER``. FASTER and
+    SLOWER move the target speed one step along ``EnvConfig.target_speeds``; a lane change that
+    is impossible (no lane on that side, or inside a junction) does nothing. One action lasts
+    ``decision_period`` SUMO steps; the low-level controller (the MPC, or with ``mpc=False``
+    direct target-speed tracking within the ego's acceleration limits) runs every step.
+
+Observation Space:
+    ``Box(-1, 1, (5 + 5 K,), float32)``: the ego's position (x, y) / ``position_scale``, speed /
+    ``v_max``, cos and sin of its heading; then for the K nearest vehicles within ``obs_range``,
+    nearest first: presence flag, relative position in the ego's frame (forward, left) /
+    ``obs_range``, relative speed / ``v_max``, relative heading / pi. Absent rows are zero.
+
+Rewards:
+    Eq. 11, r = w1 r_c + w2 r_s + w3 r_lc + w4 r_h + w5 r_a, plus the low-speed penalty of
+    Sec. IV-C; ``info["rewards"]`` holds each weighted term by name and the reward is their sum.
+
+Starting State:
+    ``n_circulating`` HDVs (normal 6, hard 10) placed at random on the ring and spread by a
+    random warm-up, merging flows from every entrance, the ego ``ego_start_distance`` before its
+    entrance on a random lane; entry and exit arms random (or set by ``options``/config); all
+    drawn from the episode's seed.
+
+Episode End:
+    ``terminated`` on a collision of the ego or on reaching the target outlet; ``truncated`` at
+    ``max_episode_time_s`` or when SUMO removes the ego or fails (``info["end_reason"]``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from kdqn_sumo.errors import SimulationError, UserError
+from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
+from kdqn_sumo.hdv_rules import inner_lane_speed_caps
+from kdqn_sumo.idm import IdmConfig
+from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.scenario import EGO_TYPE, HDV_TYPE, ScenarioConfig, ring_path, route_id, sample_circulating, scenario_for
+from kdqn_sumo.sumo_adapter import EGO_ID, SumoAdapter
+
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
+ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+
+_PKG_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"
+
+
+def default_route_file(mode: str) -> Path:
+    return _PKG_ROOT / "scenarios" / f"{mode}.rou.xml"
+
+
+@dataclass(frozen=True, slots=True)
+class RewardConfig:
+    """Eq. 11 and the low-speed penalty of Sec. IV-C."""
+
+    w_collision: float = 1.0  # w1 (paper)
+    w_speed: float = 0.3  # w2 (paper)
+    w_lane_change: float = 0.2  # w3 (paper)
+    w_headway: float = 0.3  # w4 (paper)
+    w_arrival: float = 0.2  # w5 (paper)
+    collision: float = -100.0  # r_c on a collision (paper)
+    lane_change: float = -10.0  # r_lc per lane change (paper)
+    arrival: float = 200.0  # r_a on reaching the target exit (paper)
+    headway_ref: float = 1.0  # [s] r_h = -min(1, headway_ref / time headway): 0 at ample headway
+    low_speed_threshold: float = 5.0  # [m/s] the "expected speed" of Sec. IV-C (not given)
+    low_speed_time: float = 3.0  # [s] below it for longer than this is penalized (paper)
+    low_speed_penalty: float = -1.0  # per decision while the condition holds
+
+
+@dataclass(frozen=True, slots=True)
+class EnvConfig:
+    """Everything that defines an environment instance. Variants via ``dataclasses.replace``."""
+
+    mode: str = "normal"  # "normal" or "hard" (paper Fig. 7)
+    net_file: str = ""  # "" = the committed sumo_net/roundabout.net.xml
+    route_file: str = ""  # "" = the committed scenarios/<mode>.rou.xml
+    geometry: RoundaboutGeometry = field(default_factory=RoundaboutGeometry)
+    idm: IdmConfig = field(default_factory=IdmConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    # Time: SUMO steps of 0.1 s resolve a 20 m/s car to 2 m per step (collision checks need it);
+    # the policy acts at 1 Hz like highway-env's roundabout-v0, the controller runs every step.
+    step_length: float = 0.1  # [s] SUMO step
+    decision_period: int = 10  # [steps] one action lasts 10 steps = 1 s
+    max_episode_time_s: float = 40.0  # [s] truncation (an unhurried crossing takes ~15 s)
+    # Ego
+    ego_start_distance: float = 60.0  # [m] from the ego's start to the end of its entrance
+    ego_initial_speed: float = 10.0  # [m/s]
+    ego_accel_max: float = 3.0  # [m/s^2]
+    ego_decel_max: float = 6.0  # [m/s^2] braking limit of the controller
+    target_speeds: tuple[float, ...] = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)  # [m/s] FASTER/SLOWER grid
+    v_max: float = 25.0  # [m/s] speed normalization, r_s = v / v_max
+    entry_arm: int | None = None  # None = random per episode
+    exit_arm: int | None = None  # None = random per episode (1 to 3 arms after the entry)
+    # Observation
+    n_neighbours: int = 6  # K
+    obs_range: float = 100.0  # [m]
+    # HDVs
+    inner_rule_lookahead: float = 25.0  # [m] reach of the inner-lane following rule
+    hdv_rule_period: int = 5  # [steps] how often the inner-lane rule is re-evaluated
+    # Safety layer and controller (the ablations of Sec. VI)
+    inspector: bool = True
+    mpc: bool = True
+    horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
+    # Outputs
+    sumo_output_dir: str = ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
+
+    def __post_init__(self) -> None:
+        scenario_for(self.mode)  # raises on an unknown mode
+        if self.step_length <= 0 or self.decision_period < 1:
+            raise ValueError("step_length must be > 0 and decision_period >= 1")
+        if self.max_episode_time_s <= 0:
+            raise ValueError("max_episode_time_s must be positive")
+        if self.n_neighbours < 0 or self.obs_range <= 0:
+            raise ValueError("n_neighbours must be >= 0 and obs_range > 0")
+        if self.horizon < 0:
+            raise ValueError(f"horizon must be >= 0, got {self.horizon}")
+        if list(self.target_speeds) != sorted(self.target_speeds) or not self.target_speeds:
+            raise ValueError("target_speeds must be a non-empty increasing tuple")
+        if not 0 < self.ego_start_distance < self.geometry.arm_length:
+            raise ValueError("ego_start_distance must lie inside the entrance road")
+
+    @property
+    def scenario(self) -> ScenarioConfig:
+        return scenario_for(self.mode)
+
+    @property
+    def net_path(self) -> Path:
+        return Path(self.net_file) if self.net_file else DEFAULT_NET
+
+    @property
+    def route_path(self) -> Path:
+        return Path(self.route_file) if self.route_file else default_route_file(self.mode)
+
+
+class RoundaboutEnv(gym.Env):
+    """See the module docstring."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, mode: str = "normal", config: EnvConfig | None = None, **overrides: Any) -> None:
+        super().__init__()
+        base = config or EnvConfig(mode=mode)
+        if config is not None and mode != "normal" and mode != config.mode:
+            overrides = {"mode": mode, **overrides}
+        try:
+            self.cfg = replace(base, **overrides) if overrides else base
+        except TypeError as exc:
+            raise UserError(f"unknown environment option: {exc}") from None
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        cfg = self.cfg
+        self.geo = cfg.geometry
+        self.dt = cfg.step_length
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(5 + 5 * cfg.n_neighbours,), dtype=np.float32)
+        self.action_space = spaces.Discrete(5)
+        self.adapter = SumoAdapter(cfg.net_path, cfg.step_length)
+        if not cfg.route_path.is_file():
+            raise UserError(f"route file not found: {cfg.route_path}")
+        self._position_scale = self.geo.outer_radius + self.geo.arm_length
+        self._episode = -1
+        self._needs_restart = False
+        self._done = True
+        self._preferences: np.ndarray | None = None
+        self._inspector = None
+        self._mpc = None
+        self._build_controllers()
+
+    # --- controllers (the safety layer and the MPC plug in here) ----------------------------
+
+    def _build_controllers(self) -> None:
+        """Hook for the action inspector and the MPC; without them the target speed is applied
+        directly within the ego's acceleration limits."""
+
+    def set_action_preferences(self, q_values: np.ndarray | None) -> None:
+        """The policy's preference over actions for the next step (e.g. K-DQN's Q-values); the
+        action inspector orders its priority list P_t by it (Alg. 2)."""
+        self._preferences = None if q_values is None else np.asarray(q_values, dtype=np.float64)
+
+    # --- gymnasium API ----------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
+        rng = np.random.default_rng(episode_seed)
+        cfg = self.cfg
+        n = self.geo.n_arms
+        entry = options.pop("entry_arm", cfg.entry_arm)
+        exit_ = options.pop("exit_arm", cfg.exit_arm)
+        ego_lane = options.pop("ego_lane", None)
+        if options:
+            raise ValueError(f"unknown reset option(s): {', '.join(sorted(options))}")
+        draw_entry, draw_exit, draw_lane = int(rng.integers(n)), int(rng.integers(1, n)), int(rng.integers(2))
+        entry = draw_entry if entry is None else int(entry) % n
+        exit_ = (entry + draw_exit) % n if exit_ is None else int(exit_) % n
+        if exit_ == entry:
+            raise ValueError("exit_arm must differ from entry_arm")
+        ego_lane = draw_lane if ego_lane is None else int(ego_lane)
+        self._episode += 1
+
+        if self._needs_restart:
+            self.adapter.close()
+            self._needs_restart = False
+        self.adapter.load(cfg.route_path, episode_seed, self._sumo_outputs())
+        self._populate(rng, entry, exit_, ego_lane)
+
+        self.entry_arm, self.exit_arm = entry, exit_
+        self._target_outlet = f"out{exit_}"
+        self._target_idx = int(np.argmin([abs(v - cfg.ego_initial_speed) for v in cfg.target_speeds]))
+        self._sim_time = 0.0
+        self._low_speed_time = 0.0
+        self._done = False
+        self._hdv_caps: dict[str, float] = {}
+        self._step_count = 0
+        self._preferences = None
+        if self._mpc is not None:
+            self._mpc.reset()
+        raw = self.adapter.ego_raw()
+        self._ego = self.adapter.ego_state(raw)
+        self._neigh = self.adapter.neighbours()
+        obs = self._observe()
+        info = {
+            "entry_arm": entry,
+            "exit_arm": exit_,
+            "episode_seed": episode_seed,
+            "n_circulating": self._n_circulating_at_start,
+            "n_vehicles": len(self._neigh) + 1,
+        }
+        return obs, info
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        action = int(action)
+        if not 0 <= action < 5:
+            raise ValueError(f"action must be in 0..4, got {action}")
+        cfg, rw = self.cfg, self.cfg.reward
+        chosen = action
+        follow_idm = False
+        overridden = False
+        min_ttc = math.inf
+        decision = self._inspect(action)
+        if decision is not None:
+            action, follow_idm, overridden = decision.action, decision.follow_idm, decision.overridden
+            min_ttc = min(min_ttc, decision.min_ttc_s)
+        self._preferences = None
+
+        lane_change = self._apply_action(action)
+        v_target = cfg.target_speeds[self._target_idx]
+
+        collision = arrived = False
+        end_reason = ""
+        speeds: list[float] = []
+        mpc_fallbacks = 0
+        hdv_collisions = 0
+        ego_raw = None
+        try:
+            for _ in range(cfg.decision_period):
+                a, fell_back = self._control(v_target, follow_idm)
+                mpc_fallbacks += fell_back
+                v = self._ego.speed
+                self.adapter.set_ego_speed(v + a * self.dt)
+                self.adapter.step()
+                self._sim_time += self.dt
+                self._step_count += 1
+                pairs = self.adapter.colliding_pairs()
+                for c, vic in pairs:
+                    if EGO_ID in (c, vic):
+                        collision = True
+                    else:
+                        hdv_collisions += 1
+                ego_raw = self.adapter.ego_raw()
+                if ego_raw is None:
+                    end_reason = "collision" if collision else "ego_removed"
+                    break
+                self._ego = self.adapter.ego_state(ego_raw)
+                speeds.append(self._ego.speed)
+                if collision:
+                    end_reason = "collision"
+                    break
+                if ego_raw[_ROAD] == self._target_outlet:
+                    arrived = True
+                    end_reason = "arrived"
+                    break
+                if self._step_count % cfg.hdv_rule_period == 0:
+                    self._apply_inner_lane_rule()
+        except SimulationError as exc:
+            self._needs_restart = True
+            end_reason = f"sumo_error: {exc}"
+
+        if ego_raw is not None and not end_reason.startswith("sumo_error"):
+            self._neigh = self.adapter.neighbours()
+        leader_gap, leader_speed = self._leader()
+        v = self._ego.speed if self._ego is not None else 0.0
+        if leader_gap is not None and v > leader_speed + 1e-6:
+            min_ttc = min(min_ttc, leader_gap / (v - leader_speed))
+
+        # Reward (eq. 11), each weighted term by name.
+        mean_v = float(np.mean(speeds)) if speeds else v
+        # Time headway [s] to the leader; r_h = -min(1, headway_ref / headway), 0 without a leader.
+        r_h = 0.0
+        if leader_gap is not None and v > 0.1:
+            r_h = -1.0 if leader_gap <= 0.0 else -min(1.0, rw.headway_ref * v / leader_gap)
+        decision_time = len(speeds) * self.dt
+        self._low_speed_time = self._low_speed_time + decision_time if mean_v < rw.low_speed_threshold else 0.0
+        rewards = {
+            "collision": rw.w_collision * (rw.collision if collision else 0.0),
+            "speed": rw.w_speed * (mean_v / cfg.v_max),
+            "lane_change": rw.w_lane_change * (rw.lane_change if lane_change else 0.0),
+            "headway": rw.w_headway * r_h,
+            "arrival": rw.w_arrival * (rw.arrival if arrived else 0.0),
+            "low_speed": rw.low_speed_penalty if self._low_speed_time > rw.low_speed_time else 0.0,
+        }
+        reward = float(sum(rewards.values()))
+
+        terminated = collision or arrived
+        truncated = False
+        if not terminated:
+            if end_reason:  # removed by SUMO, or SUMO failed
+                truncated = True
+            elif self._sim_time >= cfg.max_episode_time_s - 1e-9:
+                truncated, end_reason = True, "time_limit"
+        self._done = terminated or truncated
+        obs = self._observe() if ego_raw is not None else np.zeros(self.observation_space.shape, np.float32)
+        info = {
+            "rewards": rewards,
+            "collision": collision,
+            "arrived": arrived,
+            "speed": v,
+            "speed_samples": speeds,
+            "inspector_override": overridden,
+            "mpc_fallback": mpc_fallbacks > 0,
+            "mpc_fallbacks_step": mpc_fallbacks,
+            "lane_change": lane_change,
+            "action_chosen": chosen,
+            "action_applied": action,
+            "follow_idm": follow_idm,
+            "target_speed": v_target,
+            "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
+            "hdv_collisions": hdv_collisions,
+            "sim_time_s": self._sim_time,
+            "end_reason": end_reason,
+            "entry_arm": self.entry_arm,
+            "exit_arm": self.exit_arm,
+        }
+        if arrived:
+            info["travel_time_s"] = self._sim_time
+        return obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        self.adapter.close()
+        self._done = True
+
+    # --- internals --------------------------------------------------------------------------
+
+    def _sumo_outputs(self) -> dict[str, Path] | None:
+        if not self.cfg.sumo_output_dir:
+            return None
+        d = Path(self.cfg.sumo_output_dir)
+        tag = f"ep{self._episode:05d}"
+        return {kind: d / f"{tag}_{kind}.xml" for kind in ("tripinfo", "fcd", "collision")}
+
+    def _populate(self, rng: np.random.Generator, entry: int, exit_: int, ego_lane: int) -> None:
+        """Insert the circulating HDVs, warm up, then insert the ego on its entrance."""
+        cfg, ad = self.cfg, self.adapter
+        scen = cfg.scenario
+        if not hasattr(self, "_circuits"):
+            self._circuits = ad.ring_circuits(self.geo.n_arms)
+        lengths = {lane: [sum(ln for _, ln in seg) for seg in segs] for lane, segs in self._circuits.items()}
+        spawns = sample_circulating(rng, scen, self.geo, lengths, scen.min_spacing)
+        # SUMO cannot insert vehicles into a busy ring at speed (its insertion checks need the
+        # braking distance of the follower free). So each HDV is inserted standing on its entrance,
+        # at a free spot, and then moved onto its sampled ring position with its desired speed.
+        per_arm: dict[int, int] = {}
+        for k, sp in enumerate(spawns):
+            j = per_arm.get(sp.arm, 0)
+            per_arm[sp.arm] = j + 1
+            ad.add_route(f"circ{k}", sp.edges)
+            ad.add_vehicle(sp.id, f"circ{k}", HDV_TYPE, j % 2, 5.0 + 8.0 * (j // 2), 0.0)
+        ad.step()
+        for sp in spawns:
+            lane_id, pos = _locate(self._circuits[sp.lane][sp.arm], sp.offset)
+            ad.move_to(sp.id, lane_id, pos, sp.speed)
+            ad.set_speed_factor(sp.id, sp.speed / self.geo.speed_limit)
+        ids = {sp.id for sp in spawns}
+        extra = float(rng.uniform(scen.warmup_min, scen.warmup_max))
+        for _ in range(max(1, round(extra / self.dt))):
+            ad.step()
+        present = set(ad.vehicle_ids())
+        self._n_circulating_at_start = len(ids & present)
+        # The ego, ego_start_distance before the end of its entrance; HDVs in its way are removed.
+        in_edge = f"in{entry}"
+        pos = ad.lane_length(f"{in_edge}_0") - cfg.ego_start_distance
+        for vid, p in ad.vehicles_on(in_edge):
+            if abs(p - pos) < 15.0:
+                ad.remove(vid)
+        # "max": the highest safe speed, so a queue ahead delays nothing; then capped at the
+        # configured initial speed (the ego starts at min(initial speed, safe speed)).
+        ad.add_vehicle(EGO_ID, route_id(entry, exit_), EGO_TYPE, ego_lane, pos, "max")
+        ad.step()
+        if EGO_ID not in ad.vehicle_ids():
+            raise SimulationError("the ego could not be inserted")
+        ad.setup_ego()
+        raw = ad.ego_raw()
+        if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
+            ad.set_ego_speed(cfg.ego_initial_speed)
+            ad.step()
+
+    def _inspect(self, action: int):
+        if self._inspector is None:
+            return None
+        return self._inspector(action)
+
+    def _apply_action(self, action: int) -> bool:
+        """Apply a high-level action; returns whether a lane change was commanded."""
+        cfg = self.cfg
+        if action == FASTER:
+            self._target_idx = min(self._target_idx + 1, len(cfg.target_speeds) - 1)
+        elif action == SLOWER:
+            self._target_idx = max(self._target_idx - 1, 0)
+        elif action in (LANE_LEFT, LANE_RIGHT):
+            ego = self._ego
+            lane = self.adapter.lane_info(self._ego_lane_id())
+            if lane is None or lane.internal:
+                return False
+            target = ego.lane_index + (1 if action == LANE_LEFT else -1)
+            if not 0 <= target <= 1:
+                return False
+            self.adapter.change_ego_lane(target)
+            return True
+        return False
+
+    def _ego_lane_id(self) -> str:
+        raw = self.adapter.ego_raw()
+        return raw[_LANE] if raw else ""
+
+    def _control(self, v_target: float, follow_idm: bool) -> tuple[float, int]:
+        """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back."""
+        cfg = self.cfg
+        v = self._ego.speed
+        a = (v_target - v) / self.dt
+        return float(np.clip(a, -cfg.ego_decel_max, cfg.ego_accel_max)), 0
+
+    def _apply_inner_lane_rule(self) -> None:
+        """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""
+        vehicles = [*self.adapter.neighbours(), self._ego]
+        caps = inner_lane_speed_caps(vehicles, self.geo, self.cfg.inner_rule_lookahead)
+        speeds = {v.id: v.speed for v in vehicles}
+        new: dict[str, float] = {}
+        for vid, cap in caps.items():
+            if cap < speeds[vid]:
+                new[vid] = cap
+                self.adapter.set_hdv_speed(vid, cap)
+        for vid in self._hdv_caps.keys() - new.keys():
+            self.adapter.set_hdv_speed(vid, -1.0)
+        self._hdv_caps = new
+
+    def _leader(self) -> tuple[float | None, float]:
+        """(gap [m], speed [m/s]) of the vehicle ahead of the ego on its route, if any."""
+        if self._ego is None or self._done:
+            pass
+        try:
+            import libsumo
+
+            lead = libsumo.vehicle.getLeader(EGO_ID, self.cfg.obs_range)
+        except Exception:  # the ego is gone
+            return None, 0.0
+        if not lead or not lead[0]:
+            return None, 0.0
+        speed = next((n.speed for n in self._neigh if n.id == lead[0]), 0.0)
+        return max(0.0, float(lead[1])), speed
+
+    def _observe(self) -> np.ndarray:
+        cfg = self.cfg
+        ego = self._ego
+        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        if ego is None:
+            return obs
+        s = self._position_scale
+        obs[0:5] = (ego.x / s, ego.y / s, ego.speed / cfg.v_max, math.cos(ego.heading), math.sin(ego.heading))
+        ch, sh = math.cos(ego.heading), math.sin(ego.heading)
+        near = sorted(
+            ((ego.distance_to(n), n) for n in self._neigh),
+            key=lambda t: t[0],
+        )
+        row = 5
+        for d, n in near[: cfg.n_neighbours]:
+            if d > cfg.obs_range:
+                break
+            dx, dy = n.x - ego.x, n.y - ego.y
+            obs[row : row + 5] = (
+                1.0,
+                (dx * ch + dy * sh) / cfg.obs_range,
+                (-dx * sh + dy * ch) / cfg.obs_range,
+                (n.speed - ego.speed) / cfg.v_max,
+                wrap_angle(n.heading - ego.heading) / math.pi,
+            )
+            row += 5
+        np.clip(obs, -1.0, 1.0, out=obs)
+        return obs
+
+
+def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float]:
+    """(lane id, position) at ``offset`` [m] along a ring segment's lanes."""
+    for lane_id, length in segment:
+        if offset < length:
+            return lane_id, offset
+        offset -= length
+    lane_id, length = segment[-1]
+    return lane_id, max(0.0, length - 0.1)
+
+
+# Subscription keys used on the hot path.
+import libsumo as _ls  # noqa: E402
+
+_ROAD = _ls.VAR_ROAD_ID
+_LANE = _ls.VAR_LANE_ID
+_SPEED = _ls.VAR_SPEED
+
+__all__ = ["ACTION_NAMES", "EnvConfig", "RewardConfig", "RoundaboutEnv", "VehicleState", "Road"]

@@ -1,0 +1,53 @@
+"""Driving rules of the HDVs (paper Sec. IV-A): pure functions, no SUMO.
+
+* Entry rule (eq. 17): an entering HDV yields to circulating traffic. SUMO enforces it through
+  the network's ``<roundabout>`` priorities; nothing to compute here.
+* IDM car following (eqs. 18-19): SUMO's IDM with :class:`~kdqn_sumo.idm.IdmConfig`.
+* Inner-lane following rule: an HDV on the inner lane matches the speed of the nearest vehicle
+  ahead *even if that vehicle is on the outer lane*. SUMO's IDM only sees leaders on its own
+  lane, so :func:`inner_lane_speed_caps` computes the speed each inner-lane HDV must not exceed,
+  and the environment applies it (within SUMO's safety checks).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
+from kdqn_sumo.records import Road, VehicleState
+
+
+def inner_lane_speed_caps(
+    vehicles: Sequence[VehicleState],
+    geo: RoundaboutGeometry,
+    lookahead: float,
+    is_hdv: callable = lambda v: v.id != "ego",
+) -> dict[str, float]:
+    """Speed caps [m/s] for inner-lane HDVs whose nearest vehicle ahead is on the outer lane.
+
+    Args:
+        vehicles: every vehicle of interest (HDVs and the ego).
+        lookahead: [m] arc length, measured on the inner lane, within which a vehicle ahead counts.
+
+    Returns:
+        ``{hdv id: speed of the nearest vehicle ahead}`` for each inner-lane HDV whose nearest
+        vehicle ahead (on either ring lane, within ``lookahead``) is on the outer lane. An HDV
+        whose nearest leader shares its lane is left to IDM and gets no cap.
+    """
+    ring = [v for v in vehicles if v.road is Road.RING and v.ring_lane is not None]
+    r_inner = geo.lane_radius(1)
+    caps: dict[str, float] = {}
+    for v in ring:
+        if v.ring_lane != 1 or not is_hdv(v):
+            continue
+        a0 = v.polar_angle
+        best, best_arc = None, lookahead
+        for w in ring:
+            if w is v:
+                continue
+            arc = ccw_delta(a0, w.polar_angle) * r_inner
+            if 0.0 < arc <= best_arc:
+                best, best_arc = w, arc
+        if best is not None and best.ring_lane == 0:
+            caps[v.id] = best.speed
+    return caps

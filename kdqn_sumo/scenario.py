@@ -1,0 +1,191 @@
+"""Traffic demand for the two modes of the paper (Sec. VI, Fig. 7): pure, no SUMO.
+
+Each mode has ``n_circulating`` HDVs in the roundabout when the ego starts (normal: 6, hard: 10;
+with the ego, the paper's 7 and 11 vehicles) and HDVs merging in from every entrance.
+
+* The route files (``scenarios/<mode>.rou.xml``, written by :func:`route_xml`) hold the vehicle
+  types (IDM HDVs, the ego), one route per entrance/outlet pair, and the merging flows, whose
+  arrivals SUMO draws from its ``--seed``.
+* The circulating HDVs are placed at every reset by the environment from the episode's seed
+  (:func:`sample_circulating`): random lane, position on the whole ring, desired speed and
+  destination; a short warm-up of random length lets IDM settle their gaps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.idm import IdmConfig
+from kdqn_sumo.records import VEHICLE_LENGTH, VEHICLE_WIDTH
+
+HDV_TYPE = "hdv"
+EGO_TYPE = "ego"
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioConfig:
+    """Demand of one mode."""
+
+    mode: str = "normal"
+    n_circulating: int = 6  # [-] HDVs in the roundabout at the ego's start (paper Fig. 7)
+    merge_rate: float = 0.04  # [veh/s] merging HDVs per entrance (SUMO flow probability per s)
+    hdv_speed_mean: float = 20.0  # [m/s] mean HDV desired speed (paper Sec. VI)
+    hdv_speed_spread: float = 0.15  # [-] HDV desired speeds stay within +-15 % of the mean
+    hdv_speed_sigma: float = 0.075  # [-] std of the desired speed relative to the mean (2 sigma = 15 %)
+    extra_laps: int = 2  # [-] full laps a circulating HDV drives before heading to its outlet
+    warmup_min: float = 0.0  # [s] extra warm-up after all circulating HDVs are inserted ...
+    warmup_max: float = 3.0  # [s] ... drawn uniformly from [warmup_min, warmup_max]
+    min_spacing: float = 12.0  # [m] centre-to-centre, between circulating HDVs on one lane at the start
+    max_insert_time: float = 30.0  # [s] give up (scenario error) if HDVs cannot be inserted
+
+    def __post_init__(self) -> None:
+        if self.n_circulating < 0:
+            raise ValueError(f"n_circulating must be >= 0, got {self.n_circulating}")
+        if not 0.0 <= self.merge_rate <= 1.0:
+            raise ValueError(f"merge_rate must be in [0, 1] veh/s, got {self.merge_rate}")
+        if self.hdv_speed_mean <= 0.0 or not 0.0 <= self.hdv_speed_spread < 1.0:
+            raise ValueError("bad HDV speed distribution")
+        if not 0.0 <= self.warmup_min <= self.warmup_max:
+            raise ValueError("need 0 <= warmup_min <= warmup_max")
+
+
+MODES: dict[str, ScenarioConfig] = {
+    "normal": ScenarioConfig(mode="normal", n_circulating=6, merge_rate=0.04),
+    "hard": ScenarioConfig(mode="hard", n_circulating=10, merge_rate=0.06),
+}
+
+
+def scenario_for(mode: str) -> ScenarioConfig:
+    try:
+        return MODES[mode]
+    except KeyError:
+        raise ValueError(f"unknown mode {mode!r} (expected one of: {', '.join(MODES)})") from None
+
+
+def ring_path(geo: RoundaboutGeometry, from_arm: int, to_arm: int, start_on_ring: bool) -> list[str]:
+    """Edge ids from arm ``from_arm``'s entrance (or its merge node, if ``start_on_ring``) to arm
+    ``to_arm``'s outlet, counter-clockwise."""
+    n = geo.n_arms
+    edges = [] if start_on_ring else [f"in{from_arm}"]
+    k = geo.exits_between(from_arm, to_arm)
+    for step in range(k):
+        i = (from_arm + step) % n
+        edges.append(f"ring_m{i}")
+        if step < k - 1:
+            edges.append(f"ring_d{(i + 1) % n}")
+    edges.append(f"out{to_arm}")
+    return edges
+
+
+def route_id(from_arm: int, to_arm: int) -> str:
+    return f"r_{from_arm}_{to_arm}"
+
+
+def speed_factor_spec(cfg: ScenarioConfig, geo: RoundaboutGeometry) -> str:
+    """SUMO's truncated normal ``normc(mean, dev, min, max)`` of the speed factor that gives the
+    paper's HDV desired speeds on edges with ``geo.speed_limit``."""
+    mean = cfg.hdv_speed_mean / geo.speed_limit
+    lo, hi = mean * (1.0 - cfg.hdv_speed_spread), mean * (1.0 + cfg.hdv_speed_spread)
+    return f"normc({mean:.4f},{mean * cfg.hdv_speed_sigma:.4f},{lo:.4f},{hi:.4f})"
+
+
+def route_xml(cfg: ScenarioConfig, geo: RoundaboutGeometry, idm: IdmConfig, ego_accel: float, ego_decel: float) -> str:
+    """The route file of one mode: vehicle types, routes and merging flows."""
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f"<!-- kdqn_sumo demand, mode {cfg.mode}: regenerate with `python -m scenarios.generate` -->",
+        "<routes>",
+        f'    <vType id="{HDV_TYPE}" vClass="passenger" length="{VEHICLE_LENGTH}" width="{VEHICLE_WIDTH}" '
+        f'carFollowModel="IDM" accel="{idm.a_max}" decel="{idm.comfortable_decel}" '
+        f'emergencyDecel="{idm.emergency_decel}" tau="{idm.time_gap}" minGap="{idm.min_gap}" '
+        f'delta="{idm.delta}" speedFactor="{speed_factor_spec(cfg, geo)}" color="0,0.6,1"/>',
+        f'    <vType id="{EGO_TYPE}" vClass="passenger" length="{VEHICLE_LENGTH}" width="{VEHICLE_WIDTH}" '
+        f'accel="{ego_accel}" decel="{ego_decel}" emergencyDecel="{max(ego_decel, idm.emergency_decel)}" '
+        f'minGap="0" speedFactor="1" color="1,0.2,0.2"/>',
+    ]
+    for a in range(geo.n_arms):
+        for b in range(geo.n_arms):
+            if a != b:
+                lines.append(f'    <route id="{route_id(a, b)}" edges="{" ".join(ring_path(geo, a, b, False))}"/>')
+    if cfg.merge_rate > 0.0:
+        n_dest = geo.n_arms - 1
+        for a in range(geo.n_arms):
+            for b in range(geo.n_arms):
+                if a != b:
+                    lines.append(
+                        f'    <flow id="merge_{a}_{b}" type="{HDV_TYPE}" route="{route_id(a, b)}" begin="0" '
+                        f'end="86400" probability="{cfg.merge_rate / n_dest:.6f}" departLane="random" '
+                        f'departPos="base" departSpeed="max"/>'
+                    )
+    lines.append("</routes>")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass(frozen=True, slots=True)
+class HdvSpawn:
+    """One circulating HDV: its route and where on the ring it starts."""
+
+    id: str
+    edges: tuple[str, ...]  # its route: the entrance of arm ``arm``, laps, then its outlet
+    arm: int  # the ring segment it starts in: from arm ``arm``'s merge to arm ``arm + 1``'s
+    lane: int  # ring lane 0 (outer) or 1 (inner)
+    offset: float  # [m] distance along that lane from the start of ``ring_m<arm>``
+    speed: float  # [m/s] desired (and initial) speed
+
+
+def sample_circulating(
+    rng: np.random.Generator,
+    cfg: ScenarioConfig,
+    geo: RoundaboutGeometry,
+    lane_circuit: dict[int, list[float]],
+    min_spacing: float,
+) -> list[HdvSpawn]:
+    """Random circulating HDVs for one episode.
+
+    Each HDV gets a uniform ring lane and a uniform position on that lane's whole circuit, at
+    least ``min_spacing`` [m] from the HDVs on the same lane (exactly: gaps of a uniform random
+    composition); a desired speed normal around ``hdv_speed_mean`` with ``hdv_speed_sigma``,
+    truncated to +-``hdv_speed_spread``; and a uniform outlet, reached after ``extra_laps`` laps.
+
+    Args:
+        lane_circuit: for ring lane 0 and 1, the length [m] of each of the ``n_arms`` segments
+            (segment i runs from the start of ``ring_m<i>`` to the start of ``ring_m<i+1>``).
+    """
+    n = geo.n_arms
+    mean = cfg.hdv_speed_mean
+    lo, hi = mean * (1 - cfg.hdv_speed_spread), mean * (1 + cfg.hdv_speed_spread)
+    lanes = rng.integers(2, size=cfg.n_circulating)
+    placed: list[tuple[int, float]] = []  # (lane, offset on the whole circuit)
+    for lane in (0, 1):
+        m = int(np.sum(lanes == lane))
+        circ = float(sum(lane_circuit[lane]))
+        if m == 0:
+            continue
+        free = circ - m * min_spacing
+        if free < 0:
+            raise ValueError(f"{m} HDVs do not fit on ring lane {lane} ({circ:.0f} m) at {min_spacing} m spacing")
+        start = float(rng.uniform(0.0, circ))
+        cuts = np.sort(rng.uniform(0.0, free, size=m))
+        for j, c in enumerate(cuts):
+            placed.append((lane, (start + c + j * min_spacing) % circ))
+    order = rng.permutation(len(placed))
+    spawns = []
+    for k, idx in enumerate(order):
+        lane, s = placed[idx]
+        seg_lengths = lane_circuit[lane]
+        arm = 0
+        while s >= seg_lengths[arm]:
+            s -= seg_lengths[arm]
+            arm += 1
+        speed = float(np.clip(rng.normal(mean, mean * cfg.hdv_speed_sigma), lo, hi))
+        dest = int((arm + 1 + rng.integers(n)) % n)
+        lap: list[str] = [f"in{arm}"]
+        for step in range(n * cfg.extra_laps):
+            i = (arm + step) % n
+            lap += [f"ring_m{i}", f"ring_d{(i + 1) % n}"]
+        edges = tuple(lap + ring_path(geo, arm, dest, start_on_ring=True))
+        spawns.append(HdvSpawn(f"hdv{k}", edges, arm, lane, float(s), speed))
+    return spawns

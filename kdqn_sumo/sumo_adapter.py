@@ -1,0 +1,367 @@
+"""The SUMO adapter: the one module that talks to libsumo.
+
+It starts SUMO headless in-process, reloads it quickly for each episode (``libsumo.load``, a
+few milliseconds, instead of a new process), steps it, reads the ego's and its neighbours' states
+through subscriptions, applies the ego's commands and closes cleanly.
+
+The ego is driven only by our commands: speed mode 32 (no safe-speed, acceleration or
+right-of-way checks: :meth:`set_ego_speed` clamps the acceleration itself) and lane-change mode 0
+(no lane change of SUMO's own, and requested changes are executed without regard for others). An
+unsafe command can therefore really collide, and SUMO counts the collision (junctions included,
+physical contact only, ``--collision.action warn`` so that the ego's state at the crash stays
+readable). ``--time-to-teleport -1``: no jam is hidden by teleporting vehicles away.
+
+libsumo allows one simulation per process: a second adapter that loads takes the simulation over
+from the first, which then raises :class:`SimulationError` when stepped (parallel runs need
+separate processes).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import libsumo
+
+from kdqn_sumo.errors import SimulationError, UserError
+from kdqn_sumo.records import Road, VehicleState
+
+EGO_ID = "ego"
+SPEED_MODE_EGO = 32  # all of SUMO's speed checks off: the agent's commands are applied as given
+LANE_CHANGE_MODE_EGO = 0  # no own lane changes; requested ones executed without safety checks
+
+_EGO_VARS = (
+    libsumo.VAR_POSITION,
+    libsumo.VAR_SPEED,
+    libsumo.VAR_ANGLE,
+    libsumo.VAR_LANE_ID,
+    libsumo.VAR_LANE_INDEX,
+    libsumo.VAR_ROAD_ID,
+    libsumo.VAR_LANEPOSITION,
+    libsumo.VAR_ACCELERATION,
+)
+_CTX_VARS = (
+    libsumo.VAR_POSITION,
+    libsumo.VAR_SPEED,
+    libsumo.VAR_ANGLE,
+    libsumo.VAR_LANE_ID,
+    libsumo.VAR_LANE_INDEX,
+    libsumo.VAR_ACCELERATION,
+)
+
+_ACTIVE: SumoAdapter | None = None  # the one live simulation of this process
+
+
+@dataclass(frozen=True, slots=True)
+class LaneInfo:
+    """What the decision logic needs to know about a SUMO lane."""
+
+    road: Road
+    arm: int | None  # arm of an approach/outlet (or of the junction's arm)
+    ring_lane: int | None  # 0 outer / 1 inner on the ring, else None
+    lane_index: int
+    internal: bool  # a lane inside a junction (no lane changes there)
+
+
+def lane_table(net_file: Path) -> dict[str, LaneInfo]:
+    """Classify every lane of the generated network, internal junction lanes included.
+
+    An internal lane belongs to the part of the roundabout its connection leads to: into a ring
+    edge -> ring, into an outlet -> outlet.
+    """
+    root = ET.parse(net_file).getroot()
+    table: dict[str, LaneInfo] = {}
+
+    def classify(edge_id: str, index: int, internal: bool) -> LaneInfo | None:
+        if edge_id.startswith("ring_"):
+            return LaneInfo(Road.RING, int(edge_id[6:]), index, index, internal)
+        if edge_id.startswith("in"):
+            return LaneInfo(Road.APPROACH, int(edge_id[2:]), None, index, internal)
+        if edge_id.startswith("out"):
+            return LaneInfo(Road.OUTLET, int(edge_id[3:]), None, index, internal)
+        return None
+
+    for edge in root.iter("edge"):
+        if edge.get("function") == "internal":
+            continue
+        for lane in edge.iter("lane"):
+            info = classify(edge.get("id"), int(lane.get("index")), False)
+            if info is not None:
+                table[lane.get("id")] = info
+    # Internal lanes: follow 'via' chains to the first normal lane they lead into.
+    via_to: dict[str, str] = {}
+    for con in root.iter("connection"):
+        frm, to, via = con.get("from"), con.get("to"), con.get("via")
+        to_lane = f"{to}_{con.get('toLane')}"
+        if via:
+            via_to[via] = to_lane
+        if frm.startswith(":"):
+            via_to.setdefault(f"{frm}_{con.get('fromLane')}", to_lane)
+    for lane_id in via_to:
+        target = lane_id
+        for _ in range(8):
+            if target in table and not target.startswith(":"):
+                break
+            target = via_to.get(target, target)
+        base = table.get(target)
+        if base is not None:
+            table[lane_id] = LaneInfo(base.road, base.arm, base.ring_lane, base.lane_index, True)
+    return table
+
+
+def _heading(sumo_angle_deg: float) -> float:
+    """SUMO's angle (degrees, clockwise from north) -> radians, counter-clockwise from +x."""
+    return math.radians(90.0 - sumo_angle_deg)
+
+
+class SumoAdapter:
+    """Owns the in-process SUMO simulation of one environment."""
+
+    def __init__(
+        self,
+        net_file: Path,
+        step_length: float,
+        context_range: float = 200.0,
+        extra_args: Sequence[str] = (),
+    ) -> None:
+        self.net_file = Path(net_file)
+        if not self.net_file.is_file():
+            raise UserError(f"network file not found: {self.net_file}")
+        try:
+            self.lanes = lane_table(self.net_file)
+        except ET.ParseError as exc:
+            raise UserError(f"malformed network file {self.net_file}: {exc}") from None
+        if not self.lanes:
+            raise UserError(f"{self.net_file} is not a kdqn_sumo roundabout network (no known edges)")
+        self.step_length = float(step_length)
+        self.context_range = float(context_range)
+        self.extra_args = tuple(extra_args)
+        self._running = False
+        self._ego_subscribed = False
+        self.time = 0.0
+
+    # --- life cycle ------------------------------------------------------------------------
+
+    def _args(self, route_file: Path, seed: int, outputs: dict[str, Path] | None) -> list[str]:
+        args = [
+            "-n", str(self.net_file),
+            "-r", str(route_file),
+            "--step-length", f"{self.step_length}",
+            "--seed", str(int(seed) % 2**31),
+            "--collision.check-junctions", "true",
+            "--collision.action", "warn",
+            "--collision.mingap-factor", "0",
+            "--time-to-teleport", "-1",
+            "--no-step-log", "true",
+            "--no-warnings", "true",
+            "--duration-log.disable", "true",
+            "--xml-validation", "never",
+            "--default.speeddev", "0",
+        ]
+        for key, path in (outputs or {}).items():
+            args += [f"--{key}-output", str(path)]
+        return args + list(self.extra_args)
+
+    def load(self, route_file: Path, seed: int, outputs: dict[str, Path] | None = None) -> None:
+        """Start SUMO (first call) or reload it with a new route file and seed."""
+        global _ACTIVE
+        route_file = Path(route_file)
+        if not route_file.is_file():
+            raise UserError(f"route file not found: {route_file}")
+        if _ACTIVE is not None and _ACTIVE is not self:
+            # libsumo holds one simulation per process: the newest environment takes it over and
+            # the older one can no longer step (it raises SimulationError until it is reset).
+            _ACTIVE.close()
+        args = self._args(route_file, seed, outputs)
+        try:
+            if self._running:
+                libsumo.load(args)
+            else:
+                libsumo.start(["sumo", *args])
+                self._running = True
+                _ACTIVE = self
+        except libsumo.TraCIException as exc:
+            self._running = False
+            _ACTIVE = None if _ACTIVE is self else _ACTIVE
+            with _suppress():
+                libsumo.close()
+            raise UserError(f"SUMO could not load {route_file.name}: {str(exc).strip()}") from None
+        self._ego_subscribed = False
+        self.time = 0.0
+
+    def close(self) -> None:
+        """Close the simulation; safe to call twice."""
+        global _ACTIVE
+        if self._running:
+            with _suppress():
+                libsumo.close()
+            self._running = False
+        if _ACTIVE is self:
+            _ACTIVE = None
+
+    @property
+    def running(self) -> bool:
+        return self._running
+
+    # --- stepping ------------------------------------------------------------------------
+
+    def step(self) -> None:
+        if not self._running:
+            raise SimulationError("the simulation is closed (or was taken over by another environment)")
+        try:
+            libsumo.simulationStep()
+        except libsumo.TraCIException as exc:
+            raise SimulationError(str(exc)) from None
+        self.time += self.step_length
+
+    def colliding_pairs(self) -> list[tuple[str, str]]:
+        """(collider, victim) of every collision SUMO detected in the last step."""
+        if libsumo.simulation.getCollidingVehiclesNumber() == 0:
+            return []
+        return [(c.collider, c.victim) for c in libsumo.simulation.getCollisions()]
+
+    # --- vehicles --------------------------------------------------------------------------
+
+    def add_route(self, route_id: str, edges: Iterable[str]) -> None:
+        libsumo.route.add(route_id, list(edges))
+
+    def add_vehicle(
+        self, veh_id: str, route_id: str, type_id: str, lane: int, pos: float, speed: float | str
+    ) -> None:
+        """Insert a vehicle at the next step; ``speed`` in m/s, or a SUMO keyword like "max"
+        (the highest safe speed, so that SUMO waits for a free slot instead of refusing)."""
+        libsumo.vehicle.add(
+            veh_id, route_id, typeID=type_id, departLane=str(lane), departPos=f"{pos:.3f}",
+            departSpeed=speed if isinstance(speed, str) else f"{speed:.3f}",
+        )
+
+    def set_speed_factor(self, veh_id: str, factor: float) -> None:
+        libsumo.vehicle.setSpeedFactor(veh_id, factor)
+
+    def pending(self) -> tuple[str, ...]:
+        return tuple(libsumo.simulation.getPendingVehicles())
+
+    def vehicle_ids(self) -> tuple[str, ...]:
+        return tuple(libsumo.vehicle.getIDList())
+
+    def remove(self, veh_id: str) -> None:
+        with _suppress():
+            libsumo.vehicle.remove(veh_id)
+
+    def vehicles_on(self, edge_id: str) -> list[tuple[str, float]]:
+        """(id, lane position) of the vehicles on an edge."""
+        return [(v, libsumo.vehicle.getLanePosition(v)) for v in libsumo.edge.getLastStepVehicleIDs(edge_id)]
+
+    def vehicles_on_lane(self, lane_id: str) -> list[tuple[str, float]]:
+        """(id, lane position) of the vehicles on a lane."""
+        return [(v, libsumo.vehicle.getLanePosition(v)) for v in libsumo.lane.getLastStepVehicleIDs(lane_id)]
+
+    def ring_circuits(self, n_arms: int) -> dict[int, list[list[tuple[str, float]]]]:
+        """For each ring lane, its ``n_arms`` segments as lists of (lane id, length [m]): segment
+        i runs from ``ring_m<i>`` through the junction lanes up to (excluding) ``ring_m<i+1>``."""
+        out: dict[int, list[list[tuple[str, float]]]] = {}
+        for lane in (0, 1):
+            segs = []
+            for i in range(n_arms):
+                seg = []
+                cur = f"ring_m{i}_{lane}"
+                stop = f"ring_m{(i + 1) % n_arms}_{lane}"
+                for _ in range(8):
+                    seg.append((cur, libsumo.lane.getLength(cur)))
+                    nxt = None
+                    for link in libsumo.lane.getLinks(cur):
+                        to_lane, via = link[0], link[4]
+                        info = self.lanes.get(to_lane)
+                        if info is not None and info.road is Road.RING and info.ring_lane == lane:
+                            nxt = (via, to_lane)
+                            break
+                    if nxt is None:
+                        raise SimulationError(f"ring lane {cur} has no ring successor")
+                    via, to_lane = nxt
+                    if via:
+                        seg.append((via, libsumo.lane.getLength(via)))
+                    if to_lane == stop:
+                        break
+                    cur = to_lane
+                segs.append(seg)
+            out[lane] = segs
+        return out
+
+    def move_to(self, veh_id: str, lane_id: str, pos: float, speed: float) -> None:
+        """Put a vehicle at a position on a lane of its route, driving at ``speed``."""
+        libsumo.vehicle.moveTo(veh_id, lane_id, pos)
+        libsumo.vehicle.setPreviousSpeed(veh_id, speed)
+
+    def lane_length(self, lane_id: str) -> float:
+        return libsumo.lane.getLength(lane_id)
+
+    def set_hdv_speed(self, veh_id: str, speed: float) -> None:
+        """Command an HDV's speed within SUMO's safety checks (-1 hands it back to IDM)."""
+        with _suppress():
+            libsumo.vehicle.setSpeed(veh_id, speed)
+
+    # --- the ego ---------------------------------------------------------------------------
+
+    def setup_ego(self) -> None:
+        """Hand the ego to our controller and subscribe to it (after it has been inserted)."""
+        libsumo.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
+        libsumo.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
+        libsumo.vehicle.subscribe(EGO_ID, _EGO_VARS)
+        libsumo.vehicle.subscribeContext(
+            EGO_ID, libsumo.CMD_GET_VEHICLE_VARIABLE, self.context_range, _CTX_VARS
+        )
+        self._ego_subscribed = True
+
+    def ego_raw(self) -> dict[int, object] | None:
+        """The ego's subscribed variables after the last step, or None when it is gone."""
+        res = libsumo.vehicle.getSubscriptionResults(EGO_ID)
+        return res or None
+
+    def ego_state(self, raw: dict[int, object] | None = None) -> VehicleState | None:
+        raw = raw if raw is not None else self.ego_raw()
+        if raw is None:
+            return None
+        return self._state(EGO_ID, raw)
+
+    def neighbours(self) -> list[VehicleState]:
+        """All other vehicles within ``context_range`` of the ego."""
+        ctx = libsumo.vehicle.getContextSubscriptionResults(EGO_ID)
+        return [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
+
+    def set_ego_speed(self, speed: float) -> None:
+        libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed))
+
+    def change_ego_lane(self, lane_index: int) -> None:
+        libsumo.vehicle.changeLane(EGO_ID, lane_index, self.step_length)
+
+    def lane_info(self, lane_id: str) -> LaneInfo | None:
+        return self.lanes.get(lane_id)
+
+    def _state(self, vid: str, raw: dict[int, object]) -> VehicleState:
+        x, y = raw[libsumo.VAR_POSITION]
+        info = self.lanes.get(raw[libsumo.VAR_LANE_ID])
+        return VehicleState(
+            id=vid,
+            x=x,
+            y=y,
+            speed=raw[libsumo.VAR_SPEED],
+            heading=_heading(raw[libsumo.VAR_ANGLE]),
+            road=info.road if info else Road.RING,
+            ring_lane=info.ring_lane if info else None,
+            lane_index=info.lane_index if info else int(raw[libsumo.VAR_LANE_INDEX]),
+            arm=info.arm if info else None,
+            accel=raw[libsumo.VAR_ACCELERATION],
+        )
+
+
+class _suppress:
+    """Swallow libsumo errors on best-effort calls (removing a vehicle that already left...)."""
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        return exc_type is not None and issubclass(exc_type, libsumo.TraCIException | RuntimeError)
