@@ -111,7 +111,9 @@ class EnvConfig:
     obs_range: float = 100.0  # [m]
     # HDVs
     inner_rule_lookahead: float = 25.0  # [m] reach of the inner-lane following rule
-    hdv_rule_period: int = 5  # [steps] how often the inner-lane rule is re-evaluated
+    # Who drives the ego: "agent" (the actions, through our controller, SUMO's checks off) or
+    # "sumo" (SUMO's own IDM and right-of-way rules; actions are ignored: the `idm` reference).
+    ego_driver: str = "agent"
     # Safety layer and controller (the ablations of Sec. VI)
     inspector: bool = True
     mpc: bool = True
@@ -127,6 +129,8 @@ class EnvConfig:
             raise ValueError("max_episode_time_s must be positive")
         if self.n_neighbours < 0 or self.obs_range <= 0:
             raise ValueError("n_neighbours must be >= 0 and obs_range > 0")
+        if self.ego_driver not in ("agent", "sumo"):
+            raise ValueError(f"ego_driver must be 'agent' or 'sumo', got {self.ego_driver!r}")
         if self.horizon < 0:
             raise ValueError(f"horizon must be >= 0, got {self.horizon}")
         if list(self.target_speeds) != sorted(self.target_speeds) or not self.target_speeds:
@@ -254,13 +258,15 @@ class RoundaboutEnv(gym.Env):
         follow_idm = False
         overridden = False
         min_ttc = math.inf
-        decision = self._inspect(action)
+        agent = cfg.ego_driver == "agent"
+        decision = self._inspect(action) if agent else None
         if decision is not None:
             action, follow_idm, overridden = decision.action, decision.follow_idm, decision.overridden
             min_ttc = min(min_ttc, decision.min_ttc_s)
         self._preferences = None
 
-        lane_change = self._apply_action(action)
+        lane_change = self._apply_action(action) if agent else False
+        self._apply_inner_lane_rule()  # once per decision, on the states read at its start
         v_target = cfg.target_speeds[self._target_idx]
 
         collision = arrived = False
@@ -271,10 +277,10 @@ class RoundaboutEnv(gym.Env):
         ego_raw = None
         try:
             for _ in range(cfg.decision_period):
-                a, fell_back = self._control(v_target, follow_idm)
-                mpc_fallbacks += fell_back
-                v = self._ego.speed
-                self.adapter.set_ego_speed(v + a * self.dt)
+                if agent:
+                    a, fell_back = self._control(v_target, follow_idm)
+                    mpc_fallbacks += fell_back
+                    self.adapter.set_ego_speed(self._ego.speed + a * self.dt)
                 self.adapter.step()
                 self._sim_time += self.dt
                 self._step_count += 1
@@ -297,8 +303,6 @@ class RoundaboutEnv(gym.Env):
                     arrived = True
                     end_reason = "arrived"
                     break
-                if self._step_count % cfg.hdv_rule_period == 0:
-                    self._apply_inner_lane_rule()
         except SimulationError as exc:
             self._needs_restart = True
             end_reason = f"sumo_error: {exc}"
@@ -415,11 +419,13 @@ class RoundaboutEnv(gym.Env):
         ad.step()
         if EGO_ID not in ad.vehicle_ids():
             raise SimulationError("the ego could not be inserted")
-        ad.setup_ego()
+        ad.setup_ego(agent_driven=cfg.ego_driver == "agent")
         raw = ad.ego_raw()
         if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
             ad.set_ego_speed(cfg.ego_initial_speed)
             ad.step()
+            if cfg.ego_driver == "sumo":
+                ad.set_ego_speed(-1.0)
 
     def _inspect(self, action: int):
         if self._inspector is None:
@@ -458,15 +464,16 @@ class RoundaboutEnv(gym.Env):
 
     def _apply_inner_lane_rule(self) -> None:
         """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""
-        vehicles = [*self.adapter.neighbours(), self._ego]
+        vehicles = [*self._neigh, self._ego]
         caps = inner_lane_speed_caps(vehicles, self.geo, self.cfg.inner_rule_lookahead)
         speeds = {v.id: v.speed for v in vehicles}
+        present = set(speeds)
         new: dict[str, float] = {}
         for vid, cap in caps.items():
             if cap < speeds[vid]:
                 new[vid] = cap
                 self.adapter.set_hdv_speed(vid, cap)
-        for vid in self._hdv_caps.keys() - new.keys():
+        for vid in (self._hdv_caps.keys() - new.keys()) & present:
             self.adapter.set_hdv_speed(vid, -1.0)
         self._hdv_caps = new
 

@@ -21,6 +21,7 @@ class IdmConfig:
     time_gap: float = 1.2  # [s] desired time gap T_e
     min_gap: float = 2.0  # [m] standstill gap h_e (bumper to bumper)
     delta: float = 4.0  # [-] acceleration exponent (the 4 of eq. 18)
+    reaction_time: float = 0.2  # [s] HDVs decide every 0.2 s (SUMO actionStepLength; human-like)
 
     def __post_init__(self) -> None:
         for name in ("a_max", "comfortable_decel", "emergency_decel", "time_gap", "delta"):

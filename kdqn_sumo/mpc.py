@@ -108,8 +108,8 @@ class MpcConfig:
     lookahead_time: float = 0.8  # [s] pure-pursuit look-ahead distance l_d = max(min, time * v)
     lookahead_min: float = 8.0  # [m]
     neighbour_model: Literal["constant_accel", "constant_speed"] = "constant_accel"
-    solver: SolverName = "sqp_qpoases"
-    max_iter: int = 30  # [-] solver iterations per solve
+    solver: SolverName = "sqp_daqp"
+    max_iter: int = 15  # [-] SQP iterations per solve (successes take <= 5; measured)
     tol: float = 1e-6  # [-] solver tolerance (primal and dual)
     check_tol: float = 1e-3  # [m, m/s, m/s^2] tolerance of the independent check of eq. 37
     pid_kp: float = 1.0  # [1/s] PID fallback on speed (Alg. 3), proportional gain
@@ -311,6 +311,7 @@ def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
         "qpsol_options": qp_opts,
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
+        "min_step_size": 0.0,
         "max_iter": cfg.max_iter,
         "tol_pr": cfg.tol,
         "tol_du": cfg.tol,

@@ -101,7 +101,8 @@ def route_xml(cfg: ScenarioConfig, geo: RoundaboutGeometry, idm: IdmConfig, ego_
         f'    <vType id="{HDV_TYPE}" vClass="passenger" length="{VEHICLE_LENGTH}" width="{VEHICLE_WIDTH}" '
         f'carFollowModel="IDM" accel="{idm.a_max}" decel="{idm.comfortable_decel}" '
         f'emergencyDecel="{idm.emergency_decel}" tau="{idm.time_gap}" minGap="{idm.min_gap}" '
-        f'delta="{idm.delta}" speedFactor="{speed_factor_spec(cfg, geo)}" color="0,0.6,1"/>',
+        f'delta="{idm.delta}" actionStepLength="{idm.reaction_time}" '
+        f'speedFactor="{speed_factor_spec(cfg, geo)}" color="0,0.6,1"/>',
         f'    <vType id="{EGO_TYPE}" vClass="passenger" length="{VEHICLE_LENGTH}" width="{VEHICLE_WIDTH}" '
         f'accel="{ego_accel}" decel="{ego_decel}" emergencyDecel="{max(ego_decel, idm.emergency_decel)}" '
         f'minGap="0" speedFactor="1" color="1,0.2,0.2"/>',

@@ -188,7 +188,8 @@ class SumoAdapter:
             _ACTIVE = None if _ACTIVE is self else _ACTIVE
             with _suppress():
                 libsumo.close()
-            raise UserError(f"SUMO could not load {route_file.name}: {str(exc).strip()}") from None
+            msg = " ".join(str(exc).split())
+            raise UserError(f"SUMO could not load {route_file.name}: {msg}") from None
         self._ego_subscribed = False
         self.time = 0.0
 
@@ -305,10 +306,12 @@ class SumoAdapter:
 
     # --- the ego ---------------------------------------------------------------------------
 
-    def setup_ego(self) -> None:
-        """Hand the ego to our controller and subscribe to it (after it has been inserted)."""
-        libsumo.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
-        libsumo.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
+    def setup_ego(self, agent_driven: bool = True) -> None:
+        """Subscribe to the ego (after it has been inserted) and, if ``agent_driven``, hand it to
+        our controller with SUMO's own checks off."""
+        if agent_driven:
+            libsumo.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
+            libsumo.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
         libsumo.vehicle.subscribe(EGO_ID, _EGO_VARS)
         libsumo.vehicle.subscribeContext(
             EGO_ID, libsumo.CMD_GET_VEHICLE_VARIABLE, self.context_range, _CTX_VARS
@@ -332,7 +335,8 @@ class SumoAdapter:
         return [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
 
     def set_ego_speed(self, speed: float) -> None:
-        libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed))
+        """Command the ego's speed for the next step [m/s]; -1 hands it back to SUMO."""
+        libsumo.vehicle.setSpeed(EGO_ID, speed if speed == -1.0 else max(0.0, speed))
 
     def change_ego_lane(self, lane_index: int) -> None:
         libsumo.vehicle.changeLane(EGO_ID, lane_index, self.step_length)

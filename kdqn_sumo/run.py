@@ -1,0 +1,179 @@
+"""``kdqn-sumo run``: headless episodes with a fixed policy, one CSV row per episode.
+
+Policies: ``idm`` (SUMO drives the ego with its IDM and right-of-way rules: a sane reference),
+``random`` (uniform actions from a seeded generator, through the safety layer and controller),
+or the path of a checkpoint written by ``kdqn-sumo train`` (its greedy policy).
+
+Episode ``i`` is reset with seed ``seed + i``, so a run is reproducible and two runs with the
+same seed see the same traffic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import check_writable_file, ensure_writable_dir
+from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.scenario import MODES
+
+
+def add_env_arguments(p: argparse.ArgumentParser) -> None:
+    """The options shared by every command that builds the roundabout environment."""
+    p.add_argument("--mode", default="normal", help="traffic mode: normal or hard (default normal)")
+    p.add_argument("--no-inspector", action="store_true", help="switch the action inspector off (ablation)")
+    p.add_argument("--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly")
+    p.add_argument("--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)")
+    p.add_argument("--net", type=Path, default=None, help="network file (default: the committed one)")
+    p.add_argument("--route-file", type=Path, default=None, help="route file (default: scenarios/<mode>.rou.xml)")
+
+
+def env_kwargs(args: argparse.Namespace) -> dict:
+    """Environment keyword arguments from :func:`add_env_arguments`' options, validated."""
+    if args.mode not in MODES:
+        raise UserError(f"unknown mode {args.mode!r} (expected one of: {', '.join(MODES)})")
+    if args.horizon < 0:
+        raise UserError(f"--horizon must be >= 0, got {args.horizon}")
+    kw = {"mode": args.mode, "inspector": not args.no_inspector, "mpc": not args.no_mpc, "horizon": args.horizon}
+    for opt, key in (("net", "net_file"), ("route_file", "route_file")):
+        path = getattr(args, opt, None)
+        if path is not None:
+            if not Path(path).is_file():
+                raise UserError(f"{opt.replace('_', '-')} not found: {path}")
+            kw[key] = str(path)
+    return kw
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    add_env_arguments(p)
+    p.add_argument("--policy", default="idm", help="idm, random, or a checkpoint path (default idm)")
+    p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (default 0)")
+    p.add_argument("--csv", type=Path, required=True, help="per-episode CSV to write")
+    p.add_argument("--sumo-output", type=Path, default=None, help="keep SUMO's tripinfo, fcd and collision files here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@dataclass
+class Summary:
+    episodes: int = 0
+    collisions: int = 0
+    arrivals: int = 0
+    reward: float = 0.0
+    speed: float = 0.0
+
+    def add(self, row: dict) -> None:
+        self.episodes += 1
+        self.collisions += row["collision"]
+        self.arrivals += row["arrived"]
+        self.reward += row["reward"]
+        self.speed += row["avg_speed_mps"]
+
+    def rate(self, k: int) -> float:
+        return 100.0 * k / self.episodes if self.episodes else math.nan
+
+    def line(self) -> str:
+        n = max(self.episodes, 1)
+        return (
+            f"episodes {self.episodes}  collision rate {self.rate(self.collisions):.1f} %  "
+            f"arrival rate {self.rate(self.arrivals):.1f} %  avg speed {self.speed / n:.2f} m/s  "
+            f"mean reward {self.reward / n:.2f}"
+        )
+
+
+def make_policy(name: str, seed: int, n_actions: int = 5) -> tuple[str, Callable | None, dict]:
+    """(label, act(obs, env) -> action or None, extra env kwargs) for a policy name or checkpoint."""
+    if name == "idm":
+        return "idm", None, {"ego_driver": "sumo"}
+    if name == "random":
+        rng = np.random.default_rng(seed)
+        return "random", lambda obs, env: int(rng.integers(n_actions)), {}
+    path = Path(name)
+    if not path.exists():
+        raise UserError(f"unknown policy {name!r}: expected idm, random or a checkpoint path")
+    from kdqn_sumo.evaluate import load_policy
+
+    policy = load_policy(path)
+
+    def act(obs, env):
+        q = getattr(policy, "q_values", None)
+        if q is not None and hasattr(env.unwrapped, "set_action_preferences"):
+            values = q(obs)
+            env.unwrapped.set_action_preferences(values)
+            return int(np.argmax(values))
+        return int(policy.act(obs))
+
+    return getattr(policy, "algo", "checkpoint"), act, {}
+
+
+def run_episodes(
+    env_kw: dict,
+    policy: str,
+    episodes: int,
+    seed: int,
+    csv_path: Path,
+    progress: bool = True,
+    phase: str = "eval",
+) -> Summary:
+    """Run ``episodes`` episodes and write the CSV (atomically after each episode)."""
+    import gymnasium as gym
+
+    import kdqn_sumo  # noqa: F401  (registers the environment)
+    from kdqn_sumo import ENV_ID
+
+    if episodes < 0:
+        raise UserError(f"--episodes must be >= 0, got {episodes}")
+    check_writable_file(csv_path)
+    label, act, extra = make_policy(policy, seed)
+    env = gym.make(ENV_ID, **{**env_kw, **extra})
+    csv = EpisodeCsv(csv_path)
+    summary = Summary()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, desc=f"{label} {env_kw['mode']}", unit="ep", dynamic_ncols=True)
+    try:
+        for i in range(episodes):
+            obs, info = env.reset(seed=seed + i)
+            rec = EpisodeRecorder(label, env_kw["mode"], seed, i, phase)
+            rec.start(info)
+            done = False
+            while not done:
+                action = 1 if act is None else act(obs, env)
+                obs, reward, terminated, truncated, info = env.step(action)
+                rec.step(reward, terminated, truncated, info)
+                done = terminated or truncated
+            row = rec.row()
+            csv.append(row)
+            summary.add(row)
+            if bar is not None:
+                bar.set_postfix(
+                    coll=f"{summary.rate(summary.collisions):.0f}%",
+                    arr=f"{summary.rate(summary.arrivals):.0f}%",
+                    v=f"{summary.speed / summary.episodes:.1f}",
+                )
+                bar.update()
+        if episodes == 0:
+            csv.flush()
+    finally:
+        if bar is not None:
+            bar.close()
+        env.close()
+    return summary
+
+
+def main(args: argparse.Namespace) -> int:
+    kw = env_kwargs(args)
+    if args.sumo_output is not None:
+        kw["sumo_output_dir"] = str(ensure_writable_dir(args.sumo_output))
+    summary = run_episodes(kw, args.policy, args.episodes, args.seed, args.csv, not args.no_progress)
+    print(f"{args.policy} {args.mode}: {summary.line()}")
+    print(f"wrote {args.csv}")
+    return 0
