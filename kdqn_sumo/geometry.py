@@ -3,7 +3,9 @@
 The roundabout has ``n_arms`` arms at polar angles ``arm_angle(i)`` (arm 0 points south, then
 counter-clockwise: east, north, west). Each arm is split into an entrance on the right and an
 outlet on the left (right-hand traffic, counter-clockwise circulation), so on the ring a vehicle
-meets an arm's diverge point (outlet) just before its merge point (entrance).
+meets an arm's diverge point (outlet) just before its merge point (entrance). In the SUMO network
+both lie in one junction per arm; ``merge_angle``/``diverge_angle`` are where the entering and
+exiting paths meet the ring, for the decision logic.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class RoundaboutGeometry:
     lane_width: float = 4.0  # [m]
     n_arms: int = 4
     arm_length: float = 100.0  # [m] length of each entrance/outlet road
-    port_half_angle_deg: float = 12.0  # [deg] arm axis to merge/diverge point: 5 m lateral offset
+    port_half_angle_deg: float = 10.0  # [deg] arm axis to merge/diverge point (~ atan(4 m / 24 m))
     speed_limit: float = 25.0  # [m/s] on every edge
     first_arm_angle_deg: float = -90.0  # [deg] arm 0 points south
 

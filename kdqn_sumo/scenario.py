@@ -66,16 +66,12 @@ def scenario_for(mode: str) -> ScenarioConfig:
 
 
 def ring_path(geo: RoundaboutGeometry, from_arm: int, to_arm: int, start_on_ring: bool) -> list[str]:
-    """Edge ids from arm ``from_arm``'s entrance (or its merge node, if ``start_on_ring``) to arm
-    ``to_arm``'s outlet, counter-clockwise."""
+    """Edge ids from arm ``from_arm``'s entrance (or from its junction, if ``start_on_ring``) to
+    arm ``to_arm``'s outlet, counter-clockwise."""
     n = geo.n_arms
     edges = [] if start_on_ring else [f"in{from_arm}"]
     k = geo.exits_between(from_arm, to_arm)
-    for step in range(k):
-        i = (from_arm + step) % n
-        edges.append(f"ring_m{i}")
-        if step < k - 1:
-            edges.append(f"ring_d{(i + 1) % n}")
+    edges += [f"ring_m{(from_arm + step) % n}" for step in range(k)]
     edges.append(f"out{to_arm}")
     return edges
 
@@ -183,10 +179,7 @@ def sample_circulating(
             arm += 1
         speed = float(np.clip(rng.normal(mean, mean * cfg.hdv_speed_sigma), lo, hi))
         dest = int((arm + 1 + rng.integers(n)) % n)
-        lap: list[str] = [f"in{arm}"]
-        for step in range(n * cfg.extra_laps):
-            i = (arm + step) % n
-            lap += [f"ring_m{i}", f"ring_d{(i + 1) % n}"]
+        lap = [f"in{arm}"] + [f"ring_m{(arm + step) % n}" for step in range(n * cfg.extra_laps)]
         edges = tuple(lap + ring_path(geo, arm, dest, start_on_ring=True))
         spawns.append(HdvSpawn(f"hdv{k}", edges, arm, lane, float(s), speed))
     return spawns

@@ -4,15 +4,17 @@ Plain XML (nodes, edges with arc shapes, explicit connections, a ``<roundabout>`
 written to a temporary folder and compiled by ``netconvert`` from the ``eclipse-sumo`` wheel into
 ``roundabout.net.xml``. Exposed as ``kdqn-sumo net``.
 
-Layout (see :mod:`kdqn_sumo.geometry` for the angles): the ring is cut at each arm into a
-diverge node (outlet) and a merge node (entrance), eight ring edges in all, each a two-lane arc on
-the carriageway's centre line (r = 24 m by default, lanes at 22 m and 26 m). Ring lane 0 is the
-outer lane, lane 1 the inner lane. Every arm has a two-lane entrance ``in<i>`` whose lane 0
-feeds the outer and lane 1 the inner ring lane, and a two-lane outlet ``out<i>`` fed by both ring
-lanes (outer -> lane 0, inner -> lane 1), so both ring lanes can exit (Fig. 2(b)).
+Layout: one junction ``r<i>`` per arm on the carriageway's centre line (r = 24 m by default) and
+one two-lane ring edge ``ring_m<i>`` from junction i to junction i+1, an arc whose lanes lie at
+r = 26 m (lane 0, outer) and 22 m (lane 1, inner). Each arm is a two-way road: the entrance
+``in<i>`` on the right of the arm axis, the outlet ``out<i>`` on its left (right-hand traffic,
+counter-clockwise circulation). Entrance lane 0 feeds the outer ring lane and lane 1 the inner;
+both ring lanes reach every outlet (outer -> outlet lane 0, inner -> lane 1), as Fig. 2(b) needs.
+The ``<roundabout>`` element gives circulating traffic priority over entering traffic.
 
-Edge ids: ``in<i>``, ``out<i>``, ``ring_d<i>`` (diverge node of arm i -> merge node of arm i)
-and ``ring_m<i>`` (merge node of arm i -> diverge node of arm i+1).
+netconvert turns each arm's meeting point into a junction about 24 m long (of a 37.7 m quarter
+circle), so each ring edge keeps about 13.9 m of plain arc; the ring-through lanes inside the
+junctions are netconvert's smooth curves, within 0.35 m of the lane circles.
 """
 
 from __future__ import annotations
@@ -49,11 +51,6 @@ def _xy(r: float, a: float) -> tuple[float, float]:
     return (r * math.cos(a), r * math.sin(a))
 
 
-def ring_edge_ids(i: int) -> tuple[str, str]:
-    """(diverge -> merge edge, merge -> next diverge edge) of arm i."""
-    return (f"ring_d{i}", f"ring_m{i}")
-
-
 def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
     """The plain-XML inputs of netconvert for ``geo``."""
     rc = geo.centre_radius
@@ -65,14 +62,16 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
     def node(nid: str, x: float, y: float, ntype: str = "priority") -> None:
         node_lines.append(f'    <node id="{nid}" x="{_fmt(x)}" y="{_fmt(y)}" type="{ntype}"/>')
 
-    def edge(eid: str, frm: str, to: str, shape: list[tuple[float, float]] | None = None) -> None:
+    def edge(
+        eid: str, frm: str, to: str, shape: list[tuple[float, float]] | None = None, spread: str = "right"
+    ) -> None:
         shape_attr = ""
         if shape:
             shape_attr = " shape=" + quoteattr(" ".join(f"{_fmt(x)},{_fmt(y)}" for x, y in shape))
         edge_lines.append(
             f'    <edge id="{eid}" from="{frm}" to="{to}" priority="{2 if eid.startswith("ring") else 1}" '
             f'numLanes="2" width="{_fmt(geo.lane_width)}" speed="{_fmt(geo.speed_limit)}" '
-            f'spreadType="center"{shape_attr}/>'
+            f'spreadType="{spread}"{shape_attr}/>'
         )
 
     def arc(a0: float, a1: float) -> list[tuple[float, float]]:
@@ -82,36 +81,26 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
 
     for i in range(n):
         phi = geo.arm_angle(i)
-        axis = (math.cos(phi), math.sin(phi))
-        dm, dd = geo.merge_angle(i), geo.diverge_angle(i)
-        node(f"m{i}", *_xy(rc, dm))
-        node(f"d{i}", *_xy(rc, dd))
-        # Arm ends: straight roads parallel to the arm axis, in line with the ring nodes.
-        for kind, a in (("in", dm), ("out", dd)):
-            px, py = _xy(rc, a)
-            node(f"{kind}_end{i}", px + axis[0] * geo.arm_length, py + axis[1] * geo.arm_length, "dead_end")
+        node(f"r{i}", *_xy(rc, phi))
+        node(f"end{i}", *_xy(rc + geo.arm_length, phi), "dead_end")
 
     for i in range(n):
         j = (i + 1) % n
-        e_dm, e_md = ring_edge_ids(i)
-        edge(e_dm, f"d{i}", f"m{i}", arc(geo.diverge_angle(i), geo.merge_angle(i)))
-        edge(e_md, f"m{i}", f"d{j}", arc(geo.merge_angle(i), geo.diverge_angle(j)))
-        edge(f"in{i}", f"in_end{i}", f"m{i}")
-        edge(f"out{i}", f"d{i}", f"out_end{i}")
+        edge(f"ring_m{i}", f"r{i}", f"r{j}", arc(geo.arm_angle(i), geo.arm_angle(j)), spread="center")
+        # A two-way arm: with SUMO's default spread the entrance lies on the right of the axis
+        # and the outlet on the left, as in the paper's Fig. 1.
+        edge(f"in{i}", f"end{i}", f"r{i}")
+        edge(f"out{i}", f"r{i}", f"end{i}")
 
     for i in range(n):
-        prev_md = ring_edge_ids((i - 1) % n)[1]
-        e_dm, e_md = ring_edge_ids(i)
+        prev = f"ring_m{(i - 1) % n}"
         for lane in (0, 1):
-            # Diverge node d<i>: through on the ring and out to the outlet, from both lanes.
-            con_lines.append(f'    <connection from="{prev_md}" to="{e_dm}" fromLane="{lane}" toLane="{lane}"/>')
-            con_lines.append(f'    <connection from="{prev_md}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>')
-            # Merge node m<i>: ring through and the entrance, lane to lane.
-            con_lines.append(f'    <connection from="{e_dm}" to="{e_md}" fromLane="{lane}" toLane="{lane}"/>')
-            con_lines.append(f'    <connection from="in{i}" to="{e_md}" fromLane="{lane}" toLane="{lane}"/>')
+            con_lines.append(f'    <connection from="{prev}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>')
+            con_lines.append(f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>')
+            con_lines.append(f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>')
 
-    ring_nodes = " ".join(f"d{i} m{i}" for i in range(n))
-    ring_edges = " ".join(" ".join(ring_edge_ids(i)) for i in range(n))
+    ring_nodes = " ".join(f"r{i}" for i in range(n))
+    ring_edges = " ".join(f"ring_m{i}" for i in range(n))
     edge_lines.append(f'    <roundabout nodes="{ring_nodes}" edges="{ring_edges}"/>')
 
     def wrap(tag: str, lines: list[str]) -> str:

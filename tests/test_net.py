@@ -1,0 +1,126 @@
+"""The generated roundabout network, checked from its own lane shapes (paper Sec. VI)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import sumolib
+
+from kdqn_sumo.geometry import RoundaboutGeometry
+from sumo_net.generate import DEFAULT_NET, generate
+
+
+def _read(path: Path):
+    return sumolib.net.readNet(str(path), withInternal=True)
+
+
+def _radii(lane) -> list[float]:
+    return [math.hypot(x, y) for x, y in lane.getShape()]
+
+
+def check_geometry(net, geo: RoundaboutGeometry) -> None:
+    r_outer, r_inner = geo.lane_radius(0), geo.lane_radius(1)
+    ring = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("ring_")]
+    assert len(ring) == geo.n_arms
+    for e in ring:
+        lanes = e.getLanes()
+        assert len(lanes) == 2
+        for lane, r in ((lanes[0], r_outer), (lanes[1], r_inner)):
+            assert lane.getWidth() == pytest.approx(geo.lane_width)
+            for rad in _radii(lane):
+                assert abs(rad - r) <= 0.3, (lane.getID(), rad, r)
+    # The ring-through lanes inside the junctions stay close to the circles too (netconvert's
+    # smooth curves: 0.35 m off at most for the default, 0.71 m for 3.5 m lanes).
+    through = 0
+    for e in ring:
+        for lane in e.getLanes():
+            for con in lane.getOutgoing():
+                if con.getToLane().getEdge().getID().startswith("ring_"):
+                    via = net.getLane(con.getViaLaneID())
+                    r = r_outer if con.getToLane().getIndex() == 0 else r_inner
+                    assert all(abs(rad - r) <= 0.8 for rad in _radii(via)), via.getID()
+                    through += 1
+    assert through == 2 * geo.n_arms
+
+
+def check_connectivity(net, geo: RoundaboutGeometry) -> None:
+    n = geo.n_arms
+    entrances = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("in")]
+    outlets = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("out")]
+    assert len(entrances) == n and len(outlets) == n
+    for i in range(n):
+        ent = net.getEdge(f"in{i}")
+        assert ent.getLaneNumber() == 2 and net.getEdge(f"out{i}").getLaneNumber() == 2
+        # Both ring lanes are reachable from every entrance: lane 0 -> outer, lane 1 -> inner.
+        reached = {
+            c.getToLane().getIndex() for lane in ent.getLanes() for c in lane.getOutgoing()
+            if c.getToLane().getEdge().getID().startswith("ring_")
+        }
+        assert reached == {0, 1}
+        # Both ring lanes can reach every outlet.
+        feeder = net.getEdge(f"ring_m{(i - 1) % n}")
+        exits = {
+            lane.getIndex() for lane in feeder.getLanes() for c in lane.getOutgoing()
+            if c.getToLane().getEdge().getID() == f"out{i}"
+        }
+        assert exits == {0, 1}
+    # A real SUMO roundabout, so entering traffic yields to circulating traffic.
+    assert len(net.getRoundabouts()) == 1
+    assert len(net.getRoundabouts()[0].getEdges()) == n
+    # Counter-clockwise circulation: along each ring edge the polar angle increases.
+    for e in net.getEdges(withInternal=False):
+        if e.getID().startswith("ring_m"):
+            (x0, y0), (x1, y1) = e.getShape()[0], e.getShape()[-1]
+            assert x0 * y1 - y0 * x1 > 0
+
+
+def test_committed_network_has_the_papers_geometry():
+    net = _read(DEFAULT_NET)
+    geo = RoundaboutGeometry()
+    assert (geo.lane_radius(0), geo.lane_radius(1)) == (26.0, 22.0)
+    check_geometry(net, geo)
+    check_connectivity(net, geo)
+
+
+def test_regenerating_gives_the_committed_file(tmp_path):
+    out = generate(RoundaboutGeometry(), tmp_path / "rb.net.xml")
+    assert out.read_text() == DEFAULT_NET.read_text()
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"inner_radius": 16.0, "outer_radius": 24.0},
+        {"inner_radius": 25.0, "outer_radius": 32.0, "lane_width": 3.5, "arm_length": 60.0},
+    ],
+)
+def test_other_parameter_sets(tmp_path, params):
+    geo = RoundaboutGeometry(**params)
+    net = _read(generate(geo, tmp_path / "other.net.xml"))
+    check_geometry(net, geo)
+    check_connectivity(net, geo)
+
+
+def test_net_command_writes_the_network(cli, tmp_path):
+    out = tmp_path / "n.net.xml"
+    code, stdout, _ = cli("net", "--inner-radius", "18", "--outer-radius", "26", "--out", out)
+    assert code == 0 and out.is_file() and "wrote" in stdout
+    check_geometry(_read(out), RoundaboutGeometry(inner_radius=18, outer_radius=26))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--inner-radius", "28", "--outer-radius", "20"), "must exceed"),
+        (("--lane-width", "3"), "exactly two"),
+        (("--lane-width", "-4"), "positive"),
+    ],
+)
+def test_bad_radii_are_refused_with_one_line(cli, tmp_path, args, message):
+    out = tmp_path / "bad.net.xml"
+    code, _, err = cli("net", *args, "--out", out)
+    assert code == 2
+    assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
