@@ -96,7 +96,7 @@ class EnvConfig:
     # the policy acts at 1 Hz like highway-env's roundabout-v0, the controller runs every step.
     step_length: float = 0.1  # [s] SUMO step
     decision_period: int = 10  # [steps] one action lasts 10 steps = 1 s
-    max_episode_time_s: float = 40.0  # [s] truncation (an unhurried crossing takes ~15 s)
+    max_episode_time_s: float = 60.0  # [s] truncation (a crossing takes 10-40 s; waits at busy entries)
     # Ego
     ego_start_distance: float = 60.0  # [m] from the ego's start to the end of its entrance
     ego_initial_speed: float = 10.0  # [m/s]
@@ -158,10 +158,10 @@ class RoundaboutEnv(gym.Env):
 
     def __init__(self, mode: str = "normal", config: EnvConfig | None = None, **overrides: Any) -> None:
         super().__init__()
-        base = config or EnvConfig(mode=mode)
-        if config is not None and mode != "normal" and mode != config.mode:
-            overrides = {"mode": mode, **overrides}
         try:
+            base = config or EnvConfig(mode=mode)
+            if config is not None and mode != "normal" and mode != config.mode:
+                overrides = {"mode": mode, **overrides}
             self.cfg = replace(base, **overrides) if overrides else base
         except TypeError as exc:
             raise UserError(f"unknown environment option: {exc}") from None
@@ -265,17 +265,18 @@ class RoundaboutEnv(gym.Env):
             min_ttc = min(min_ttc, decision.min_ttc_s)
         self._preferences = None
 
-        lane_change = self._apply_action(action) if agent else False
-        self._apply_inner_lane_rule()  # once per decision, on the states read at its start
-        v_target = cfg.target_speeds[self._target_idx]
-
         collision = arrived = False
         end_reason = ""
         speeds: list[float] = []
         mpc_fallbacks = 0
         hdv_collisions = 0
+        lane_change = False
         ego_raw = None
+        v_target = cfg.target_speeds[self._target_idx]
         try:
+            lane_change = self._apply_action(action) if agent else False
+            v_target = cfg.target_speeds[self._target_idx]
+            self._apply_inner_lane_rule()  # once per decision, on the states read at its start
             for _ in range(cfg.decision_period):
                 if agent:
                     a, fell_back = self._control(v_target, follow_idm)
@@ -306,6 +307,13 @@ class RoundaboutEnv(gym.Env):
         except SimulationError as exc:
             self._needs_restart = True
             end_reason = f"sumo_error: {exc}"
+        except _ls.TraCIException as exc:  # a command to a vehicle that SUMO no longer has
+            if EGO_ID in self.adapter.vehicle_ids():
+                self._needs_restart = True
+                end_reason = f"sumo_error: {' '.join(str(exc).split())}"
+            else:
+                end_reason = "ego_removed"
+            ego_raw = None
 
         if ego_raw is not None and not end_reason.startswith("sumo_error"):
             self._neigh = self.adapter.neighbours()

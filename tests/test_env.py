@@ -1,0 +1,224 @@
+"""The roundabout environment on SUMO: API, determinism, reward terms, ego control, ends."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import libsumo
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from kdqn_sumo import ENV_ID
+from kdqn_sumo.env import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, EnvConfig, RoundaboutEnv
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.records import Road
+
+INFO_KEYS = {"rewards", "collision", "arrived", "speed", "inspector_override", "mpc_fallback"}
+REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed"}
+
+
+@pytest.fixture
+def env():
+    e = RoundaboutEnv(mode="normal", inspector=False, mpc=False)
+    yield e
+    e.close()
+
+
+def rollout(env, seed: int, actions) -> list:
+    obs, info = env.reset(seed=seed)
+    trace = [obs.copy()]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        trace.append((obs.copy(), r, term, trunc, info["end_reason"]))
+        if term or trunc:
+            break
+    return trace
+
+
+def test_registered_id_builds_both_modes():
+    for mode, n_hdv in (("normal", 6), ("hard", 10)):
+        e = gym.make(ENV_ID, mode=mode)
+        try:
+            obs, info = e.reset(seed=3)
+            assert e.observation_space.contains(obs)
+            assert info["n_circulating"] == n_hdv  # all HDVs of Fig. 7 are in the ring at the start
+            assert info["n_vehicles"] >= n_hdv + 1
+        finally:
+            e.close()
+
+
+def test_passes_gymnasium_env_checker():
+    e = gym.make(ENV_ID, mode="normal").unwrapped
+    try:
+        check_env(e, skip_render_check=True)
+    finally:
+        e.close()
+
+
+def test_same_seed_same_episode(env):
+    rng = np.random.default_rng(7)
+    actions = [int(a) for a in rng.integers(5, size=40)]
+    a = rollout(env, 11, actions)
+    b = rollout(env, 11, actions)
+    assert np.array_equal(a[0], b[0])
+    assert len(a) == len(b)
+    for x, y in zip(a[1:], b[1:], strict=True):
+        assert np.array_equal(x[0], y[0]) and x[1:] == y[1:]
+    c = rollout(env, 12, actions)
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_info_and_reward_terms(env):
+    env.reset(seed=1)
+    obs, r, term, trunc, info = env.step(IDLE)
+    assert INFO_KEYS <= info.keys()
+    assert set(info["rewards"]) == REWARD_TERMS
+    assert r == pytest.approx(sum(info["rewards"].values()))
+    assert info["rewards"]["speed"] == pytest.approx(0.3 * np.mean(info["speed_samples"]) / 25.0)
+    assert len(info["speed_samples"]) == env.cfg.decision_period
+    assert not info["inspector_override"] and not info["mpc_fallback"]
+
+
+def test_target_speed_is_tracked_within_the_ego_limits(env):
+    env.reset(seed=2, options={"ego_lane": 0})
+    _, _, _, _, info = env.step(FASTER)  # 10 -> 15 m/s target
+    assert info["target_speed"] == 15.0
+    speeds = [env.cfg.ego_initial_speed, *info["speed_samples"]]
+    dv = np.diff(speeds) / env.dt
+    assert np.all(dv <= env.cfg.ego_accel_max + 1e-6) and np.all(dv >= -env.cfg.ego_decel_max - 1e-6)
+    assert speeds[-1] == pytest.approx(10.0 + 3.0 * 1.0)  # a_max = 3 m/s^2 for one second
+    _, _, _, _, info = env.step(IDLE)
+    assert info["speed"] == pytest.approx(15.0, abs=1e-6)
+    _, _, _, _, info = env.step(SLOWER)
+    assert info["target_speed"] == 10.0 and info["speed"] == pytest.approx(10.0, abs=1e-6)
+
+
+def test_lane_change_is_executed_and_penalised(env):
+    env.reset(seed=4, options={"ego_lane": 0})
+    assert env._ego.lane_index == 0
+    _, _, _, _, info = env.step(LANE_LEFT)
+    assert info["lane_change"] and env._ego.lane_index == 1
+    assert info["rewards"]["lane_change"] == pytest.approx(0.2 * -10.0)
+    _, _, _, _, info = env.step(LANE_LEFT)  # no lane further left: nothing happens
+    assert not info["lane_change"] and env._ego.lane_index == 1
+    _, _, _, _, info = env.step(LANE_RIGHT)
+    assert info["lane_change"] and env._ego.lane_index == 0
+
+
+def test_reaching_the_exit_terminates_with_the_arrival_reward():
+    e = RoundaboutEnv(mode="normal", inspector=False, mpc=False, ego_driver="sumo")
+    try:
+        e.reset(seed=0, options={"entry_arm": 0, "exit_arm": 1})
+        for _ in range(60):
+            _, r, term, trunc, info = e.step(IDLE)
+            if term or trunc:
+                break
+        assert term and info["arrived"] and not info["collision"]
+        assert info["end_reason"] == "arrived"
+        assert info["rewards"]["arrival"] == pytest.approx(0.2 * 200.0)
+        assert e._ego.road is Road.OUTLET and e._ego.arm == 1
+        with pytest.raises(RuntimeError, match="reset"):
+            e.step(IDLE)
+    finally:
+        e.close()
+
+
+def test_an_unsafe_command_really_collides(env):
+    """SUMO's safety logic must not save the ego: driving at full speed into a stopped car on
+    its lane is a collision, counted, and ends the episode with the collision penalty."""
+    env.reset(seed=5, options={"ego_lane": 0})
+    ego_pos = libsumo.vehicle.getLanePosition("ego")
+    lane = libsumo.vehicle.getLaneID("ego")
+    libsumo.vehicle.add("blocker", libsumo.vehicle.getRouteID("ego"), typeID="hdv",
+                        departLane="0", departPos=f"{ego_pos + 30:.1f}", departSpeed="0")
+    libsumo.simulationStep()
+    libsumo.vehicle.setSpeed("blocker", 0.0)
+    assert libsumo.vehicle.getLaneID("blocker") == lane
+    info = {}
+    for _ in range(10):
+        _, r, term, trunc, info = env.step(FASTER)
+        if term or trunc:
+            break
+    assert term and info["collision"] and info["end_reason"] == "collision"
+    assert info["rewards"]["collision"] == pytest.approx(-100.0)
+
+
+def test_time_limit_truncates():
+    e = RoundaboutEnv(mode="normal", inspector=False, mpc=False, max_episode_time_s=5.0)
+    try:
+        e.reset(seed=0)
+        for _ in range(10):
+            _, _, term, trunc, info = e.step(SLOWER)
+            if term or trunc:
+                break
+        assert trunc and not term and info["end_reason"] == "time_limit"
+        assert info["sim_time_s"] == pytest.approx(5.0)
+    finally:
+        e.close()
+
+
+def test_low_speed_penalty_after_three_seconds(env):
+    env.reset(seed=6)
+    penalties = []
+    for _ in range(6):
+        _, _, term, trunc, info = env.step(SLOWER)  # 10 -> 5 -> 0 m/s
+        penalties.append(info["rewards"]["low_speed"])
+        if term or trunc:
+            break
+    assert penalties[0] == 0.0 and penalties[1] == 0.0
+    assert penalties[-1] == -1.0
+
+
+def test_ego_removed_by_sumo_ends_the_episode_with_a_reason(env):
+    env.reset(seed=3)
+    libsumo.vehicle.remove("ego")
+    _, _, term, trunc, info = env.step(IDLE)
+    assert trunc and not term and info["end_reason"] == "ego_removed"
+    obs, _ = env.reset(seed=3)  # and the next episode works
+    assert env.observation_space.contains(obs)
+
+
+def test_sumo_error_mid_episode_is_recorded_and_reset_recovers(env, monkeypatch):
+    env.reset(seed=3)
+    real_step = libsumo.simulationStep
+
+    def broken_step(*a):
+        raise libsumo.TraCIException("simulated failure")
+
+    monkeypatch.setattr(libsumo, "simulationStep", broken_step)
+    _, _, term, trunc, info = env.step(IDLE)
+    assert trunc and info["end_reason"].startswith("sumo_error") and "simulated failure" in info["end_reason"]
+    monkeypatch.setattr(libsumo, "simulationStep", real_step)
+    obs, _ = env.reset(seed=3)
+    _, _, term, trunc, info = env.step(IDLE)
+    assert info["end_reason"] in ("", "collision", "arrived")
+
+
+def test_observation_layout(env):
+    obs, _ = env.reset(seed=8)
+    k = env.cfg.n_neighbours
+    assert obs.shape == (5 + 5 * k,) and obs.dtype == np.float32
+    ego = env._ego
+    assert obs[2] == pytest.approx(ego.speed / 25.0)
+    assert obs[3] == pytest.approx(math.cos(ego.heading), abs=1e-6)
+    rows = obs[5:].reshape(k, 5)
+    present = rows[:, 0] == 1.0
+    assert present.sum() == min(k, sum(1 for n in env._neigh if ego.distance_to(n) <= env.cfg.obs_range))
+    # nearest first
+    dists = np.hypot(rows[present, 1], rows[present, 2])
+    assert np.all(np.diff(dists) >= -1e-6)
+    assert np.all(rows[~present] == 0.0)
+
+
+def test_bad_configuration_is_a_user_error():
+    with pytest.raises(UserError, match="unknown mode"):
+        RoundaboutEnv(mode="extreme")
+    with pytest.raises(UserError, match="unknown environment option"):
+        RoundaboutEnv(mode="normal", warp_speed=True)
+    with pytest.raises(UserError, match="horizon"):
+        RoundaboutEnv(mode="normal", horizon=-1)
+    with pytest.raises(UserError, match="not found"):
+        RoundaboutEnv(mode="normal", route_file="/nonexistent.rou.xml")
+    assert EnvConfig().step_length == 0.1 and EnvConfig().decision_period == 10

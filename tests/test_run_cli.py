@@ -1,0 +1,102 @@
+"""`kdqn-sumo run`: headless episodes, the per-episode CSV, SUMO outputs and bad input."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from kdqn_sumo.metrics import CSV_COLUMNS
+
+REQUIRED = (
+    "algo mode seed episode phase steps sim_time_s reward collision arrived truncated avg_speed_mps "
+    "travel_time_s lane_changes inspector_overrides mpc_fallbacks min_ttc_s"
+).split()
+
+
+def test_random_policy_run_writes_one_row_per_episode(cli, tmp_path):
+    csv = tmp_path / "out.csv"
+    code, out, _ = cli("run", "--mode", "hard", "--policy", "random", "--episodes", "3", "--seed", "5",
+                       "--csv", csv, "--no-progress", "--no-inspector", "--no-mpc")
+    assert code == 0 and "collision rate" in out
+    df = pd.read_csv(csv)
+    assert list(df.columns) == list(CSV_COLUMNS) and set(REQUIRED) <= set(df.columns)
+    assert len(df) == 3 and list(df.episode) == [0, 1, 2]
+    assert set(df.phase) == {"eval"} and set(df["mode"]) == {"hard"} and set(df.algo) == {"random"}
+    assert ((df.collision + df.arrived + df.truncated) == 1).all()
+    assert (df.avg_speed_mps >= 0).all() and (df.steps > 0).all()
+
+
+def test_same_seed_same_csv(cli, tmp_path):
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    for path in (a, b):
+        code, _, _ = cli("run", "--policy", "random", "--episodes", "2", "--seed", "9", "--csv", path,
+                         "--no-progress", "--no-inspector", "--no-mpc")
+        assert code == 0
+    assert a.read_text() == b.read_text()
+
+
+def test_idm_reference_policy(cli, tmp_path):
+    csv = tmp_path / "idm.csv"
+    code, _, _ = cli("run", "--policy", "idm", "--episodes", "2", "--csv", csv, "--no-progress")
+    assert code == 0
+    df = pd.read_csv(csv)
+    assert (df.collision == 0).all() and set(df.algo) == {"idm"}
+
+
+def test_sumo_output_keeps_tripinfo_fcd_and_collisions(cli, tmp_path):
+    out_dir = tmp_path / "sumo"
+    code, _, _ = cli("run", "--policy", "random", "--episodes", "2", "--csv", tmp_path / "x.csv",
+                     "--sumo-output", out_dir, "--no-progress", "--no-inspector", "--no-mpc")
+    assert code == 0
+    # SUMO finishes an episode's files when the next episode is loaded or the simulation closes
+    for ep in ("ep00000", "ep00001"):
+        for kind in ("tripinfo", "fcd", "collision"):
+            path = out_dir / f"{ep}_{kind}.xml"
+            assert path.is_file() and path.read_text().rstrip().endswith(">")
+    assert "<timestep" in (out_dir / "ep00000_fcd.xml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--mode", "extreme"), "unknown mode"),
+        (("--episodes", "-3"), "must be >= 0"),
+        (("--policy", "/no/such/checkpoint.pt"), "unknown policy"),
+        (("--route-file", "/no/such.rou.xml"), "not found"),
+        (("--net", "/no/such.net.xml"), "not found"),
+        (("--horizon", "-2"), "horizon"),
+    ],
+)
+def test_bad_input_one_line_exit_2_no_csv(cli, tmp_path, args, message):
+    csv = tmp_path / "never.csv"
+    code, _, err = cli("run", *args, "--csv", csv, "--episodes", "1", "--no-progress") if "--episodes" not in args \
+        else cli("run", *args, "--csv", csv, "--no-progress")
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in err
+    assert not csv.exists()
+
+
+def test_malformed_route_file(cli, tmp_path):
+    bad = tmp_path / "bad.rou.xml"
+    bad.write_text("<routes><vehicle id='x'")
+    csv = tmp_path / "never.csv"
+    code, _, err = cli("run", "--route-file", bad, "--csv", csv, "--episodes", "1", "--no-progress")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "bad.rou.xml" in err
+    assert not csv.exists()
+
+
+def test_csv_path_that_is_a_directory(cli, tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    target = locked / "x.csv"
+    code, _, err = cli("run", "--csv", tmp_path, "--episodes", "1", "--no-progress")
+    assert code == 2 and "directory" in err
+    assert not target.exists()
+
+
+def test_existing_csv_is_not_clobbered_by_a_failing_run(cli, tmp_path):
+    csv = tmp_path / "keep.csv"
+    csv.write_text("precious\n")
+    code, _, _ = cli("run", "--mode", "extreme", "--csv", csv, "--episodes", "1", "--no-progress")
+    assert code == 2 and csv.read_text() == "precious\n"
