@@ -29,9 +29,17 @@ MPC_SCENES = Path(__file__).resolve().parent / "data" / "mpc_scenes.json"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("part", nargs="?", default="all", choices=[*PARTS, "all"], help="what to measure (default all)")
+    p.add_argument(
+        "part",
+        nargs="?",
+        default="all",
+        choices=[*PARTS, "all"],
+        help="what to measure (default all)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the figures as a JSON object")
-    p.add_argument("--sim-seconds", type=float, default=600.0, help="[s] simulated time per env measurement")
+    p.add_argument(
+        "--sim-seconds", type=float, default=600.0, help="[s] simulated time per env measurement"
+    )
     p.add_argument("--seed", type=int, default=0)
 
 
@@ -120,7 +128,9 @@ def bench_env(sim_seconds: float, seed: int) -> dict[str, float]:
     if hw:
         ref = hw["env.highway_env_roundabout.sim_seconds_per_second"]
         for mode in ("normal", "hard"):
-            out[f"env.{mode}.speedup_vs_highway_env"] = out[f"env.{mode}.sim_seconds_per_second"] / ref
+            out[f"env.{mode}.speedup_vs_highway_env"] = (
+                out[f"env.{mode}.sim_seconds_per_second"] / ref
+            )
     return out
 
 
@@ -158,11 +168,19 @@ def main(args: argparse.Namespace) -> int:
             results.update(bench_mpc(args.seed))
     width = max(len(k) for k in results) if results else 0
     for key, value in results.items():
-        print(f"{key:<{width}}  {value:.4g}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+        print(
+            f"{key:<{width}}  {value:.4g}"
+            if isinstance(value, float)
+            else f"{key:<{width}}  {value}"
+        )
     if args.json is not None:
         payload = {
             **results,
-            "machine": {"python": platform.python_version(), "processor": platform.machine(), "cpus": _cpus()},
+            "machine": {
+                "python": platform.python_version(),
+                "processor": platform.machine(),
+                "cpus": _cpus(),
+            },
         }
         atomic_write_text(args.json, json.dumps(payload, indent=2, sort_keys=True) + "\n")
         print(f"wrote {args.json}")
@@ -172,4 +190,6 @@ def main(args: argparse.Namespace) -> int:
 def _cpus() -> int:
     import os
 
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return (
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    )

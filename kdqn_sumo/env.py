@@ -50,7 +50,14 @@ from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.idm import IdmConfig
 from kdqn_sumo.records import Road, VehicleState
-from kdqn_sumo.scenario import EGO_TYPE, HDV_TYPE, ScenarioConfig, ring_path, route_id, sample_circulating, scenario_for
+from kdqn_sumo.scenario import (
+    EGO_TYPE,
+    HDV_TYPE,
+    ScenarioConfig,
+    route_id,
+    sample_circulating,
+    scenario_for,
+)
 from kdqn_sumo.sumo_adapter import EGO_ID, SumoAdapter
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
@@ -96,13 +103,22 @@ class EnvConfig:
     # the policy acts at 1 Hz like highway-env's roundabout-v0, the controller runs every step.
     step_length: float = 0.1  # [s] SUMO step
     decision_period: int = 10  # [steps] one action lasts 10 steps = 1 s
-    max_episode_time_s: float = 60.0  # [s] truncation (a crossing takes 10-40 s; waits at busy entries)
+    max_episode_time_s: float = (
+        60.0  # [s] truncation (a crossing takes 10-40 s; waits at busy entries)
+    )
     # Ego
     ego_start_distance: float = 60.0  # [m] from the ego's start to the end of its entrance
     ego_initial_speed: float = 10.0  # [m/s]
     ego_accel_max: float = 3.0  # [m/s^2]
     ego_decel_max: float = 6.0  # [m/s^2] braking limit of the controller
-    target_speeds: tuple[float, ...] = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)  # [m/s] FASTER/SLOWER grid
+    target_speeds: tuple[float, ...] = (
+        0.0,
+        5.0,
+        10.0,
+        15.0,
+        20.0,
+        25.0,
+    )  # [m/s] FASTER/SLOWER grid
     v_max: float = 25.0  # [m/s] speed normalization, r_s = v / v_max
     entry_arm: int | None = None  # None = random per episode
     exit_arm: int | None = None  # None = random per episode (1 to 3 arms after the entry)
@@ -119,7 +135,9 @@ class EnvConfig:
     mpc: bool = True
     horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
     # Outputs
-    sumo_output_dir: str = ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
+    sumo_output_dir: str = (
+        ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
+    )
 
     def __post_init__(self) -> None:
         scenario_for(self.mode)  # raises on an unknown mode
@@ -156,7 +174,9 @@ class RoundaboutEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, mode: str = "normal", config: EnvConfig | None = None, **overrides: Any) -> None:
+    def __init__(
+        self, mode: str = "normal", config: EnvConfig | None = None, **overrides: Any
+    ) -> None:
         super().__init__()
         try:
             base = config or EnvConfig(mode=mode)
@@ -170,7 +190,9 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         self.geo = cfg.geometry
         self.dt = cfg.step_length
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(5 + 5 * cfg.n_neighbours,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -1.0, 1.0, shape=(5 + 5 * cfg.n_neighbours,), dtype=np.float32
+        )
         self.action_space = spaces.Discrete(5)
         self.adapter = SumoAdapter(cfg.net_path, cfg.step_length)
         if not cfg.route_path.is_file():
@@ -209,7 +231,11 @@ class RoundaboutEnv(gym.Env):
         ego_lane = options.pop("ego_lane", None)
         if options:
             raise ValueError(f"unknown reset option(s): {', '.join(sorted(options))}")
-        draw_entry, draw_exit, draw_lane = int(rng.integers(n)), int(rng.integers(1, n)), int(rng.integers(2))
+        draw_entry, draw_exit, draw_lane = (
+            int(rng.integers(n)),
+            int(rng.integers(1, n)),
+            int(rng.integers(2)),
+        )
         entry = draw_entry if entry is None else int(entry) % n
         exit_ = (entry + draw_exit) % n if exit_ is None else int(exit_) % n
         if exit_ == entry:
@@ -225,7 +251,9 @@ class RoundaboutEnv(gym.Env):
 
         self.entry_arm, self.exit_arm = entry, exit_
         self._target_outlet = f"out{exit_}"
-        self._target_idx = int(np.argmin([abs(v - cfg.ego_initial_speed) for v in cfg.target_speeds]))
+        self._target_idx = int(
+            np.argmin([abs(v - cfg.ego_initial_speed) for v in cfg.target_speeds])
+        )
         self._sim_time = 0.0
         self._low_speed_time = 0.0
         self._done = False
@@ -261,7 +289,11 @@ class RoundaboutEnv(gym.Env):
         agent = cfg.ego_driver == "agent"
         decision = self._inspect(action) if agent else None
         if decision is not None:
-            action, follow_idm, overridden = decision.action, decision.follow_idm, decision.overridden
+            action, follow_idm, overridden = (
+                decision.action,
+                decision.follow_idm,
+                decision.overridden,
+            )
             min_ttc = min(min_ttc, decision.min_ttc_s)
         self._preferences = None
 
@@ -329,7 +361,9 @@ class RoundaboutEnv(gym.Env):
         if leader_gap is not None and v > 0.1:
             r_h = -1.0 if leader_gap <= 0.0 else -min(1.0, rw.headway_ref * v / leader_gap)
         decision_time = len(speeds) * self.dt
-        self._low_speed_time = self._low_speed_time + decision_time if mean_v < rw.low_speed_threshold else 0.0
+        self._low_speed_time = (
+            self._low_speed_time + decision_time if mean_v < rw.low_speed_threshold else 0.0
+        )
         rewards = {
             "collision": rw.w_collision * (rw.collision if collision else 0.0),
             "speed": rw.w_speed * (mean_v / cfg.v_max),
@@ -348,7 +382,11 @@ class RoundaboutEnv(gym.Env):
             elif self._sim_time >= cfg.max_episode_time_s - 1e-9:
                 truncated, end_reason = True, "time_limit"
         self._done = terminated or truncated
-        obs = self._observe() if ego_raw is not None else np.zeros(self.observation_space.shape, np.float32)
+        obs = (
+            self._observe()
+            if ego_raw is not None
+            else np.zeros(self.observation_space.shape, np.float32)
+        )
         info = {
             "rewards": rewards,
             "collision": collision,
@@ -393,7 +431,10 @@ class RoundaboutEnv(gym.Env):
         scen = cfg.scenario
         if not hasattr(self, "_circuits"):
             self._circuits = ad.ring_circuits(self.geo.n_arms)
-        lengths = {lane: [sum(ln for _, ln in seg) for seg in segs] for lane, segs in self._circuits.items()}
+        lengths = {
+            lane: [sum(ln for _, ln in seg) for seg in segs]
+            for lane, segs in self._circuits.items()
+        }
         spawns = sample_circulating(rng, scen, self.geo, lengths, scen.min_spacing)
         # SUMO cannot insert vehicles into a busy ring at speed (its insertion checks need the
         # braking distance of the follower free). So each HDV is inserted standing on its entrance,
@@ -507,7 +548,13 @@ class RoundaboutEnv(gym.Env):
         if ego is None:
             return obs
         s = self._position_scale
-        obs[0:5] = (ego.x / s, ego.y / s, ego.speed / cfg.v_max, math.cos(ego.heading), math.sin(ego.heading))
+        obs[0:5] = (
+            ego.x / s,
+            ego.y / s,
+            ego.speed / cfg.v_max,
+            math.cos(ego.heading),
+            math.sin(ego.heading),
+        )
         ch, sh = math.cos(ego.heading), math.sin(ego.heading)
         near = sorted(
             ((ego.distance_to(n), n) for n in self._neigh),

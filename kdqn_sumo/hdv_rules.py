@@ -11,7 +11,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
 from kdqn_sumo.records import Road, VehicleState
@@ -21,7 +21,7 @@ def inner_lane_speed_caps(
     vehicles: Sequence[VehicleState],
     geo: RoundaboutGeometry,
     lookahead: float,
-    is_hdv: callable = lambda v: v.id != "ego",
+    is_hdv: Callable[[VehicleState], bool] = lambda v: v.id != "ego",
 ) -> dict[str, float]:
     """Speed caps [m/s] for inner-lane HDVs whose nearest vehicle ahead is on the outer lane.
 

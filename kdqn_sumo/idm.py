@@ -37,7 +37,11 @@ _DEFAULT = IdmConfig()
 def desired_gap(speed: float, leader_speed: float, cfg: IdmConfig) -> float:
     """h* of eq. 19 [m]: h_e + v T_e + v (v - v_lead) / (2 sqrt(a_max c)), never below h_e."""
     dv = speed - leader_speed
-    h = cfg.min_gap + speed * cfg.time_gap + speed * dv / (2.0 * math.sqrt(cfg.a_max * cfg.comfortable_decel))
+    h = (
+        cfg.min_gap
+        + speed * cfg.time_gap
+        + speed * dv / (2.0 * math.sqrt(cfg.a_max * cfg.comfortable_decel))
+    )
     return max(cfg.min_gap, h)
 
 

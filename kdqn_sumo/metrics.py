@@ -78,7 +78,9 @@ class EpisodeRecorder:
         self.entry_arm = info.get("entry_arm", "")
         self.exit_arm = info.get("exit_arm", "")
 
-    def step(self, reward: float, terminated: bool, truncated: bool, info: Mapping[str, Any]) -> None:
+    def step(
+        self, reward: float, terminated: bool, truncated: bool, info: Mapping[str, Any]
+    ) -> None:
         self.steps += 1
         self.reward += float(reward)
         self.collision |= bool(info.get("collision", False))
@@ -100,7 +102,9 @@ class EpisodeRecorder:
             self._speed_n += 1
         self.sim_time_s = float(info.get("sim_time_s", self.steps))
         if terminated or truncated:
-            self.end_reason = str(info.get("end_reason", "terminated" if terminated else "truncated"))
+            self.end_reason = str(
+                info.get("end_reason", "terminated" if terminated else "truncated")
+            )
             if self.arrived:
                 self._travel_time_s = float(info.get("travel_time_s", self.sim_time_s))
 
@@ -155,7 +159,9 @@ class EpisodeCsv:
 
     def flush(self) -> None:
         buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore", lineterminator="\n")
+        writer = csv.DictWriter(
+            buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore", lineterminator="\n"
+        )
         writer.writeheader()
         writer.writerows(self.rows)
         atomic_write_text(self.path, buf.getvalue())

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 VEHICLE_LENGTH = 4.7  # [m] passenger car (paper, Sec. VI)
 VEHICLE_WIDTH = 2.1  # [m]
 
 
-class Road(str, Enum):
+class Road(StrEnum):
     """Which part of the roundabout a vehicle is on."""
 
     APPROACH = "approach"  # an entrance arm, driving towards the ring

@@ -27,11 +27,24 @@ from kdqn_sumo.scenario import MODES
 def add_env_arguments(p: argparse.ArgumentParser) -> None:
     """The options shared by every command that builds the roundabout environment."""
     p.add_argument("--mode", default="normal", help="traffic mode: normal or hard (default normal)")
-    p.add_argument("--no-inspector", action="store_true", help="switch the action inspector off (ablation)")
-    p.add_argument("--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly")
-    p.add_argument("--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)")
-    p.add_argument("--net", type=Path, default=None, help="network file (default: the committed one)")
-    p.add_argument("--route-file", type=Path, default=None, help="route file (default: scenarios/<mode>.rou.xml)")
+    p.add_argument(
+        "--no-inspector", action="store_true", help="switch the action inspector off (ablation)"
+    )
+    p.add_argument(
+        "--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly"
+    )
+    p.add_argument(
+        "--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)"
+    )
+    p.add_argument(
+        "--net", type=Path, default=None, help="network file (default: the committed one)"
+    )
+    p.add_argument(
+        "--route-file",
+        type=Path,
+        default=None,
+        help="route file (default: scenarios/<mode>.rou.xml)",
+    )
 
 
 def env_kwargs(args: argparse.Namespace) -> dict:
@@ -40,7 +53,12 @@ def env_kwargs(args: argparse.Namespace) -> dict:
         raise UserError(f"unknown mode {args.mode!r} (expected one of: {', '.join(MODES)})")
     if args.horizon < 0:
         raise UserError(f"--horizon must be >= 0, got {args.horizon}")
-    kw = {"mode": args.mode, "inspector": not args.no_inspector, "mpc": not args.no_mpc, "horizon": args.horizon}
+    kw = {
+        "mode": args.mode,
+        "inspector": not args.no_inspector,
+        "mpc": not args.no_mpc,
+        "horizon": args.horizon,
+    }
     for opt, key in (("net", "net_file"), ("route_file", "route_file")):
         path = getattr(args, opt, None)
         if path is not None:
@@ -52,11 +70,18 @@ def env_kwargs(args: argparse.Namespace) -> dict:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_env_arguments(p)
-    p.add_argument("--policy", default="idm", help="idm, random, or a checkpoint path (default idm)")
+    p.add_argument(
+        "--policy", default="idm", help="idm, random, or a checkpoint path (default idm)"
+    )
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (default 0)")
     p.add_argument("--csv", type=Path, required=True, help="per-episode CSV to write")
-    p.add_argument("--sumo-output", type=Path, default=None, help="keep SUMO's tripinfo, fcd and collision files here")
+    p.add_argument(
+        "--sumo-output",
+        type=Path,
+        default=None,
+        help="keep SUMO's tripinfo, fcd and collision files here",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -173,7 +198,29 @@ def main(args: argparse.Namespace) -> int:
     kw = env_kwargs(args)
     if args.sumo_output is not None:
         kw["sumo_output_dir"] = str(ensure_writable_dir(args.sumo_output))
-    summary = run_episodes(kw, args.policy, args.episodes, args.seed, args.csv, not args.no_progress)
+    summary = run_episodes(
+        kw, args.policy, args.episodes, args.seed, args.csv, not args.no_progress
+    )
+    meta = record_run(
+        args.csv, kw, {"policy": args.policy, "episodes": args.episodes, "seed": args.seed}
+    )
     print(f"{args.policy} {args.mode}: {summary.line()}")
-    print(f"wrote {args.csv}")
+    print(f"wrote {args.csv} and {meta}")
     return 0
+
+
+def record_run(csv_path: Path, env_kw: dict, run: dict) -> Path:
+    """Write ``<csv>.config.json`` beside a CSV: the command line, the run's options and the
+    resolved environment config, so that every result says how it was produced."""
+    import shlex
+    import sys
+
+    from kdqn_sumo.config import write_config
+    from kdqn_sumo.env import EnvConfig
+
+    path = Path(csv_path).with_suffix(".config.json")
+    extra = {"ego_driver": "sumo"} if run.get("policy") == "idm" else {}
+    env_cfg = EnvConfig(**{**env_kw, **extra})
+    command = {"argv": shlex.join(["kdqn-sumo", *sys.argv[1:]]), **run}
+    write_config(path, command=command, env=env_cfg)
+    return path

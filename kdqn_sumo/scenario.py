@@ -34,11 +34,15 @@ class ScenarioConfig:
     merge_rate: float = 0.04  # [veh/s] merging HDVs per entrance (SUMO flow probability per s)
     hdv_speed_mean: float = 20.0  # [m/s] mean HDV desired speed (paper Sec. VI)
     hdv_speed_spread: float = 0.15  # [-] HDV desired speeds stay within +-15 % of the mean
-    hdv_speed_sigma: float = 0.075  # [-] std of the desired speed relative to the mean (2 sigma = 15 %)
+    hdv_speed_sigma: float = (
+        0.075  # [-] std of the desired speed relative to the mean (2 sigma = 15 %)
+    )
     extra_laps: int = 2  # [-] full laps a circulating HDV drives before heading to its outlet
     warmup_min: float = 0.0  # [s] extra warm-up after all circulating HDVs are inserted ...
     warmup_max: float = 3.0  # [s] ... drawn uniformly from [warmup_min, warmup_max]
-    min_spacing: float = 12.0  # [m] centre-to-centre, between circulating HDVs on one lane at the start
+    min_spacing: float = (
+        12.0  # [m] centre-to-centre, between circulating HDVs on one lane at the start
+    )
     max_insert_time: float = 30.0  # [s] give up (scenario error) if HDVs cannot be inserted
 
     def __post_init__(self) -> None:
@@ -65,7 +69,9 @@ def scenario_for(mode: str) -> ScenarioConfig:
         raise ValueError(f"unknown mode {mode!r} (expected one of: {', '.join(MODES)})") from None
 
 
-def ring_path(geo: RoundaboutGeometry, from_arm: int, to_arm: int, start_on_ring: bool) -> list[str]:
+def ring_path(
+    geo: RoundaboutGeometry, from_arm: int, to_arm: int, start_on_ring: bool
+) -> list[str]:
     """Edge ids from arm ``from_arm``'s entrance (or from its junction, if ``start_on_ring``) to
     arm ``to_arm``'s outlet, counter-clockwise."""
     n = geo.n_arms
@@ -88,7 +94,9 @@ def speed_factor_spec(cfg: ScenarioConfig, geo: RoundaboutGeometry) -> str:
     return f"normc({mean:.4f},{mean * cfg.hdv_speed_sigma:.4f},{lo:.4f},{hi:.4f})"
 
 
-def route_xml(cfg: ScenarioConfig, geo: RoundaboutGeometry, idm: IdmConfig, ego_accel: float, ego_decel: float) -> str:
+def route_xml(
+    cfg: ScenarioConfig, geo: RoundaboutGeometry, idm: IdmConfig, ego_accel: float, ego_decel: float
+) -> str:
     """The route file of one mode: vehicle types, routes and merging flows."""
     lines = [
         '<?xml version="1.0" encoding="UTF-8"?>',
@@ -106,7 +114,9 @@ def route_xml(cfg: ScenarioConfig, geo: RoundaboutGeometry, idm: IdmConfig, ego_
     for a in range(geo.n_arms):
         for b in range(geo.n_arms):
             if a != b:
-                lines.append(f'    <route id="{route_id(a, b)}" edges="{" ".join(ring_path(geo, a, b, False))}"/>')
+                lines.append(
+                    f'    <route id="{route_id(a, b)}" edges="{" ".join(ring_path(geo, a, b, False))}"/>'
+                )
     if cfg.merge_rate > 0.0:
         n_dest = geo.n_arms - 1
         for a in range(geo.n_arms):
@@ -163,7 +173,9 @@ def sample_circulating(
             continue
         free = circ - m * min_spacing
         if free < 0:
-            raise ValueError(f"{m} HDVs do not fit on ring lane {lane} ({circ:.0f} m) at {min_spacing} m spacing")
+            raise ValueError(
+                f"{m} HDVs do not fit on ring lane {lane} ({circ:.0f} m) at {min_spacing} m spacing"
+            )
         start = float(rng.uniform(0.0, circ))
         cuts = np.sort(rng.uniform(0.0, free, size=m))
         for j, c in enumerate(cuts):

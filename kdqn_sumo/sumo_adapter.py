@@ -135,7 +135,9 @@ class SumoAdapter:
         except ET.ParseError as exc:
             raise UserError(f"malformed network file {self.net_file}: {exc}") from None
         if not self.lanes:
-            raise UserError(f"{self.net_file} is not a kdqn_sumo roundabout network (no known edges)")
+            raise UserError(
+                f"{self.net_file} is not a kdqn_sumo roundabout network (no known edges)"
+            )
         self.step_length = float(step_length)
         self.context_range = float(context_range)
         self.extra_args = tuple(extra_args)
@@ -147,19 +149,32 @@ class SumoAdapter:
 
     def _args(self, route_file: Path, seed: int, outputs: dict[str, Path] | None) -> list[str]:
         args = [
-            "-n", str(self.net_file),
-            "-r", str(route_file),
-            "--step-length", f"{self.step_length}",
-            "--seed", str(int(seed) % 2**31),
-            "--collision.check-junctions", "true",
-            "--collision.action", "warn",
-            "--collision.mingap-factor", "0",
-            "--time-to-teleport", "-1",
-            "--no-step-log", "true",
-            "--no-warnings", "true",
-            "--duration-log.disable", "true",
-            "--xml-validation", "never",
-            "--default.speeddev", "0",
+            "-n",
+            str(self.net_file),
+            "-r",
+            str(route_file),
+            "--step-length",
+            f"{self.step_length}",
+            "--seed",
+            str(int(seed) % 2**31),
+            "--collision.check-junctions",
+            "true",
+            "--collision.action",
+            "warn",
+            "--collision.mingap-factor",
+            "0",
+            "--time-to-teleport",
+            "-1",
+            "--no-step-log",
+            "true",
+            "--no-warnings",
+            "true",
+            "--duration-log.disable",
+            "true",
+            "--xml-validation",
+            "never",
+            "--default.speeddev",
+            "0",
         ]
         for key, path in (outputs or {}).items():
             args += [f"--{key}-output", str(path)]
@@ -211,7 +226,9 @@ class SumoAdapter:
 
     def step(self) -> None:
         if not self._running:
-            raise SimulationError("the simulation is closed (or was taken over by another environment)")
+            raise SimulationError(
+                "the simulation is closed (or was taken over by another environment)"
+            )
         try:
             libsumo.simulationStep()
         except libsumo.TraCIException as exc:
@@ -235,7 +252,11 @@ class SumoAdapter:
         """Insert a vehicle at the next step; ``speed`` in m/s, or a SUMO keyword like "max"
         (the highest safe speed, so that SUMO waits for a free slot instead of refusing)."""
         libsumo.vehicle.add(
-            veh_id, route_id, typeID=type_id, departLane=str(lane), departPos=f"{pos:.3f}",
+            veh_id,
+            route_id,
+            typeID=type_id,
+            departLane=str(lane),
+            departPos=f"{pos:.3f}",
             departSpeed=speed if isinstance(speed, str) else f"{speed:.3f}",
         )
 
@@ -254,11 +275,17 @@ class SumoAdapter:
 
     def vehicles_on(self, edge_id: str) -> list[tuple[str, float]]:
         """(id, lane position) of the vehicles on an edge."""
-        return [(v, libsumo.vehicle.getLanePosition(v)) for v in libsumo.edge.getLastStepVehicleIDs(edge_id)]
+        return [
+            (v, libsumo.vehicle.getLanePosition(v))
+            for v in libsumo.edge.getLastStepVehicleIDs(edge_id)
+        ]
 
     def vehicles_on_lane(self, lane_id: str) -> list[tuple[str, float]]:
         """(id, lane position) of the vehicles on a lane."""
-        return [(v, libsumo.vehicle.getLanePosition(v)) for v in libsumo.lane.getLastStepVehicleIDs(lane_id)]
+        return [
+            (v, libsumo.vehicle.getLanePosition(v))
+            for v in libsumo.lane.getLastStepVehicleIDs(lane_id)
+        ]
 
     def ring_circuits(self, n_arms: int) -> dict[int, list[list[tuple[str, float]]]]:
         """For each ring lane, its ``n_arms`` segments as lists of (lane id, length [m]): segment

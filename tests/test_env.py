@@ -87,7 +87,9 @@ def test_target_speed_is_tracked_within_the_ego_limits(env):
     assert info["target_speed"] == 15.0
     speeds = [env.cfg.ego_initial_speed, *info["speed_samples"]]
     dv = np.diff(speeds) / env.dt
-    assert np.all(dv <= env.cfg.ego_accel_max + 1e-6) and np.all(dv >= -env.cfg.ego_decel_max - 1e-6)
+    assert np.all(dv <= env.cfg.ego_accel_max + 1e-6) and np.all(
+        dv >= -env.cfg.ego_decel_max - 1e-6
+    )
     assert speeds[-1] == pytest.approx(10.0 + 3.0 * 1.0)  # a_max = 3 m/s^2 for one second
     _, _, _, _, info = env.step(IDLE)
     assert info["speed"] == pytest.approx(15.0, abs=1e-6)
@@ -131,8 +133,14 @@ def test_an_unsafe_command_really_collides(env):
     env.reset(seed=5, options={"ego_lane": 0})
     ego_pos = libsumo.vehicle.getLanePosition("ego")
     lane = libsumo.vehicle.getLaneID("ego")
-    libsumo.vehicle.add("blocker", libsumo.vehicle.getRouteID("ego"), typeID="hdv",
-                        departLane="0", departPos=f"{ego_pos + 30:.1f}", departSpeed="0")
+    libsumo.vehicle.add(
+        "blocker",
+        libsumo.vehicle.getRouteID("ego"),
+        typeID="hdv",
+        departLane="0",
+        departPos=f"{ego_pos + 30:.1f}",
+        departSpeed="0",
+    )
     libsumo.simulationStep()
     libsumo.vehicle.setSpeed("blocker", 0.0)
     assert libsumo.vehicle.getLaneID("blocker") == lane
@@ -189,7 +197,11 @@ def test_sumo_error_mid_episode_is_recorded_and_reset_recovers(env, monkeypatch)
 
     monkeypatch.setattr(libsumo, "simulationStep", broken_step)
     _, _, term, trunc, info = env.step(IDLE)
-    assert trunc and info["end_reason"].startswith("sumo_error") and "simulated failure" in info["end_reason"]
+    assert (
+        trunc
+        and info["end_reason"].startswith("sumo_error")
+        and "simulated failure" in info["end_reason"]
+    )
     monkeypatch.setattr(libsumo, "simulationStep", real_step)
     obs, _ = env.reset(seed=3)
     _, _, term, trunc, info = env.step(IDLE)
@@ -205,7 +217,9 @@ def test_observation_layout(env):
     assert obs[3] == pytest.approx(math.cos(ego.heading), abs=1e-6)
     rows = obs[5:].reshape(k, 5)
     present = rows[:, 0] == 1.0
-    assert present.sum() == min(k, sum(1 for n in env._neigh if ego.distance_to(n) <= env.cfg.obs_range))
+    assert present.sum() == min(
+        k, sum(1 for n in env._neigh if ego.distance_to(n) <= env.cfg.obs_range)
+    )
     # nearest first
     dists = np.hypot(rows[present, 1], rows[present, 2])
     assert np.all(np.diff(dists) >= -1e-6)

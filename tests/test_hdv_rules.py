@@ -17,7 +17,9 @@ GEO = RoundaboutGeometry()
 def on_ring(vid: str, angle_deg: float, lane: int, speed: float) -> VehicleState:
     r = GEO.lane_radius(lane)
     a = math.radians(angle_deg)
-    return VehicleState(vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane)
+    return VehicleState(
+        vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane
+    )
 
 
 def test_idm_free_road_and_following():

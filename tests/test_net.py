@@ -55,14 +55,18 @@ def check_connectivity(net, geo: RoundaboutGeometry) -> None:
         assert ent.getLaneNumber() == 2 and net.getEdge(f"out{i}").getLaneNumber() == 2
         # Both ring lanes are reachable from every entrance: lane 0 -> outer, lane 1 -> inner.
         reached = {
-            c.getToLane().getIndex() for lane in ent.getLanes() for c in lane.getOutgoing()
+            c.getToLane().getIndex()
+            for lane in ent.getLanes()
+            for c in lane.getOutgoing()
             if c.getToLane().getEdge().getID().startswith("ring_")
         }
         assert reached == {0, 1}
         # Both ring lanes can reach every outlet.
         feeder = net.getEdge(f"ring_m{(i - 1) % n}")
         exits = {
-            lane.getIndex() for lane in feeder.getLanes() for c in lane.getOutgoing()
+            lane.getIndex()
+            for lane in feeder.getLanes()
+            for c in lane.getOutgoing()
             if c.getToLane().getEdge().getID() == f"out{i}"
         }
         assert exits == {0, 1}

@@ -15,8 +15,22 @@ REQUIRED = (
 
 def test_random_policy_run_writes_one_row_per_episode(cli, tmp_path):
     csv = tmp_path / "out.csv"
-    code, out, _ = cli("run", "--mode", "hard", "--policy", "random", "--episodes", "3", "--seed", "5",
-                       "--csv", csv, "--no-progress", "--no-inspector", "--no-mpc")
+    code, out, _ = cli(
+        "run",
+        "--mode",
+        "hard",
+        "--policy",
+        "random",
+        "--episodes",
+        "3",
+        "--seed",
+        "5",
+        "--csv",
+        csv,
+        "--no-progress",
+        "--no-inspector",
+        "--no-mpc",
+    )
     assert code == 0 and "collision rate" in out
     df = pd.read_csv(csv)
     assert list(df.columns) == list(CSV_COLUMNS) and set(REQUIRED) <= set(df.columns)
@@ -29,8 +43,20 @@ def test_random_policy_run_writes_one_row_per_episode(cli, tmp_path):
 def test_same_seed_same_csv(cli, tmp_path):
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     for path in (a, b):
-        code, _, _ = cli("run", "--policy", "random", "--episodes", "2", "--seed", "9", "--csv", path,
-                         "--no-progress", "--no-inspector", "--no-mpc")
+        code, _, _ = cli(
+            "run",
+            "--policy",
+            "random",
+            "--episodes",
+            "2",
+            "--seed",
+            "9",
+            "--csv",
+            path,
+            "--no-progress",
+            "--no-inspector",
+            "--no-mpc",
+        )
         assert code == 0
     assert a.read_text() == b.read_text()
 
@@ -45,8 +71,20 @@ def test_idm_reference_policy(cli, tmp_path):
 
 def test_sumo_output_keeps_tripinfo_fcd_and_collisions(cli, tmp_path):
     out_dir = tmp_path / "sumo"
-    code, _, _ = cli("run", "--policy", "random", "--episodes", "2", "--csv", tmp_path / "x.csv",
-                     "--sumo-output", out_dir, "--no-progress", "--no-inspector", "--no-mpc")
+    code, _, _ = cli(
+        "run",
+        "--policy",
+        "random",
+        "--episodes",
+        "2",
+        "--csv",
+        tmp_path / "x.csv",
+        "--sumo-output",
+        out_dir,
+        "--no-progress",
+        "--no-inspector",
+        "--no-mpc",
+    )
     assert code == 0
     # SUMO finishes an episode's files when the next episode is loaded or the simulation closes
     for ep in ("ep00000", "ep00001"):
@@ -69,8 +107,11 @@ def test_sumo_output_keeps_tripinfo_fcd_and_collisions(cli, tmp_path):
 )
 def test_bad_input_one_line_exit_2_no_csv(cli, tmp_path, args, message):
     csv = tmp_path / "never.csv"
-    code, _, err = cli("run", *args, "--csv", csv, "--episodes", "1", "--no-progress") if "--episodes" not in args \
+    code, _, err = (
+        cli("run", *args, "--csv", csv, "--episodes", "1", "--no-progress")
+        if "--episodes" not in args
         else cli("run", *args, "--csv", csv, "--no-progress")
+    )
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in err

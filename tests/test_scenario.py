@@ -36,7 +36,9 @@ def test_speed_factor_gives_20_mps_plus_minus_15_percent():
     spec = speed_factor_spec(scenario_for("normal"), GEO)
     mean, dev, lo, hi = (float(x) for x in spec[6:-1].split(","))
     assert mean * GEO.speed_limit == pytest.approx(20.0)
-    assert lo * GEO.speed_limit == pytest.approx(17.0) and hi * GEO.speed_limit == pytest.approx(23.0)
+    assert lo * GEO.speed_limit == pytest.approx(17.0) and hi * GEO.speed_limit == pytest.approx(
+        23.0
+    )
     assert dev > 0
 
 
@@ -71,7 +73,11 @@ def test_positions_cover_the_whole_ring():
     cfg = scenario_for("hard")
     angles = []
     for seed in range(200):
-        for sp in sample_circulating(np.random.default_rng(seed), cfg, GEO, CIRCUIT, cfg.min_spacing):
-            angles.append(ccw_delta(0.0, 2 * np.pi * (sp.arm + sp.offset / CIRCUIT[sp.lane][0]) / 4))
+        for sp in sample_circulating(
+            np.random.default_rng(seed), cfg, GEO, CIRCUIT, cfg.min_spacing
+        ):
+            angles.append(
+                ccw_delta(0.0, 2 * np.pi * (sp.arm + sp.offset / CIRCUIT[sp.lane][0]) / 4)
+            )
     hist, _ = np.histogram(angles, bins=8, range=(0, 2 * np.pi))
     assert hist.min() > 0.8 * hist.mean()  # uniform around the ring, not clumped at the edges
