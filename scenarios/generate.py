@@ -20,7 +20,9 @@ def render(mode: str) -> str:
     from kdqn_sumo.scenario import route_xml, scenario_for
 
     env = EnvConfig(mode=mode)
-    return route_xml(scenario_for(mode), env.geometry, env.idm, env.ego_accel_max, env.ego_decel_max)
+    return route_xml(
+        scenario_for(mode), env.geometry, env.idm, env.ego_accel_max, env.ego_decel_max
+    )
 
 
 def main() -> int:

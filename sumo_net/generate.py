@@ -63,7 +63,11 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
         node_lines.append(f'    <node id="{nid}" x="{_fmt(x)}" y="{_fmt(y)}" type="{ntype}"/>')
 
     def edge(
-        eid: str, frm: str, to: str, shape: list[tuple[float, float]] | None = None, spread: str = "right"
+        eid: str,
+        frm: str,
+        to: str,
+        shape: list[tuple[float, float]] | None = None,
+        spread: str = "right",
     ) -> None:
         shape_attr = ""
         if shape:
@@ -86,7 +90,9 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
 
     for i in range(n):
         j = (i + 1) % n
-        edge(f"ring_m{i}", f"r{i}", f"r{j}", arc(geo.arm_angle(i), geo.arm_angle(j)), spread="center")
+        edge(
+            f"ring_m{i}", f"r{i}", f"r{j}", arc(geo.arm_angle(i), geo.arm_angle(j)), spread="center"
+        )
         # A two-way arm: with SUMO's default spread the entrance lies on the right of the axis
         # and the outlet on the left, as in the paper's Fig. 1.
         edge(f"in{i}", f"end{i}", f"r{i}")
@@ -95,18 +101,30 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
     for i in range(n):
         prev = f"ring_m{(i - 1) % n}"
         for lane in (0, 1):
-            con_lines.append(f'    <connection from="{prev}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>')
-            con_lines.append(f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>')
-            con_lines.append(f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>')
+            con_lines.append(
+                f'    <connection from="{prev}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>'
+            )
+            con_lines.append(
+                f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>'
+            )
+            con_lines.append(
+                f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>'
+            )
 
     ring_nodes = " ".join(f"r{i}" for i in range(n))
     ring_edges = " ".join(f"ring_m{i}" for i in range(n))
     edge_lines.append(f'    <roundabout nodes="{ring_nodes}" edges="{ring_edges}"/>')
 
     def wrap(tag: str, lines: list[str]) -> str:
-        return f'<?xml version="1.0" encoding="UTF-8"?>\n<{tag}>\n' + "\n".join(lines) + f"\n</{tag}>\n"
+        return (
+            f'<?xml version="1.0" encoding="UTF-8"?>\n<{tag}>\n'
+            + "\n".join(lines)
+            + f"\n</{tag}>\n"
+        )
 
-    return NetFiles(wrap("nodes", node_lines), wrap("edges", edge_lines), wrap("connections", con_lines))
+    return NetFiles(
+        wrap("nodes", node_lines), wrap("edges", edge_lines), wrap("connections", con_lines)
+    )
 
 
 def netconvert_binary() -> str:
@@ -127,25 +145,42 @@ def generate(geo: RoundaboutGeometry, out: Path) -> Path:
         tmp_net = t / "rb.net.xml"
         cmd = [
             netconvert_binary(),
-            "--node-files", str(t / "rb.nod.xml"),
-            "--edge-files", str(t / "rb.edg.xml"),
-            "--connection-files", str(t / "rb.con.xml"),
-            "--output-file", str(tmp_net),
-            "--offset.disable-normalization", "true",
-            "--no-turnarounds", "true",
+            "--node-files",
+            str(t / "rb.nod.xml"),
+            "--edge-files",
+            str(t / "rb.edg.xml"),
+            "--connection-files",
+            str(t / "rb.con.xml"),
+            "--output-file",
+            str(tmp_net),
+            "--offset.disable-normalization",
+            "true",
+            "--no-turnarounds",
+            "true",
             # Keep the paper's 20 m/s speed scale reachable on the ring: no curvature speed cap
             # (netconvert's default of 5.5 m/s^2 lateral accel. allows ~11.5 m/s at r = 24 m).
-            "--junctions.limit-turn-speed", "-1",
-            "--no-internal-links", "false",
-            "--output.street-names", "false",
-            "--geometry.avoid-overlap", "false",
-            "--junctions.corner-detail", "0",
-            "--junctions.internal-link-detail", "5",
-            "--no-warnings", "true",
-            "--write-license", "false",
-            "--output.original-names", "false",
-            "--precision", "3",
-            "--xml-validation", "never",
+            "--junctions.limit-turn-speed",
+            "-1",
+            "--no-internal-links",
+            "false",
+            "--output.street-names",
+            "false",
+            "--geometry.avoid-overlap",
+            "false",
+            "--junctions.corner-detail",
+            "0",
+            "--junctions.internal-link-detail",
+            "5",
+            "--no-warnings",
+            "true",
+            "--write-license",
+            "false",
+            "--output.original-names",
+            "false",
+            "--precision",
+            "3",
+            "--xml-validation",
+            "never",
         ]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -171,7 +206,14 @@ def _strip_header_comment(text: str) -> str:
 
 # --- command line ------------------------------------------------------------------------------
 
-_ARG_FIELDS = ("inner_radius", "outer_radius", "lane_width", "arm_length", "speed_limit", "port_half_angle_deg")
+_ARG_FIELDS = (
+    "inner_radius",
+    "outer_radius",
+    "lane_width",
+    "arm_length",
+    "speed_limit",
+    "port_half_angle_deg",
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -185,7 +227,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                 default=getattr(d, f.name),
                 help=f"[{units.get(f.name, 'm')}] (default {getattr(d, f.name)})",
             )
-    p.add_argument("--out", type=Path, default=DEFAULT_NET, help=f"output .net.xml (default {DEFAULT_NET})")
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_NET, help=f"output .net.xml (default {DEFAULT_NET})"
+    )
 
 
 def geometry_from_args(args: argparse.Namespace) -> RoundaboutGeometry:
