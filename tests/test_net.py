@@ -70,6 +70,15 @@ def check_connectivity(net, geo: RoundaboutGeometry) -> None:
             if c.getToLane().getEdge().getID() == f"out{i}"
         }
         assert exits == {0, 1}
+        # Entering traffic yields (minor link 'm'); circulating traffic has priority ('M').
+        assert {c.getState() for lane in ent.getLanes() for c in lane.getOutgoing()} == {"m"}
+        through = [
+            c
+            for lane in feeder.getLanes()
+            for c in lane.getOutgoing()
+            if c.getToLane().getEdge().getID().startswith("ring_")
+        ]
+        assert {c.getState() for c in through} == {"M"}
     # A real SUMO roundabout, so entering traffic yields to circulating traffic.
     assert len(net.getRoundabouts()) == 1
     assert len(net.getRoundabouts()[0].getEdges()) == n
