@@ -1,0 +1,1191 @@
+"""MPC speed control (paper Sec. V, eqs. 36-37, Alg. 3) with a PID fallback; pure, no SUMO.
+
+The high-level action gives a target speed v*; this module turns it into the ego's longitudinal
+acceleration u[0]. One CasADi ``Opti`` problem is built once per controller and turned into a
+function (``opti.to_function``); every call only changes its parameters (ego state, v*, the path,
+the predicted neighbour positions) and its initial guess (the previous solution, shifted).
+
+Problem (Alg. 3), k = 0 .. N_p - 1, decision variables u(0 .. N_c - 1), u(k) = u(N_c - 1) after
+(:meth:`MpcController._build`):
+
+* model, eq. 36 (kinematic bicycle, forward Euler, sampling time dt, wheelbase L)::
+
+      p(k+1) = p(k) + v(k) [cos h(k), sin h(k)] dt
+      v(k+1) = v(k) + u(k) dt          (rounded at 0: a braking car stops, _stop_at_zero)
+      h(k+1) = h(k) + v(k) tan(delta(k)) dt / L
+
+  with delta(k) from Alg. 3's ``compute_steering`` (in :func:`_rollout_function`): curvature
+  feed-forward atan(L kappa) plus a linearised pure-pursuit correction on the lateral and
+  heading errors, saturated smoothly inside the delta bounds (so eq. 37's delta bounds hold by
+  construction). In SUMO the ego is kept on its lane by SUMO; the steering only makes the
+  predicted positions follow the planned lane. Forward Euler on a circle drifts outward (about
+  2 m over the horizon at 20 m/s on r = 22 m: half a lane, enough to hide a leader), so h(k) is
+  read as the heading held over step k: the heading reference leads the tangent by half a step
+  (v dt kappa / 2), which brings the drift below 0.2 m without changing the form of eq. 36;
+* constraints, eq. 37: v_min <= v(k) <= v_max, a_min <= u(k) <= a_max, |delta(k)| <= delta_max
+  and ||p_EV(k) - p_NV(k)|| >= D_safe for the selected neighbours (hard, as in the paper; no
+  slack). The state at k = 1 does not depend on u (eq. 36 is explicit), so the distance
+  constraint is imposed for k = 2 .. N_p and checked beforehand for k = 1 (a violation there is
+  infeasible at once);
+* cost J_c = sum_k (v(k) - v*)^2 + w_d sum_k sum_i phi(d_i(k)) + lambda sum_{k<N_c} u(k)^2.
+  The paper's phi(d) = (d - D_safe)^2 rewards being *close* to every neighbour as much as being
+  too close (it pulls the ego towards a leader 40 m ahead), so the default is its one-sided form
+  phi(d) = min(d - D_comf(k), 0)^2 with D_comf(k) = D_safe + t_gap v(k): a penalty that only acts
+  inside a speed-dependent comfort distance; ``distance_cost="paper"`` gives the literal term.
+
+Neighbour motion is predicted along their lanes at constant acceleration (their last measured
+acceleration, speed clipped to [0, v_max]; a braking leader is predicted to stop and stay
+stopped), ``neighbour_model="constant_speed"`` ignores the acceleration. Ring vehicles move
+counter-clockwise on the circle through their current position, others straight along their
+heading. Only the neighbours that matter get a constraint (at most ``max_neighbours``, nearest
+first): those predicted inside the ego's corridor, ahead of where the ego can be, and not behind
+it now (a follower is the follower's business; constraining the ego by it would make the problem
+infeasible whenever a follower closes in).
+
+Timing (numbers in :class:`MpcConfig`): N_p = 10 at the SUMO step of 0.1 s looks only 1 s ahead,
+while braking from 20 m/s at 6 m/s^2 takes 3.3 s and 33 m. dt = 0.3 s gives a 3 s look-ahead (a
+stop from 18 m/s) and the controller is solved every 3 SUMO steps (sample-and-hold, u held for
+one MPC period; :meth:`MpcController.control`), or at once when v* changes.
+
+Solver: the problem is condensed (single shooting: the 5 controls are the only variables, the
+states are the rollout of eq. 36), which leaves 5 variables and at most 5 + 10 + 9 M constraints.
+It is solved by CasADi's ``sqpmethod`` with the dense active-set QP solver DAQP, exact Hessian
+(eigenvalues clipped to keep the QPs convex), ``expand=True``, quiet, warm-started from the
+shifted previous solution (primal and dual) and evaluated through ``Function.buffer`` on
+preallocated arrays. Measured with ``bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on
+this 2-core machine: the whole ``solve()`` call median 0.32 ms, p99 1.25 ms (the solver alone
+0.15 / 0.95 ms; cold starts 0.37 / 1.3 ms), 2.5 SQP iterations on average, success 97 %; IPOPT
+with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, success 97 %. On
+2000 other scenes the two agree on all but 3 (two other local optima; one solved by IPOPT only).
+qpOASES is as good as DAQP but prints a licence banner that cannot be switched off; qrqp has
+50-400 ms outliers; OSQP is inexact (more SQP iterations, 93 %). The failures are infeasible
+scenes, IPOPT agreeing.
+
+The function from ``to_function`` never raises on failure: the solver status is read on every
+solve *and* the rollout of the returned plan is checked against eq. 37; a failure, an
+infeasible problem or a failed check hands the step to :class:`PidSpeedController` (Alg. 3's
+``PID_controller``, on v* as in the paper) and is counted (``MpcController.n_fallbacks``; the env
+puts it in ``info["mpc_fallback"]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from enum import StrEnum
+from pathlib import Path
+from typing import Any, Literal
+
+import casadi as ca
+import numpy as np
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
+from kdqn_sumo.idm import IdmConfig, idm_acceleration
+from kdqn_sumo.io import atomic_write_text
+from kdqn_sumo.records import Road, VehicleState
+
+SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
+
+_FAR = 1.0e4  # [m] where an empty neighbour slot is put (its constraint is then inactive)
+_V_EPS = 0.1  # [m/s] smoothing of the stop at v = 0 (see _stop_at_zero)
+_SQRT_EPS = 1e-6  # [m^2] inside the distance square root, keeps its derivative finite
+_N_CANDIDATES = 10  # [-] initial guesses screened when the warm start is unusable: 9 constant
+#   accelerations a_max..a_min and the one towards v* (MpcController._initial_guess)
+_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+@dataclass(frozen=True, slots=True)
+class MpcConfig:
+    """MPC and PID parameters. N_p, N_c and the structure are the paper's (Sec. V); the paper
+    leaves the numbers below open, each is chosen here with its reason."""
+
+    dt: float = 0.3  # [s] MPC sampling time: 10 steps = 3 s look-ahead (see module docstring)
+    sim_step: float = 0.1  # [s] SUMO step length; dt must be a whole multiple of it
+    n_p: int = 10  # [-] prediction horizon N_p (paper)
+    n_c: int = 5  # [-] control horizon N_c (paper); u held constant after it
+    wheelbase: float = 2.7  # [m] L, typical of a 4.7 m long passenger car (2.6-2.8 m)
+    v_min: float = 0.0  # [m/s] no reversing
+    v_max: float = 25.0  # [m/s] the network's speed limit (geometry.speed_limit)
+    a_min: float = -6.0  # [m/s^2] firm braking, below SUMO's emergency 9 m/s^2
+    a_max: float = 3.0  # [m/s^2] the IDM a_max used for the HDVs (idm.IdmConfig)
+    delta_max: float = 0.6  # [rad] |delta| bound, ~34 deg, a passenger car's steering lock
+    d_safe: float = 8.0  # [m] D_safe, centre to centre: 4.7 m car + 2 m IDM gap + 1.3 m margin
+    lam: float = 1.0  # [s^2] lambda, weight of u^2 against (v - v*)^2: a 10 m/s step in ~4 s
+    w_dist: float = 1.0  # [1/s^2] weight of the distance term against (v - v*)^2 (paper: 1)
+    time_gap: float = 1.0  # [s] comfort distance D_comf = D_safe + time_gap * v (one-sided cost)
+    distance_cost: Literal["one_sided", "paper"] = "one_sided"
+    max_neighbours: int = 3  # [-] constrained neighbour slots (nearest relevant ones)
+    corridor_margin: float = 0.5  # [m] lateral margin beyond half the two widths for relevance
+    lookahead_time: float = 0.8  # [s] pure-pursuit look-ahead distance l_d = max(min, time * v)
+    lookahead_min: float = 8.0  # [m]
+    neighbour_model: Literal["constant_accel", "constant_speed"] = "constant_accel"
+    ring_entry_radius: float = 26.0  # [m] approaching vehicles join the ring on this circle
+    #   (the outer lane's centre line, RoundaboutGeometry().lane_radius(0))
+    solver: SolverName = "sqp_daqp"
+    max_iter: int = 15  # [-] SQP iterations per solve (successes take <= 5; measured)
+    tol: float = 1e-6  # [-] solver tolerance (primal and dual)
+    check_tol: float = 1e-3  # [m, m/s, m/s^2] tolerance of the independent check of eq. 37
+    pid_kp: float = 1.0  # [1/s] PID fallback on speed (Alg. 3), proportional gain
+    pid_ki: float = 0.1  # [1/s^2] integral gain
+    pid_kd: float = 0.0  # [-] derivative gain: off, the speed error needs no damping here
+
+    def __post_init__(self) -> None:
+        if self.dt <= 0.0 or self.sim_step <= 0.0:
+            raise ValueError("dt and sim_step must be positive")
+        ratio = self.dt / self.sim_step
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"dt ({self.dt} s) must be a whole multiple of sim_step ({self.sim_step} s)"
+            )
+        if not 1 <= self.n_c <= self.n_p:
+            raise ValueError(f"need 1 <= n_c <= n_p, got n_c={self.n_c}, n_p={self.n_p}")
+        if not (self.v_min < self.v_max and self.a_min < 0.0 < self.a_max):
+            raise ValueError("need v_min < v_max and a_min < 0 < a_max")
+        if self.wheelbase <= 0.0 or not 0.0 < self.delta_max < math.pi / 2:
+            raise ValueError("need wheelbase > 0 and 0 < delta_max < pi/2")
+        if self.d_safe <= 0.0 or self.lam < 0.0 or self.w_dist < 0.0 or self.time_gap < 0.0:
+            raise ValueError("need d_safe > 0 and non-negative weights")
+        if self.max_neighbours < 1:
+            raise ValueError("max_neighbours must be at least 1")
+        if self.distance_cost not in ("one_sided", "paper"):
+            raise ValueError(f"unknown distance_cost {self.distance_cost!r}")
+        if self.neighbour_model not in ("constant_accel", "constant_speed"):
+            raise ValueError(f"unknown neighbour_model {self.neighbour_model!r}")
+        if self.solver not in ("sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"):
+            raise ValueError(f"unknown solver {self.solver!r}")
+
+    @property
+    def hold_steps(self) -> int:
+        """SUMO steps per MPC period: u[0] is held this many steps (sample-and-hold)."""
+        return round(self.dt / self.sim_step)
+
+
+# --------------------------------------------------------------------------------------------
+# Path the ego follows in the prediction
+# --------------------------------------------------------------------------------------------
+
+
+class PathKind(StrEnum):
+    RING = "ring"  # a circle about the roundabout centre (0, 0), driven counter-clockwise
+    STRAIGHT = "straight"  # a straight line through (x0, y0) with direction ``heading``
+
+
+@dataclass(frozen=True, slots=True)
+class PathSpec:
+    """The planned lane, as the MPC's steering follows it (Alg. 3's ``compute_steering``).
+
+    Build with :meth:`ring` (a ring lane, or the target lane of a lane change) or
+    :meth:`straight` (an approach or outlet arm), or :meth:`for_vehicle`. A line runs on
+    straight: on an approach, switch to the ring lane once the ego is about to enter it (within
+    about v N_p dt), or the prediction crosses the ring.
+    """
+
+    kind: PathKind
+    radius: float = 0.0  # [m] RING: centre-line radius
+    x0: float = 0.0  # [m] STRAIGHT: a point of the line
+    y0: float = 0.0  # [m]
+    heading: float = 0.0  # [rad] STRAIGHT: direction of travel, 0 = +x, counter-clockwise
+
+    def __post_init__(self) -> None:
+        if self.kind is PathKind.RING and self.radius <= 0.0:
+            raise ValueError(f"a ring path needs a positive radius, got {self.radius} m")
+
+    @classmethod
+    def ring(cls, radius: float) -> PathSpec:
+        return cls(PathKind.RING, radius=float(radius))
+
+    @classmethod
+    def straight(cls, x0: float, y0: float, heading: float) -> PathSpec:
+        return cls(PathKind.STRAIGHT, x0=float(x0), y0=float(y0), heading=float(heading))
+
+    @classmethod
+    def for_vehicle(cls, v: VehicleState, geometry: RoundaboutGeometry | None = None) -> PathSpec:
+        """The lane ``v`` is on: its ring lane's centre line (radius from ``geometry`` when given
+        and the lane is known, else the vehicle's own radius), or the line along its heading."""
+        if v.road is Road.RING:
+            if geometry is not None and v.ring_lane is not None:
+                return cls.ring(geometry.lane_radius(v.ring_lane))
+            return cls.ring(max(v.radius, 1.0))
+        return cls.straight(v.x, v.y, v.heading)
+
+    @property
+    def curvature(self) -> float:
+        """kappa [1/m], positive to the left."""
+        return 1.0 / self.radius if self.kind is PathKind.RING else 0.0
+
+    def as_parameter(self) -> np.ndarray:
+        """(5,) [is_ring, radius, x0, y0, heading], the form the CasADi model takes."""
+        if self.kind is PathKind.RING:
+            return np.array([1.0, self.radius, 0.0, 0.0, 0.0])
+        return np.array([0.0, 1.0, self.x0, self.y0, self.heading])
+
+    def frenet(self, xy: np.ndarray, origin: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """Path coordinates of points ``xy`` (..., 2) [m] relative to ``origin``'s projection.
+
+        Returns ``(s, lat)``: ``s`` [m] the distance along the path from ``origin`` (ring: in
+        (-pi/2, 3 pi/2] times the radius, so up to three quarters of the ring count as ahead),
+        ``lat`` [m] the signed offset from the path, positive to the left.
+        """
+        if self.kind is PathKind.RING:
+            ang = np.arctan2(xy[..., 1], xy[..., 0])
+            d = np.mod(ang - math.atan2(origin[1], origin[0]) + 0.5 * math.pi, 2 * math.pi)
+            s = (d - 0.5 * math.pi) * self.radius
+            lat = self.radius - np.hypot(xy[..., 0], xy[..., 1])
+            return s, lat
+        c, sn = math.cos(self.heading), math.sin(self.heading)
+        s = (xy[..., 0] - origin[0]) * c + (xy[..., 1] - origin[1]) * sn
+        lat = -(xy[..., 0] - self.x0) * sn + (xy[..., 1] - self.y0) * c
+        return s, lat
+
+
+def lookahead_gains(speed: float, cfg: MpcConfig) -> tuple[float, float]:
+    """(k_lat [rad/m], k_head [-]) of the linearised pure pursuit, l_d = max(min, time * v).
+
+    Pure pursuit delta = atan(2 L sin(alpha) / l_d), linearised about the path: delta_fb =
+    -(2L/l_d^2) e_lat - (2L/l_d) e_head, which gives the lateral error (in path length) a natural
+    frequency sqrt(2)/l_d and damping 0.71; l_d >= 2.7 v dt keeps the Euler steps stable.
+    """
+    ld = max(cfg.lookahead_min, cfg.lookahead_time * max(speed, 0.0))
+    L = cfg.wheelbase
+    return 2.0 * L / ld**2, 2.0 * L / ld
+
+
+# --------------------------------------------------------------------------------------------
+# The model (eq. 36) and the problem (eq. 37, J_c), in CasADi
+# --------------------------------------------------------------------------------------------
+
+
+def _stop_at_zero(v: ca.SX) -> ca.SX:
+    """max(v, 0) [m/s], smoothed: brakes stop a car, they do not reverse it.
+
+    With the input held after N_c, a plain v(k+1) = v(k) + u dt must keep the held (braking)
+    input small enough for v to stay >= 0 up to N_p, so a stop behind a stopped car looks
+    infeasible when it is not (from 15 m/s, a car stopped 30 m ahead). 0.5 (v + sqrt(v^2 +
+    eps^2)), eps = 0.1 m/s, is within eps/2 = 0.05 m/s of max(v, 0) (0.0025 m/s above 1 m/s)
+    and smooth; measured on the synthetic scenes, a plain max() kink or a C1 ramp stall the
+    SQP on 1-3 % of the solves (stop-and-go behind a leader), this one does not. v >= 0 then
+    holds by construction.
+    """
+    return 0.5 * (v + ca.sqrt(v * v + _V_EPS**2))
+
+
+def _rollout_function(cfg: MpcConfig) -> ca.Function:
+    """``rollout(x0[4], u[n_c], path[5], gains[2]) -> (X[4, n_p+1], delta[1, n_p])``.
+
+    x0 = (x [m], y [m], v [m/s], h [rad]) measured; X's columns are the predicted states at
+    k = 0 .. n_p (eq. 36), delta(k) [rad] the steering of Alg. 3's ``compute_steering``.
+    """
+    x0 = ca.SX.sym("x0", 4)
+    u = ca.SX.sym("u", cfg.n_c)
+    path = ca.SX.sym("path", 5)
+    gains = ca.SX.sym("gains", 2)
+    is_ring, radius, px, py, psi = ca.vertsplit(path)
+    k_lat, k_head = ca.vertsplit(gains)
+    dt, L = cfg.dt, cfg.wheelbase
+    kappa = is_ring / radius  # [1/m]
+    ff = ca.atan(L * kappa)  # [rad] steady steering on the path's curvature
+    # [rad] steering left for the feedback, > 0 on any radius above L / tan(delta_max)
+    room = cfg.delta_max - ca.fabs(ff)
+
+    x, y, v, h = ca.vertsplit(x0)
+    h = h + 0.5 * v * dt * kappa  # heading held over step 0 (midpoint reading, see docstring)
+    cols = [ca.vertcat(x, y, v, h)]
+    deltas = []
+    for k in range(cfg.n_p):
+        # compute_steering: errors with respect to the path (ring or line, selected by is_ring;
+        # on a line the ring terms are evaluated far from the centre, where they are smooth,
+        # since 0 * NaN from a derivative at the centre would still be NaN)
+        xr = x + (1 - is_ring) * _FAR
+        e_ring = radius - ca.sqrt(xr * xr + y * y)
+        e_line = -(x - px) * ca.sin(psi) + (y - py) * ca.cos(psi)
+        e_lat = is_ring * e_ring + (1 - is_ring) * e_line
+        tangent = is_ring * (ca.atan2(y, xr) + 0.5 * math.pi) + (1 - is_ring) * psi
+        ref = tangent + 0.5 * v * dt * kappa
+        e_head = ca.atan2(ca.sin(h - ref), ca.cos(h - ref))
+        fb = -k_lat * e_lat - k_head * e_head
+        delta = ff + room * ca.tanh(fb / room)  # |delta| < delta_max by construction
+        uk = u[min(k, cfg.n_c - 1)]
+        x, y, v, h = (
+            x + v * ca.cos(h) * dt,
+            y + v * ca.sin(h) * dt,
+            _stop_at_zero(v + uk * dt),
+            h + v * ca.tan(delta) * dt / L,
+        )
+        cols.append(ca.vertcat(x, y, v, h))
+        deltas.append(delta)
+    return ca.Function(
+        "rollout",
+        [x0, u, path, gains],
+        [ca.horzcat(*cols), ca.horzcat(*deltas)],
+        ["x0", "u", "path", "gains"],
+        ["X", "delta"],
+    )
+
+
+def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
+    """``nlpsol`` plugin and options for ``cfg.solver``: quiet, expanded to SX, never raising."""
+    common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
+    if cfg.solver == "ipopt":
+        return "ipopt", common | {
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 100,
+            "ipopt.tol": cfg.tol,
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-6,
+            "ipopt.warm_start_mult_bound_push": 1e-6,
+            "ipopt.mu_init": 1e-3,
+        }
+    qpsol = cfg.solver.removeprefix("sqp_")
+    qp_opts: dict[str, Any] = {"error_on_fail": False}
+    if qpsol == "qpoases":
+        qp_opts |= {"printLevel": "none", "sparse": False}
+    elif qpsol == "qrqp":
+        qp_opts |= {"print_iter": False, "print_header": False, "print_info": False}
+    elif qpsol == "osqp":
+        qp_opts |= {
+            "osqp": {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7},
+            "warm_start_primal": True,
+        }
+    return "sqpmethod", common | {
+        "qpsol": qpsol,
+        "qpsol_options": qp_opts,
+        "hessian_approximation": "exact",
+        "convexify_strategy": "eigen-clip",
+        "min_step_size": 0.0,
+        "max_iter": cfg.max_iter,
+        "tol_pr": cfg.tol,
+        "tol_du": cfg.tol,
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Neighbour prediction and selection (numpy)
+# --------------------------------------------------------------------------------------------
+
+
+def _travel(v0: np.ndarray, a: np.ndarray, t: np.ndarray, v_cap: float) -> np.ndarray:
+    """Distance [m] covered at times ``t`` (T,) from speeds ``v0`` (n,) with constant
+    accelerations ``a`` (n,), the speed clipped to [0, v_cap]: shape (n, T)."""
+    v0 = np.clip(v0, 0.0, v_cap)
+    v_end = np.where(a < 0.0, 0.0, v_cap)
+    t_clip = np.divide(v_end - v0, a, out=np.full(a.shape, np.inf), where=a != 0.0)[:, None]
+    tc = np.minimum(t[None, :], t_clip)  # (n, T) time spent accelerating
+    v0, a, v_end = v0[:, None], a[:, None], v_end[:, None]
+    return v0 * tc + 0.5 * a * tc**2 + v_end * (t[None, :] - tc)
+
+
+def _entry_distance(x: np.ndarray, y: np.ndarray, h: np.ndarray, radius: float) -> np.ndarray:
+    """Distance [m] along heading ``h`` from (x, y) to the circle of ``radius`` about (0, 0),
+    entering it from outside; ``inf`` when the line does not enter it (all shapes (n,))."""
+    pd = x * np.cos(h) + y * np.sin(h)  # [m] p . d, negative when heading inwards
+    disc = pd * pd - (x * x + y * y - radius * radius)
+    outside = x * x + y * y > radius * radius
+    ok = outside & (pd < 0.0) & (disc >= 0.0)
+    return np.where(ok, -pd - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+
+
+@functools.lru_cache(maxsize=8)
+def _times(dt: float, n_p: int) -> np.ndarray:
+    """(n_p + 1,) [s] the prediction instants k dt (shared, do not modify)."""
+    return np.arange(n_p + 1) * dt
+
+
+def predict_neighbours(
+    neighbours: Sequence[VehicleState], cfg: MpcConfig, v_cap: float | None = None
+) -> np.ndarray:
+    """Positions (n, n_p + 1, 2) [m] of the neighbours at k = 0 .. n_p, along their lanes.
+
+    Ring vehicles (``road`` RING) move counter-clockwise on the circle through their position;
+    approaching vehicles straight along their heading until they reach the ring
+    (``ring_entry_radius``), then counter-clockwise on it; outlet vehicles straight. Speed:
+    constant acceleration (``constant_accel``, speed clipped to [0, v_cap], default v_max) or
+    constant (``constant_speed``).
+    """
+    n = len(neighbours)
+    out = np.empty((n, cfg.n_p + 1, 2))
+    if n == 0:
+        return out
+    st = np.array([(nv.x, nv.y, nv.speed, nv.heading, nv.accel) for nv in neighbours])  # (n, 5)
+    acc = st[:, 4] if cfg.neighbour_model == "constant_accel" else np.zeros(n)
+    s = _travel(st[:, 2], acc, _times(cfg.dt, cfg.n_p), cfg.v_max if v_cap is None else v_cap)
+    on_ring = np.array([nv.road is Road.RING for nv in neighbours])
+    if on_ring.any():  # on the circle through the current position
+        x, y = st[on_ring, 0], st[on_ring, 1]
+        r = np.maximum(np.hypot(x, y), 1.0)[:, None]
+        ang = np.arctan2(y, x)[:, None] + s[on_ring] / r  # (m, T)
+        out[on_ring, :, 0] = r * np.cos(ang)
+        out[on_ring, :, 1] = r * np.sin(ang)
+    if not on_ring.all():  # straight along the heading ...
+        off = np.flatnonzero(~on_ring)
+        x, y, h, so = st[off, 0], st[off, 1], st[off, 3], s[off]
+        c, sn = np.cos(h), np.sin(h)
+        out[off, :, 0] = x[:, None] + so * c[:, None]
+        out[off, :, 1] = y[:, None] + so * sn[:, None]
+        approach = np.array([neighbours[i].road is Road.APPROACH for i in off])
+        re = cfg.ring_entry_radius
+        s_in = np.where(approach, _entry_distance(x, y, h, re), np.inf)  # (m,)
+        rows, cols = np.nonzero(so > s_in[:, None])
+        if rows.size:  # ... and, having reached the ring, counter-clockwise along it
+            ang_in = np.arctan2(y + s_in * sn, x + s_in * c)[rows]
+            ang = ang_in + (so[rows, cols] - s_in[rows]) / re
+            out[off[rows], cols, 0] = re * np.cos(ang)
+            out[off[rows], cols, 1] = re * np.sin(ang)
+    return out
+
+
+def _ego_reach(speed: float, cfg: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(s_min, s_max) (n_p + 1,) [m]: the least and most the ego can travel by each k."""
+    v0, acc = np.array([speed, speed]), np.array([cfg.a_min, cfg.a_max])
+    s = _travel(v0, acc, _times(cfg.dt, cfg.n_p), cfg.v_max)
+    return s[0], s[1]
+
+
+def select_neighbours(
+    ego: VehicleState, path: PathSpec, neighbours: Sequence[VehicleState], cfg: MpcConfig
+) -> tuple[list[int], np.ndarray]:
+    """Indices of the neighbours that matter (nearest first, at most ``max_neighbours``) and
+    all predicted positions (n, n_p + 1, 2).
+
+    A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor (laterally
+    between the ego's current offset and the path, widened by half the two widths and a margin),
+    ahead of the least the ego can travel and within the most it can travel plus the comfort
+    distance; and it is not behind the ego in its corridor now.
+    """
+    pred = predict_neighbours(neighbours, cfg)
+    if not neighbours:
+        return [], pred
+    origin = (ego.x, ego.y)
+    s, lat = path.frenet(pred, origin)  # (n, T) each
+    _, ego_lat = path.frenet(np.array([ego.x, ego.y]), origin)
+    lo, hi = min(0.0, float(ego_lat)), max(0.0, float(ego_lat))
+    widths = np.array([nv.width for nv in neighbours])[:, None]  # (n, 1) [m]
+    half = 0.5 * (ego.width + widths) + cfg.corridor_margin
+    in_corridor = (lat >= lo - half) & (lat <= hi + half)  # (n, T)
+    s_min, s_max = _ego_reach(ego.speed, cfg)
+    reach = s_max + cfg.d_safe + cfg.time_gap * cfg.v_max
+    ahead = (s > s_min[None, :]) & (s <= reach[None, :])
+    behind_now = in_corridor[:, 0] & (s[:, 0] <= 0.0)
+    relevant = np.any((in_corridor & ahead)[:, 1:], axis=1) & ~behind_now
+    idx = np.flatnonzero(relevant)
+    dist = np.hypot(pred[idx, 0, 0] - ego.x, pred[idx, 0, 1] - ego.y)
+    chosen = [int(i) for i in idx[np.argsort(dist, kind="stable")][: cfg.max_neighbours]]
+    return chosen, pred
+
+
+def constant_profiles(speed: float, accels: np.ndarray, cfg: MpcConfig) -> np.ndarray:
+    """Control sequences (m, n_c) [m/s^2] that hold each acceleration of ``accels`` (m,) as far
+    as the speed bounds allow (the last move is held to k = n_p, so it is limited over that
+    whole stretch): within eq. 37's u and v bounds whenever ``speed`` is."""
+    v = np.full(accels.shape, float(speed))
+    out = np.empty((accels.size, cfg.n_c))
+    for k in range(cfg.n_c):
+        span = cfg.dt * (1 if k < cfg.n_c - 1 else cfg.n_p - cfg.n_c + 1)  # [s] this move lasts
+        lo = np.maximum(cfg.a_min, (cfg.v_min - v) / span)
+        hi = np.minimum(cfg.a_max, (cfg.v_max - v) / span)
+        u = np.minimum(np.maximum(accels, lo), hi)
+        out[:, k] = u
+        v = v + u * cfg.dt
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# PID fallback
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class PidSpeedController:
+    """Speed PID of Alg. 3's fallback: u = kp e + ki int(e) + kd de/dt, e = v* - v [m/s].
+
+    The output is clipped to [a_min, a_max]; the integral only grows while the output is not
+    saturated (anti-windup). ``dt`` [s] is the period between calls.
+    """
+
+    kp: float  # [1/s]
+    ki: float  # [1/s^2]
+    kd: float  # [-]
+    a_min: float  # [m/s^2]
+    a_max: float  # [m/s^2]
+    dt: float  # [s]
+    _integral: float = field(default=0.0, repr=False)  # [m]
+    _prev_error: float | None = field(default=None, repr=False)  # [m/s]
+
+    @classmethod
+    def from_config(cls, cfg: MpcConfig) -> PidSpeedController:
+        return cls(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.a_min, cfg.a_max, cfg.dt)
+
+    def reset(self) -> None:
+        self._integral = 0.0
+        self._prev_error = None
+
+    def __call__(self, speed: float, v_target: float) -> float:
+        """Acceleration command [m/s^2] for this period."""
+        e = v_target - speed
+        de = 0.0 if self._prev_error is None else (e - self._prev_error) / self.dt
+        self._prev_error = e
+        raw = self.kp * e + self.ki * (self._integral + e * self.dt) + self.kd * de
+        u = min(self.a_max, max(self.a_min, raw))
+        if u == raw:  # not saturated: integrate
+            self._integral += e * self.dt
+        return u
+
+
+def target_speed_acceleration(speed: float, v_target: float, cfg: MpcConfig, step: float) -> float:
+    """The ``--no-mpc`` command [m/s^2]: reach v* in one step of ``step`` [s], within the limits."""
+    return min(cfg.a_max, max(cfg.a_min, (v_target - speed) / step))
+
+
+# --------------------------------------------------------------------------------------------
+# The controller
+# --------------------------------------------------------------------------------------------
+
+
+class _Buffered:
+    """A CasADi function evaluated in place on preallocated numpy arrays (``Function.buffer``):
+    no argument conversion per call, which is most of a call's cost at this size."""
+
+    def __init__(self, f: ca.Function) -> None:
+        self.function = f
+        self._buf, self._eval = f.buffer()
+        self.args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]  # nonzeros, column-major
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, arr in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.res):
+            self._buf.set_res(i, memoryview(arr))
+
+    def __call__(self) -> int:
+        """Evaluate; the return code (0 on success)."""
+        self._eval()
+        return int(self._buf.ret())
+
+    def stats(self) -> dict[str, Any]:
+        return self._buf.stats()
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class MpcResult:
+    """One control decision."""
+
+    u: float  # [m/s^2] acceleration to apply (u[0] of the MPC, or the PID's)
+    fallback: bool  # the PID drove this step (solver failure, infeasibility, failed check)
+    status: str  # solver return status, or why the solver was not used / its result rejected
+    solve_ms: float  # [ms] wall time of the whole solve() call (prediction, selection, solver)
+    solver_ms: float  # [ms] wall time of the NLP solver alone (0 when it was not called)
+    u_plan: np.ndarray  # (n_c,) [m/s^2] planned controls (the PID command repeated on fallback)
+    states: np.ndarray  # (n_p + 1, 4) ego (x [m], y [m], v [m/s], h [rad]), k = 0..n_p, predicted
+    #   under u_plan (the PID's command on a fallback)
+    delta: np.ndarray  # (n_p,) [rad] predicted steering
+    min_distance: float  # [m] least distance of ``states`` to a constrained neighbour, k = 1..n_p
+    neighbours: tuple[str, ...]  # ids of the constrained neighbours, nearest first
+    iterations: int  # solver iterations (0 when not solved)
+    held: bool = False  # True when control() returned the previous result (sample-and-hold)
+
+
+class MpcController:
+    """The MPC of Alg. 3, built once; :meth:`solve` per MPC period, :meth:`reset` per episode.
+
+    Usage in the env: ``r = mpc.control(ego, v_target, neighbours, path)`` every SUMO step and
+    apply ``r.u`` (sample-and-hold, see :meth:`control`); a solve that fell back has
+    ``r.fallback and not r.held``; :attr:`n_fallbacks` counts them, :attr:`n_solves` all solves.
+    """
+
+    def __init__(self, cfg: MpcConfig | None = None) -> None:
+        self.cfg = cfg or MpcConfig()
+        cfg = self.cfg
+        rollout = _rollout_function(cfg)
+        self._rollout = _Buffered(rollout)  # the warm start's check, the fallback's prediction
+        self._candidates = _Buffered(  # initial-guess screening: x0, path, gains shared
+            rollout.map("candidates", "serial", _N_CANDIDATES, [0, 2, 3], [])
+        )
+        self._accels = np.linspace(cfg.a_max, cfg.a_min, _N_CANDIDATES - 1)  # [m/s^2]
+        self._solver = _Buffered(self._build(rollout))
+        self._n_g = self._solver.function.nnz_in(7)
+        # views of the solver's input buffers: (x0, v*, path, gains, nb, w, u0, lam0)
+        a = self._solver.args
+        self._in_nb = a[4].reshape((2 * cfg.max_neighbours, cfg.n_p), order="F")  # (2M, n_p)
+        assert np.shares_memory(self._in_nb, a[4])  # a view: writing it sets the input
+        self.pid = PidSpeedController.from_config(cfg)
+        self.n_solves = 0
+        self.n_fallbacks = 0
+        self._warm_u: np.ndarray | None = None
+        self._warm_lam: np.ndarray | None = None
+        self._held: MpcResult | None = None
+        self._held_target: float | None = None
+        self._steps_since_solve = 0
+
+    # -- building ----------------------------------------------------------------------------
+
+    def _build(self, rollout: ca.Function) -> ca.Function:
+        """The Opti problem of Alg. 3 as ``mpc(x0, v*, path, gains, nb, w, u0, lam0) ->
+        (u, lam_g, X, delta)``: nb (2M, n_p) [m] neighbour positions at k = 1..n_p (rows 2i,
+        2i+1 for slot i), w (M,) 1 for a used slot and 0 for an empty one, u0 and lam0 the
+        initial guess; X (4, n_p + 1) and delta (1, n_p) the rollout of the solution."""
+        cfg = self.cfg
+        M, n_p = cfg.max_neighbours, cfg.n_p
+        opti = ca.Opti()
+        u = opti.variable(cfg.n_c)
+        x0 = opti.parameter(4)
+        v_ref = opti.parameter()
+        path = opti.parameter(5)
+        gains = opti.parameter(2)
+        nb = opti.parameter(2 * M, n_p)
+        w = opti.parameter(M)
+        X, delta = rollout(x0, u, path, gains)
+        xs, ys, vs = X[0, 1:], X[1, 1:], X[2, 1:]  # (1, n_p) each, k = 1..n_p
+        J = ca.sumsqr(vs - v_ref)
+        comfort = cfg.d_safe + cfg.time_gap * vs  # (1, n_p) [m]
+        for i in range(M):
+            d = ca.sqrt((xs - nb[2 * i, :]) ** 2 + (ys - nb[2 * i + 1, :]) ** 2 + _SQRT_EPS)
+            if cfg.distance_cost == "paper":
+                J += cfg.w_dist * w[i] * ca.sumsqr(d - cfg.d_safe)
+            else:
+                J += cfg.w_dist * w[i] * ca.sumsqr(ca.fmin(d - comfort, 0.0))
+            if n_p > 1:
+                opti.subject_to(d[1:] >= cfg.d_safe)  # eq. 37, k = 2..n_p (k = 1 checked before)
+        J += cfg.lam * ca.sumsqr(u)
+        opti.subject_to(opti.bounded(cfg.a_min, u, cfg.a_max))  # eq. 37
+        opti.subject_to(vs <= cfg.v_max)  # eq. 37
+        if cfg.v_min > 0.0:  # v >= 0 holds by the model (see _rollout_function)
+            opti.subject_to(vs >= cfg.v_min)
+        opti.minimize(J)
+        name, opts = _solver_options(cfg)
+        opti.solver(name, opts)
+        return opti.to_function(
+            "mpc", [x0, v_ref, path, gains, nb, w, u, opti.lam_g], [u, opti.lam_g, X, delta]
+        )
+
+    # -- episode state -----------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """New episode: forget the warm start, the held command and the PID state."""
+        self._warm_u = None
+        self._warm_lam = None
+        self._held = None
+        self._held_target = None
+        self._steps_since_solve = 0
+        self.pid.reset()
+
+    @property
+    def has_warm_start(self) -> bool:
+        return self._warm_u is not None
+
+    # -- control -----------------------------------------------------------------------------
+
+    def control(
+        self,
+        ego: VehicleState,
+        v_target: float,
+        neighbours: Sequence[VehicleState],
+        path: PathSpec,
+    ) -> MpcResult:
+        """Call once per SUMO step: re-solves every ``hold_steps`` steps (or at once when v*
+        changes or nothing is held) and otherwise returns the held result (``held=True``)."""
+        if (
+            self._held is not None
+            and self._steps_since_solve < self.cfg.hold_steps
+            and self._held_target == v_target
+        ):
+            self._steps_since_solve += 1
+            return _as_held(self._held)
+        result = self.solve(ego, v_target, neighbours, path)
+        self._held, self._held_target, self._steps_since_solve = result, v_target, 1
+        return result
+
+    def solve(
+        self,
+        ego: VehicleState,
+        v_target: float,
+        neighbours: Sequence[VehicleState],
+        path: PathSpec,
+    ) -> MpcResult:
+        """Solve the MPC once for the current state (Alg. 3); the PID takes over on failure.
+
+        Warm start: the previous solution shifted by one MPC period (primal and dual), when it
+        still keeps D_safe (see :meth:`_initial_guess`).
+        """
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        chosen, pred = select_neighbours(ego, path, neighbours, cfg)
+        ids = tuple(neighbours[i].id for i in chosen)
+        a = self._solver.args
+        x0, path_p, gains, w = a[0], a[2], a[3], a[5]
+        x0[:] = (ego.x, ego.y, ego.speed, ego.heading)
+        a[1][0] = v_target
+        path_p[:] = path.as_parameter()
+        gains[:] = lookahead_gains(ego.speed, cfg)
+        nb = self._in_nb
+        nb[0::2, :] = ego.x + _FAR
+        nb[1::2, :] = ego.y + _FAR
+        w[:] = 0.0
+        for slot, i in enumerate(chosen):
+            nb[2 * slot, :] = pred[i, 1:, 0]
+            nb[2 * slot + 1, :] = pred[i, 1:, 1]
+            w[slot] = 1.0
+        n_used = len(chosen)
+
+        # p(1) does not depend on u (eq. 36 is explicit): a violation there cannot be repaired.
+        h_mid = ego.heading + 0.5 * ego.speed * cfg.dt * path.curvature
+        p1x = ego.x + ego.speed * math.cos(h_mid) * cfg.dt
+        p1y = ego.y + ego.speed * math.sin(h_mid) * cfg.dt
+        if (
+            n_used
+            and min(math.hypot(p1x - nb[2 * j, 0], p1y - nb[2 * j + 1, 0]) for j in range(n_used))
+            < cfg.d_safe - cfg.check_tol
+        ):
+            return self._fallback(ego, v_target, ids, n_used, t0, "infeasible_now", 0)
+
+        u_init, lam_init = self._initial_guess(ego.speed, v_target, n_used)
+        a[6][:] = u_init
+        a[7][:] = lam_init
+        t_solver = time.perf_counter()
+        ret = self._solver()
+        solver_ms = (time.perf_counter() - t_solver) * 1e3
+        stats = self._solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        iters = int(stats.get("iter_count", 0))
+        r = self._solver.res
+        u_sol = r[0].copy()
+        if ret != 0 or status not in _SUCCESS or not np.all(np.isfinite(u_sol)):
+            return self._fallback(ego, v_target, ids, n_used, t0, status, iters, solver_ms)
+        states = r[2].reshape((4, cfg.n_p + 1), order="F").T.copy()  # (n_p + 1, 4)
+        delta = r[3].copy()  # (n_p,)
+        dmin, ok = self._check(u_sol, states, delta, n_used)
+        if not ok:
+            return self._fallback(
+                ego, v_target, ids, n_used, t0, f"check_failed:{status}", iters, solver_ms
+            )
+        self._warm_u = u_sol
+        self._warm_lam = r[1].copy()
+        self.pid.reset()  # a later fallback starts from a clean PID
+        self.n_solves += 1
+        return MpcResult(
+            u=float(u_sol[0]),
+            fallback=False,
+            status=status,
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            solver_ms=solver_ms,
+            u_plan=u_sol,
+            states=states,
+            delta=delta,
+            min_distance=dmin,
+            neighbours=ids,
+            iterations=iters,
+        )
+
+    def _initial_guess(
+        self, speed: float, v_target: float, n_used: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Primal and dual starting point: the shifted previous solution when it keeps D_safe,
+        else the constant-acceleration profile (:func:`constant_profiles`) that keeps D_safe
+        nearest to the one reaching v* (the one violating least when none does).
+
+        The distance constraint keeps the ego outside a disc. Linearised about a guess that
+        drives *through* a leader, it points forward, past the leader, and the solver ends in a
+        local infeasibility; a guess that stays behind avoids that.
+        """
+        cfg = self.cfg
+        a_goal = target_speed_acceleration(speed, v_target, cfg, cfg.n_p * cfg.dt)
+        warm = None
+        if self._warm_u is not None:
+            warm = np.clip(np.append(self._warm_u[1:], self._warm_u[-1]), cfg.a_min, cfg.a_max)
+        if n_used == 0:
+            if warm is not None:
+                return warm, self._warm_lam
+            return constant_profiles(speed, np.array([a_goal]), cfg)[0], np.zeros(self._n_g)
+        if warm is not None and self._margin(self._rollout, warm[None, :], n_used)[0] >= 0.0:
+            return warm, self._warm_lam
+        accels = np.append(self._accels, a_goal)  # (m,)
+        cands = constant_profiles(speed, accels, cfg)  # (m, n_c)
+        margin = self._margin(self._candidates, cands, n_used)
+        feasible = np.flatnonzero(margin >= 0.0)
+        if feasible.size:
+            best = int(feasible[np.argmin(np.abs(accels[feasible] - a_goal))])
+        else:
+            best = int(np.argmax(margin))
+        return cands[best], np.zeros(self._n_g)
+
+    def _margin(self, rollout: _Buffered, plans: np.ndarray, n_used: int) -> np.ndarray:
+        """Least distance minus D_safe [m] over k = 2..n_p to the constrained neighbours of each
+        control sequence in ``plans`` (m, n_c), by ``rollout`` (mapped over m): shape (m,)."""
+        cfg, a = self.cfg, rollout.args
+        a[0][:] = self._solver.args[0]
+        a[1][:] = plans.ravel()  # (n_c, m) column-major = (m, n_c) row-major
+        a[2][:] = self._solver.args[2]
+        a[3][:] = self._solver.args[3]
+        rollout()
+        X = rollout.res[0].reshape((len(plans), cfg.n_p + 1, 4))[:, 2:, :]  # (m, n_p - 1, 4)
+        nb = self._in_nb
+        margin = np.full(len(plans), np.inf)
+        for j in range(n_used):
+            d = np.hypot(X[..., 0] - nb[2 * j, 1:], X[..., 1] - nb[2 * j + 1, 1:])  # (m, n_p - 1)
+            margin = np.minimum(margin, d.min(axis=1) - cfg.d_safe)
+        return margin
+
+    def _check(
+        self, u: np.ndarray, states: np.ndarray, delta: np.ndarray, n_used: int
+    ) -> tuple[float, bool]:
+        """Check eq. 37 on a plan and its rollout, independently of the solver's status:
+        (least distance to a constrained neighbour over k = 1..n_p [m], all bounds hold)."""
+        cfg, tol = self.cfg, self.cfg.check_tol
+        v = states[1:, 2]
+        ok = bool(
+            u.min() >= cfg.a_min - tol
+            and u.max() <= cfg.a_max + tol
+            and v.min() >= cfg.v_min - tol
+            and v.max() <= cfg.v_max + tol
+            and np.abs(delta).max() <= cfg.delta_max
+        )
+        nb = self._in_nb
+        dmin = math.inf
+        for j in range(n_used):
+            d = np.hypot(states[1:, 0] - nb[2 * j], states[1:, 1] - nb[2 * j + 1])
+            dmin = min(dmin, float(d.min()))
+        return dmin, ok and dmin >= cfg.d_safe - tol
+
+    def _fallback(
+        self,
+        ego: VehicleState,
+        v_target: float,
+        ids: tuple[str, ...],
+        n_used: int,
+        t0: float,
+        status: str,
+        iters: int,
+        solver_ms: float = 0.0,
+    ) -> MpcResult:
+        """Alg. 3's else branch: the PID on speed drives this step; counted."""
+        cfg = self.cfg
+        u = self.pid(ego.speed, v_target)
+        plan = np.full(cfg.n_c, u)
+        ra = self._rollout.args
+        ra[0][:] = self._solver.args[0]
+        ra[1][:] = plan
+        ra[2][:] = self._solver.args[2]
+        ra[3][:] = self._solver.args[3]
+        self._rollout()
+        states = self._rollout.res[0].reshape((4, cfg.n_p + 1), order="F").T.copy()
+        delta = self._rollout.res[1].copy()
+        dmin, _ = self._check(plan, states, delta, n_used)
+        self._warm_u = None  # a failed solve is no starting point
+        self._warm_lam = None
+        self.n_solves += 1
+        self.n_fallbacks += 1
+        return MpcResult(
+            u=u,
+            fallback=True,
+            status=status,
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            solver_ms=solver_ms,
+            u_plan=plan,
+            states=states,
+            delta=delta,
+            min_distance=dmin,
+            neighbours=ids,
+            iterations=iters,
+        )
+
+
+def _as_held(r: MpcResult) -> MpcResult:
+    """``r`` returned again by :meth:`MpcController.control` without a new solve."""
+    return MpcResult(
+        u=r.u,
+        fallback=r.fallback,
+        status=r.status,
+        solve_ms=0.0,
+        solver_ms=0.0,
+        u_plan=r.u_plan,
+        states=r.states,
+        delta=r.delta,
+        min_distance=r.min_distance,
+        neighbours=r.neighbours,
+        iterations=r.iterations,
+        held=True,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Recorded scenes and the benchmark (``kdqn-sumo bench mpc``)
+# --------------------------------------------------------------------------------------------
+
+_SCENE_FORMAT = 1
+# The synthetic ego's IDM: the HDVs' textbook values with a standstill gap that keeps D_safe
+# (4.7 m car + 4 m gap > 8 m centre to centre) and a longer time gap.
+_SCENE_IDM = IdmConfig(min_gap=4.0, time_gap=1.5)
+
+
+@dataclass(frozen=True, slots=True)
+class MpcScene:
+    """One MPC call as the env makes it: consecutive scenes of one episode share ``episode``
+    (the benchmark resets the warm start between episodes)."""
+
+    ego: VehicleState
+    v_target: float  # [m/s] v* of the high-level action
+    neighbours: tuple[VehicleState, ...]
+    path: PathSpec
+    episode: int = 0
+
+
+def _state_to_dict(v: VehicleState) -> dict[str, Any]:
+    d = asdict(v)
+    d["road"] = v.road.value
+    return d
+
+
+def _state_from_dict(d: dict[str, Any]) -> VehicleState:
+    names = {f.name for f in fields(VehicleState)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise UserError(f"vehicle state: unknown key(s) {', '.join(unknown)}")
+    d = dict(d)
+    d["road"] = Road(d.get("road", Road.RING.value))
+    return VehicleState(**d)
+
+
+def save_scenes(path: Path | str, scenes: Sequence[MpcScene]) -> None:
+    """Write scenes as JSON ``{"format": 1, "scenes": [...]}``, atomically."""
+    rows = [
+        {
+            "episode": sc.episode,
+            "v_target": sc.v_target,
+            "ego": _state_to_dict(sc.ego),
+            "neighbours": [_state_to_dict(nv) for nv in sc.neighbours],
+            "path": {
+                "kind": sc.path.kind.value,
+                "radius": sc.path.radius,
+                "x0": sc.path.x0,
+                "y0": sc.path.y0,
+                "heading": sc.path.heading,
+            },
+        }
+        for sc in scenes
+    ]
+    atomic_write_text(Path(path), json.dumps({"format": _SCENE_FORMAT, "scenes": rows}) + "\n")
+
+
+def load_scenes(path: Path | str) -> list[MpcScene]:
+    """Read scenes written by :func:`save_scenes`.
+
+    Raises:
+        UserError: on a missing, unreadable or malformed file.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UserError(f"cannot read MPC scenes {path}: {exc.strerror or exc}") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(data, dict) or data.get("format") != _SCENE_FORMAT:
+        raise UserError(f"{path}: not an MPC scene file of format {_SCENE_FORMAT}")
+    try:
+        return [
+            MpcScene(
+                ego=_state_from_dict(row["ego"]),
+                v_target=float(row["v_target"]),
+                neighbours=tuple(_state_from_dict(nv) for nv in row["neighbours"]),
+                path=PathSpec(
+                    PathKind(row["path"]["kind"]),
+                    float(row["path"]["radius"]),
+                    float(row["path"]["x0"]),
+                    float(row["path"]["y0"]),
+                    float(row["path"]["heading"]),
+                ),
+                episode=int(row.get("episode", 0)),
+            )
+            for row in data["scenes"]
+        ]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UserError(f"{path}: malformed MPC scene ({exc})") from None
+
+
+def _advance(v: VehicleState, dt: float, accel: float, cfg: MpcConfig) -> VehicleState:
+    """``v`` moved ``dt`` [s] along its lane with ``accel`` [m/s^2] (speed clipped to
+    [0, v_max]): counter-clockwise on the ring, straight elsewhere; an approaching vehicle that
+    reaches ``ring_entry_radius`` goes on on the outer lane (as :func:`predict_neighbours`)."""
+    s = float(_travel(np.array([v.speed]), np.array([accel]), np.array([dt]), cfg.v_max)[0, 0])
+    speed = min(cfg.v_max, max(0.0, v.speed + accel * dt))
+    road, lane = v.road, v.ring_lane
+    if v.road is Road.APPROACH:
+        xyh = np.array([[v.x], [v.y], [v.heading]])
+        s_in = float(_entry_distance(*xyh, cfg.ring_entry_radius)[0])
+        if s >= s_in:
+            v = dataclasses.replace(
+                v, x=v.x + s_in * math.cos(v.heading), y=v.y + s_in * math.sin(v.heading)
+            )
+            s -= s_in
+            road, lane = Road.RING, 0
+    if road is Road.RING:
+        r = max(v.radius, 1.0)
+        ang = math.atan2(v.y, v.x) + s / r
+        x, y, h = r * math.cos(ang), r * math.sin(ang), ang + 0.5 * math.pi
+    else:
+        x, y, h = v.x + s * math.cos(v.heading), v.y + s * math.sin(v.heading), v.heading
+    h = math.atan2(math.sin(h), math.cos(h))
+    return dataclasses.replace(
+        v, x=x, y=y, speed=speed, heading=h, accel=accel, road=road, ring_lane=lane
+    )
+
+
+def _ring_vehicle(
+    vid: str, geo: RoundaboutGeometry, ring_lane: int, angle: float, speed: float
+) -> VehicleState:
+    """A vehicle on a ring lane's centre line at polar ``angle`` [rad], driving CCW."""
+    r = geo.lane_radius(ring_lane)
+    x, y, h = r * math.cos(angle), r * math.sin(angle), wrap_angle(angle + 0.5 * math.pi)
+    return VehicleState(vid, x, y, speed, h, Road.RING, ring_lane)
+
+
+def _hdv_accel(nv: VehicleState, ego: VehicleState) -> float:
+    """The synthetic HDVs keep their acceleration, except the follower ``hdv9``, which drives
+    by the IDM behind the ego (a follower that drove through the ego would be no scene)."""
+    if nv.id != "hdv9":
+        return nv.accel
+    gap = max(0.1, nv.distance_to(ego) - 0.5 * (nv.length + ego.length))
+    return idm_acceleration(nv.speed, 20.0, gap, ego.speed)
+
+
+def synthetic_scenes(
+    n: int,
+    seed: int,
+    cfg: MpcConfig | None = None,
+    geometry: RoundaboutGeometry | None = None,
+    episode_len: int = 20,
+) -> list[MpcScene]:
+    """``n`` scenes of roundabout traffic for the benchmark and tests, seeded by ``seed``.
+
+    Episodes of up to ``episode_len`` consecutive MPC periods (dt apart), of four kinds: open
+    road (neighbours only on the other lane or behind), following a leader, a leader that starts
+    braking (2-6 m/s^2, to a stop), and an approach arm towards the ring (until the ego reaches
+    it). HDV speeds are N(20, 3) m/s (paper: 20 m/s +- 15 %). The ego moves by the IDM
+    (``kdqn_sumo.idm``) towards v*, which changes like the FASTER/SLOWER actions; the HDVs at
+    constant acceleration. As in real traffic, some scenes end up closer than D_safe (a leader
+    braking harder than the ego's IDM expects, HDVs crossing the approach at the ring), which
+    makes their MPC problem infeasible: the fallback is part of what is measured.
+    """
+    cfg = cfg or MpcConfig()
+    geo = geometry or RoundaboutGeometry()
+    rng = np.random.default_rng(seed)
+    scenes: list[MpcScene] = []
+    episode = 0
+    while len(scenes) < n:
+        kind = rng.choice(["open", "follow", "braking", "approach"], p=[0.25, 0.3, 0.3, 0.15])
+        lane = int(rng.integers(0, 2))
+        phi = float(rng.uniform(-math.pi, math.pi))  # [rad] the ego's polar angle
+        r_lane = geo.lane_radius(lane)
+        v_ego = float(rng.uniform(8.0, 22.0))
+        v_target = float(rng.choice([10.0, 15.0, 20.0, 25.0]))
+        nbs = []
+        for i in range(int(rng.integers(1, 5))):  # traffic on the other lane, within 60 m
+            ang = phi + float(rng.uniform(-60.0, 60.0)) / r_lane
+            nbs.append(_ring_vehicle(f"hdv{i}", geo, 1 - lane, ang, float(rng.normal(20.0, 3.0))))
+        if kind == "approach":
+            arm = int(rng.integers(0, geo.n_arms))
+            ang = geo.merge_angle(arm)
+            r0 = geo.outer_radius + float(rng.uniform(15.0, 60.0))
+            heading = wrap_angle(ang + math.pi)  # radially inwards (the arm's axis, roughly)
+            x0, y0 = r0 * math.cos(ang), r0 * math.sin(ang)
+            ego = VehicleState("ego", x0, y0, v_ego, heading, Road.APPROACH, None, 0, arm)
+            path = PathSpec.straight(x0, y0, heading)
+            ahead = float(rng.uniform(12.0, 40.0))  # a slower vehicle ahead on the approach
+            x1, y1 = x0 + ahead * math.cos(heading), y0 + ahead * math.sin(heading)
+            speed = float(rng.uniform(3.0, 15.0))
+            nbs.append(VehicleState("hdv7", x1, y1, speed, heading, Road.APPROACH, None, 0, arm))
+        else:
+            ego = _ring_vehicle("ego", geo, lane, phi, v_ego)
+            path = PathSpec.ring(r_lane)
+        if kind in ("open", "approach"):  # a follower
+            ang = phi - float(rng.uniform(12.0, 40.0)) / r_lane
+            nbs.append(_ring_vehicle("hdv9", geo, lane, ang, float(rng.normal(20.0, 3.0))))
+        brake_at, brake_acc = -1, 0.0
+        if kind in ("follow", "braking"):  # a leader
+            ang = phi + float(rng.uniform(12.0, 45.0)) / r_lane
+            speed = float(np.clip(rng.normal(16.0, 4.0), 3.0, 24.0))
+            nbs.append(_ring_vehicle("hdv8", geo, lane, ang, speed))
+        if kind == "braking":
+            brake_at = int(rng.integers(0, episode_len // 2))
+            brake_acc = float(rng.uniform(-6.0, -2.0))
+        for step in range(episode_len):
+            if len(scenes) >= n or (kind == "approach" and ego.radius < geo.outer_radius):
+                break
+            if rng.random() < 0.1:  # a FASTER / SLOWER action
+                v_target = float(np.clip(v_target + rng.choice([-5.0, 5.0]), 5.0, 25.0))
+            scenes.append(MpcScene(ego, v_target, tuple(nbs), path, episode))
+            if step == brake_at:
+                nbs = [
+                    dataclasses.replace(nv, accel=brake_acc) if nv.id == "hdv8" else nv
+                    for nv in nbs
+                ]
+            # the ego: IDM towards v* behind the nearest vehicle that matters
+            chosen, _ = select_neighbours(ego, path, nbs, cfg)
+            gap, v_lead = None, None
+            if chosen:
+                lead = nbs[chosen[0]]
+                gap = max(0.1, ego.distance_to(lead) - 0.5 * (ego.length + lead.length))
+                v_lead = lead.speed
+            acc = idm_acceleration(ego.speed, max(v_target, 1.0), gap, v_lead, _SCENE_IDM)
+            ego = _advance(ego, cfg.dt, min(cfg.a_max, max(cfg.a_min, acc)), cfg)
+            nbs = [_advance(nv, cfg.dt, _hdv_accel(nv, ego), cfg) for nv in nbs]
+        episode += 1
+    return scenes
+
+
+def bench_mpc(
+    scenes: Sequence[MpcScene],
+    repeats: int = 3,
+    cfg: MpcConfig | None = None,
+    warm_start: bool = True,
+) -> dict[str, float | str]:
+    """Time :meth:`MpcController.solve` over ``scenes`` in order, ``repeats`` times.
+
+    The warm start is cleared at each new episode (and before every solve with
+    ``warm_start=False``). One untimed pass warms up first. Times are wall times
+    (``time.perf_counter``) of the whole call: neighbour prediction and selection, initial
+    guess, solver, check, fallback; ``solver_*`` of the NLP solver alone, where it ran.
+
+    Returns ``mpc.median_ms``, ``mpc.p99_ms``, ``mpc.mean_ms``, ``mpc.max_ms``,
+    ``mpc.success_rate`` (solved and checked, no fallback), ``mpc.n_solves``,
+    ``mpc.mean_iterations``, ``mpc.solver_median_ms``, ``mpc.solver_p99_ms``, ``mpc.solver``.
+    """
+    if not scenes:
+        raise UserError("bench_mpc: no scenes")
+    if repeats < 1:
+        raise UserError(f"bench_mpc: repeats must be at least 1, got {repeats}")
+    ctrl = MpcController(cfg)
+
+    def run() -> list[MpcResult]:
+        out = []
+        episode = None
+        for sc in scenes:
+            if not warm_start or sc.episode != episode:
+                ctrl.reset()
+                episode = sc.episode
+            out.append(ctrl.solve(sc.ego, sc.v_target, sc.neighbours, sc.path))
+        return out
+
+    run()  # warm-up
+    results = [r for _ in range(repeats) for r in run()]
+    t = np.array([r.solve_ms for r in results])
+    ts = np.array([r.solver_ms for r in results if r.solver_ms > 0.0] or [0.0])
+    return {
+        "mpc.median_ms": float(np.median(t)),
+        "mpc.p99_ms": float(np.percentile(t, 99)),
+        "mpc.mean_ms": float(t.mean()),
+        "mpc.max_ms": float(t.max()),
+        "mpc.success_rate": float(np.mean([not r.fallback for r in results])),
+        "mpc.n_solves": float(t.size),
+        "mpc.mean_iterations": float(np.mean([r.iterations for r in results])),
+        "mpc.solver_median_ms": float(np.median(ts)),
+        "mpc.solver_p99_ms": float(np.percentile(ts, 99)),
+        "mpc.solver": ctrl.cfg.solver,
+    }

@@ -1,0 +1,362 @@
+"""MPC speed control (paper Sec. V, eqs. 36-37, Alg. 3): behaviour on hand-built scenes."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.mpc import (
+    MpcConfig,
+    MpcController,
+    MpcScene,
+    PathSpec,
+    PidSpeedController,
+    bench_mpc,
+    load_scenes,
+    predict_neighbours,
+    save_scenes,
+    select_neighbours,
+    synthetic_scenes,
+)
+from kdqn_sumo.records import Road, VehicleState
+
+CFG = MpcConfig()
+R_IN = 22.0  # [m] inner ring lane
+R_OUT = 26.0  # [m] outer ring lane
+TOL = CFG.check_tol
+SIM_STEP = CFG.sim_step  # [s]
+
+
+def ring(
+    vid: str, s: float, speed: float, radius: float = R_IN, accel: float = 0.0
+) -> VehicleState:
+    """A vehicle on a ring lane, ``s`` [m] of arc counter-clockwise from polar angle 0."""
+    ang = s / radius
+    lane = 1 if radius == R_IN else 0
+    x, y = radius * math.cos(ang), radius * math.sin(ang)
+    return VehicleState(vid, x, y, speed, ang + math.pi / 2, Road.RING, lane, accel=accel)
+
+
+def chord(s_gap: float, radius: float = R_IN) -> float:
+    """Centre-to-centre distance [m] of two vehicles ``s_gap`` [m] of arc apart."""
+    return 2.0 * radius * math.sin(abs(s_gap) / (2.0 * radius))
+
+
+def assert_within_bounds(r, cfg: MpcConfig = CFG) -> None:
+    """Eq. 37 on a plan: u, v and delta bounds, and D_safe when the plan is the MPC's."""
+    assert np.all(r.u_plan >= cfg.a_min - TOL) and np.all(r.u_plan <= cfg.a_max + TOL)
+    assert cfg.a_min - TOL <= r.u <= cfg.a_max + TOL
+    assert np.all(np.abs(r.delta) <= cfg.delta_max)
+    if not r.fallback:
+        v = r.states[1:, 2]
+        assert np.all(v >= cfg.v_min - TOL) and np.all(v <= cfg.v_max + TOL)
+        assert r.min_distance >= cfg.d_safe - TOL
+
+
+def closed_loop(ctrl, v0, v_target, seconds, leader=None, radius=R_IN):
+    """Drive the ego on its ring lane with ``ctrl.control`` every SUMO step (as the env does,
+    SUMO keeping it on the lane). ``leader`` = (arc ahead [m], speed [m/s], accel [m/s^2]).
+    Returns speeds (n,), commands (n,), true gaps (n,) [m] and the non-held results."""
+    s, v = 0.0, v0
+    ls, lv, la = leader if leader is not None else (0.0, 0.0, 0.0)
+    speeds, cmds, gaps, solved = [], [], [], []
+    for _ in range(round(seconds / SIM_STEP)):
+        nbs = [ring("lead", ls, lv, radius, la)] if leader is not None else []
+        r = ctrl.control(ring("ego", s, v, radius), v_target, nbs, PathSpec.ring(radius))
+        if not r.held:
+            solved.append(r)
+        v_new = max(0.0, v + r.u * SIM_STEP)
+        s += 0.5 * (v + v_new) * SIM_STEP
+        v = v_new
+        if leader is not None:
+            lv_new = max(0.0, lv + la * SIM_STEP)
+            ls += 0.5 * (lv + lv_new) * SIM_STEP
+            lv = lv_new
+            if lv == 0.0:
+                la = 0.0
+            gaps.append(chord(ls - s, radius))
+        speeds.append(v)
+        cmds.append(r.u)
+    return np.array(speeds), np.array(cmds), np.array(gaps), solved
+
+
+# -- the four tests of the issue ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("v0", "v_target"), [(10.0, 20.0), (20.0, 10.0), (15.0, 30.0), (3.0, 0.0)])
+def test_open_road_converges_to_target_within_bounds(v0: float, v_target: float) -> None:
+    ctrl = MpcController()
+    speeds, cmds, _, solved = closed_loop(ctrl, v0, v_target, seconds=12.0)
+    goal = min(max(v_target, CFG.v_min), CFG.v_max)  # v* outside [v_min, v_max] is unreachable
+    assert abs(speeds[-1] - goal) < 0.05
+    # monotone approach: no overshoot of v* (nor of the bounds)
+    lo, hi = min(v0, goal), max(v0, goal)
+    assert np.all(speeds >= lo - 1e-3) and np.all(speeds <= hi + 1e-3)
+    assert np.all(cmds >= CFG.a_min - TOL) and np.all(cmds <= CFG.a_max + TOL)
+    assert ctrl.n_fallbacks == 0
+    for r in solved:
+        assert_within_bounds(r)
+
+
+@pytest.mark.parametrize(
+    "leader",
+    [(25.0, 15.0, -5.0), (30.0, 20.0, -6.0), (18.0, 10.0, -6.0), (40.0, 12.0, 0.0)],
+)
+def test_braking_leader_keeps_d_safe_or_counts_the_fallback(leader) -> None:
+    ctrl = MpcController()
+    _, _, gaps, solved = closed_loop(ctrl, leader[1], 20.0, seconds=10.0, leader=leader)
+    fallbacks = 0
+    for r in solved:
+        assert r.neighbours == ("lead",)
+        assert_within_bounds(r)
+        if r.fallback:
+            fallbacks += 1
+        else:  # never a silent violation: the predicted gap keeps D_safe
+            assert r.min_distance >= CFG.d_safe - TOL
+    assert fallbacks == ctrl.n_fallbacks
+    assert ctrl.n_solves == len(solved)
+    # these leaders can all be followed: no fallback, and the true gap keeps D_safe as well
+    assert fallbacks == 0
+    assert gaps.min() >= CFG.d_safe - 0.05
+
+
+def test_warm_started_solution_equals_a_cold_solve() -> None:
+    warm, path, dt = MpcController(), PathSpec.ring(R_IN), CFG.dt
+    s_e, v_e, s_l, v_l, a_l = 0.0, 15.0, 25.0, 15.0, -4.0  # the leader brakes, the ego follows
+    for _ in range(6):  # receding horizon: each solve warm-starts from the previous one
+        r = warm.solve(ring("ego", s_e, v_e), 20.0, [ring("lead", s_l, v_l, accel=a_l)], path)
+        assert not r.fallback
+        v_new, vl_new = max(0.0, v_e + r.u * dt), max(0.0, v_l + a_l * dt)
+        s_e, s_l = s_e + 0.5 * (v_e + v_new) * dt, s_l + 0.5 * (v_l + vl_new) * dt
+        v_e, v_l = v_new, vl_new
+    assert warm.has_warm_start
+    scene = (ring("ego", s_e, v_e), 20.0, [ring("lead", s_l, v_l, accel=a_l)], path)
+    r_warm = warm.solve(*scene)
+    r_cold = MpcController().solve(*scene)
+    assert not r_warm.fallback and not r_cold.fallback
+    assert r_warm.min_distance < CFG.d_safe + CFG.time_gap * v_e  # the distance term is active
+    np.testing.assert_allclose(r_warm.u_plan, r_cold.u_plan, atol=1e-4)
+    np.testing.assert_allclose(r_warm.states, r_cold.states, atol=1e-3)
+
+
+@pytest.mark.parametrize("gap", [10.0, 20.0])
+def test_infeasible_scene_returns_the_pid_command_and_counts_it(gap: float) -> None:
+    # a stopped vehicle closer than any braking distance from 20 m/s (33 m at 6 m/s^2)
+    ctrl, path = MpcController(), PathSpec.ring(R_IN)
+    assert not ctrl.solve(ring("ego", 0.0, 20.0), 15.0, [], path).fallback  # a warm start
+    r = ctrl.solve(ring("ego", 0.0, 20.0), 15.0, [ring("stopped", gap, 0.0)], path)
+    assert r.fallback
+    assert r.status != "Solve_Succeeded"
+    assert r.u == pytest.approx(PidSpeedController.from_config(CFG)(20.0, 15.0))
+    assert ctrl.n_fallbacks == 1 and ctrl.n_solves == 2
+    assert r.min_distance < CFG.d_safe  # the reason: the plan cannot keep D_safe
+    assert not ctrl.has_warm_start  # a failed solve is no warm start
+
+
+def test_pid_state_runs_over_consecutive_fallbacks_only() -> None:
+    ctrl, path = MpcController(), PathSpec.ring(R_IN)
+    ego, stopped = ring("ego", 0.0, 20.0), [ring("stopped", 10.0, 0.0)]
+    pid = PidSpeedController.from_config(CFG)
+    first = ctrl.solve(ego, 15.0, stopped, path).u
+    assert first == pytest.approx(pid(20.0, 15.0))
+    assert ctrl.solve(ego, 15.0, stopped, path).u == pytest.approx(pid(20.0, 15.0))  # integrates
+    assert not ctrl.solve(ego, 15.0, [], path).fallback  # the MPC is back: the PID starts anew
+    assert ctrl.solve(ego, 15.0, stopped, path).u == pytest.approx(first)
+    assert ctrl.n_fallbacks == 3
+
+
+# -- more behaviour -------------------------------------------------------------------------------
+
+
+def test_neighbours_that_do_not_matter_leave_the_solution_unchanged() -> None:
+    ego, path = ring("ego", 0.0, 12.0), PathSpec.ring(R_IN)
+    alone = MpcController().solve(ego, 20.0, [], path)
+    others = [
+        ring("follower", -12.0, 20.0),  # behind in the lane, faster
+        ring("beside", 0.0, 12.0, radius=R_OUT),  # alongside on the other lane
+        ring("beside_ahead", 10.0, 8.0, radius=R_OUT),  # slower, on the other lane
+        ring("far", 130.0, 5.0),  # ahead beyond anything reachable in the horizon
+    ]
+    r = MpcController().solve(ego, 20.0, others, path)
+    assert r.neighbours == ()
+    np.testing.assert_array_equal(r.u_plan, alone.u_plan)
+    # while a slow leader in the lane does change it
+    r_lead = MpcController().solve(ego, 20.0, [*others, ring("lead", 20.0, 5.0)], path)
+    assert r_lead.neighbours == ("lead",)
+    assert r_lead.u < alone.u - 1.0
+
+
+def test_lane_change_target_lane_and_current_lane_both_matter() -> None:
+    # ego on the outer lane, planned path the inner lane: vehicles ahead on both lanes count
+    ego = ring("ego", 0.0, 15.0, radius=R_OUT)
+    nbs = [ring("inner", 20.0, 10.0, radius=R_IN), ring("outer", 22.0, 10.0, radius=R_OUT)]
+    chosen, _ = select_neighbours(ego, PathSpec.ring(R_IN), nbs, CFG)
+    assert sorted(nbs[i].id for i in chosen) == ["inner", "outer"]
+    chosen, _ = select_neighbours(ego, PathSpec.ring(R_OUT), nbs, CFG)
+    assert [nbs[i].id for i in chosen] == ["outer"]
+
+
+def test_reset_clears_warm_start_hold_and_pid() -> None:
+    ctrl = MpcController()
+    ego = ring("ego", 0.0, 10.0)
+    ctrl.control(ego, 20.0, [], PathSpec.ring(R_IN))
+    assert ctrl.has_warm_start
+    ctrl.pid(5.0, 20.0)  # leaves an integral and a previous error behind
+    ctrl.reset()
+    assert not ctrl.has_warm_start
+    assert ctrl.pid(5.0, 20.0) == PidSpeedController.from_config(CFG)(5.0, 20.0)
+    assert not ctrl.control(ego, 20.0, [], PathSpec.ring(R_IN)).held  # nothing held either
+
+
+def test_control_holds_u_for_one_mpc_period_and_resolves_on_a_new_target() -> None:
+    ctrl = MpcController()
+    ego, path = ring("ego", 0.0, 10.0), PathSpec.ring(R_IN)
+    held = [ctrl.control(ego, 20.0, [], path).held for _ in range(2 * CFG.hold_steps)]
+    assert held == ([False] + [True] * (CFG.hold_steps - 1)) * 2
+    assert ctrl.n_solves == 2
+    r = ctrl.control(ego, 5.0, [], path)  # a new action: solved at once
+    assert not r.held and r.u < 0.0
+    assert ctrl.control(ego, 5.0, [], path).u == r.u  # then held
+
+
+def test_solver_status_is_checked_on_every_solve() -> None:
+    # one SQP iteration cannot converge on a braking scene from a cold start
+    ctrl = MpcController(MpcConfig(max_iter=1))
+    lead = ring("lead", 20.0, 5.0, accel=-3.0)
+    r = ctrl.solve(ring("ego", 0.0, 15.0), 20.0, [lead], PathSpec.ring(R_IN))
+    assert r.fallback and r.status == "Maximum_Iterations_Exceeded"
+    assert ctrl.n_fallbacks == 1
+
+
+def test_independent_check_rejects_a_plan_the_solver_accepted() -> None:
+    # the check runs on the plan itself: with a stricter D_safe than the problem was built with,
+    # the solver's "success" at D_safe = 8 m near a leader is refused and the PID takes over
+    ctrl = MpcController()
+    ctrl.cfg = dataclasses.replace(CFG, d_safe=12.0)
+    r = ctrl.solve(ring("ego", 0.0, 15.0), 20.0, [ring("lead", 30.0, 3.0)], PathSpec.ring(R_IN))
+    assert r.fallback and r.status == "check_failed:Solve_Succeeded"
+    assert ctrl.n_fallbacks == 1
+
+
+def test_prediction_follows_the_lanes() -> None:
+    # the ego's bicycle model (eq. 36) with compute_steering stays on its lane
+    ctrl = MpcController()
+    r = ctrl.solve(ring("ego", 0.0, 20.0), 20.0, [], PathSpec.ring(R_IN))
+    radii = np.hypot(r.states[:, 0], r.states[:, 1])
+    assert np.abs(radii - R_IN).max() < 0.2
+    assert np.all(np.abs(r.delta - math.atan(CFG.wheelbase / R_IN)) < 0.05)
+    ego = VehicleState("ego", 0.0, -80.0, 15.0, math.pi / 2, Road.APPROACH)
+    r = MpcController().solve(ego, 15.0, [], PathSpec.straight(0.0, -80.0, math.pi / 2))
+    assert np.abs(r.states[:, 0]).max() < 1e-9 and np.all(np.diff(r.states[:, 1]) > 0.0)
+    np.testing.assert_allclose(r.delta, 0.0, atol=1e-12)
+
+
+def test_neighbour_prediction_along_lanes() -> None:
+    t = np.arange(CFG.n_p + 1) * CFG.dt
+    cruising, braking = ring("c", 0.0, 20.0, R_OUT), ring("b", 0.0, 10.0, R_OUT, accel=-5.0)
+    approaching = VehicleState("a", 0.0, -40.0, 10.0, math.pi / 2, Road.APPROACH)
+    pred = predict_neighbours([cruising, braking, approaching], CFG)
+    assert pred.shape == (3, CFG.n_p + 1, 2)
+    ang = np.unwrap(np.arctan2(pred[:2, :, 1], pred[:2, :, 0]), axis=1) * R_OUT  # arc [m]
+    np.testing.assert_allclose(np.hypot(pred[:2, :, 0], pred[:2, :, 1]), R_OUT, atol=1e-9)
+    np.testing.assert_allclose(ang[0], 20.0 * t, atol=1e-9)  # counter-clockwise, constant speed
+    assert ang[1, -1] == pytest.approx(10.0**2 / (2 * 5.0))  # stops after 10 m and stays
+    assert np.all(np.diff(ang[1]) >= 0.0)
+    # the approaching vehicle drives 14 m straight to the ring (r = 26 m), then along it
+    r_a = np.hypot(pred[2, :, 0], pred[2, :, 1])
+    assert np.all(r_a >= R_OUT - 1e-9)
+    assert r_a[-1] == pytest.approx(R_OUT) and pred[2, -1, 0] > 0.0  # turned right: CCW
+    constant = predict_neighbours(
+        [braking], dataclasses.replace(CFG, neighbour_model="constant_speed")
+    )
+    np.testing.assert_allclose(np.hypot(*constant[0, -1]), R_OUT)
+    assert np.unwrap(np.arctan2(constant[0, :, 1], constant[0, :, 0]))[-1] * R_OUT == pytest.approx(
+        10.0 * t[-1]
+    )
+
+
+def test_one_sided_distance_cost_does_not_pull_towards_a_leader() -> None:
+    # a leader 40 m ahead at the target speed: nothing to do ...
+    ego, lead, path = ring("ego", 0.0, 15.0), ring("lead", 40.0, 15.0), PathSpec.ring(R_IN)
+    r = MpcController().solve(ego, 15.0, [lead], path)
+    np.testing.assert_allclose(r.u_plan, 0.0, atol=1e-3)  # (the smoothed stop adds ~2e-4 m/s)
+    # ... while the paper's literal (d - D_safe)^2 would close the gap towards D_safe
+    r_paper = MpcController(MpcConfig(distance_cost="paper")).solve(ego, 15.0, [lead], path)
+    assert r_paper.u > 0.5
+
+
+def test_bounds_hold_on_every_synthetic_scene() -> None:
+    ctrl = MpcController()
+    scenes = synthetic_scenes(150, seed=3)
+    fallbacks = 0
+    episode = None
+    for sc in scenes:
+        if sc.episode != episode:
+            ctrl.reset()
+            episode = sc.episode
+        r = ctrl.solve(sc.ego, sc.v_target, sc.neighbours, sc.path)
+        assert_within_bounds(r)
+        fallbacks += r.fallback
+    assert ctrl.n_fallbacks == fallbacks and ctrl.n_solves == len(scenes)
+
+
+# -- PID, config, scenes, benchmark ----------------------------------------------------------------
+
+
+def test_pid_tracks_saturates_and_does_not_wind_up() -> None:
+    pid = PidSpeedController(kp=1.0, ki=0.5, kd=0.0, a_min=-6.0, a_max=3.0, dt=0.1)
+    assert pid(10.0, 20.0) == 3.0  # saturated
+    for _ in range(50):
+        pid(10.0, 20.0)
+    assert pid._integral == 0.0  # no integration while saturated
+    assert pid(20.0, 20.0) == 0.0  # so no overshoot once the speed is reached
+    pid.reset()
+    assert pid(19.0, 20.0) == pytest.approx(1.0 + 0.5 * 0.1)
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="multiple"):
+        MpcConfig(dt=0.25)
+    with pytest.raises(ValueError):
+        MpcConfig(n_c=11)
+    with pytest.raises(ValueError):
+        MpcConfig(solver="nope")  # type: ignore[arg-type]
+    assert MpcConfig().hold_steps == 3
+
+
+def test_scenes_round_trip_through_json(tmp_path) -> None:
+    scenes = synthetic_scenes(25, seed=1)
+    assert scenes == synthetic_scenes(25, seed=1) and scenes != synthetic_scenes(25, seed=2)
+    assert {sc.path.kind.value for sc in synthetic_scenes(200, seed=1)} == {"ring", "straight"}
+    path = tmp_path / "scenes.json"
+    save_scenes(path, scenes)
+    assert load_scenes(path) == scenes
+    data = json.loads(path.read_text())
+    data["scenes"][0]["ego"]["wheels"] = 4
+    path.write_text(json.dumps(data))
+    with pytest.raises(UserError, match="wheels"):
+        load_scenes(path)
+    path.write_text("{not json")
+    with pytest.raises(UserError):
+        load_scenes(path)
+    with pytest.raises(UserError):
+        load_scenes(tmp_path / "missing.json")
+
+
+def test_bench_reports_the_interface_figures() -> None:
+    scenes = [
+        MpcScene(ring("ego", 0.0, 10.0), 15.0, (), PathSpec.ring(R_IN)),
+        MpcScene(ring("ego", 0.0, 20.0), 15.0, (ring("stopped", 10.0, 0.0),), PathSpec.ring(R_IN)),
+    ]
+    out = bench_mpc(scenes, repeats=5)
+    assert out["mpc.n_solves"] == 10
+    assert out["mpc.success_rate"] == 0.5  # the second scene is infeasible
+    assert 0.0 < out["mpc.median_ms"] <= out["mpc.p99_ms"] <= out["mpc.max_ms"]
+    assert out["mpc.solver"] == CFG.solver
+    with pytest.raises(UserError):
+        bench_mpc([])
