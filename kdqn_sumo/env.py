@@ -49,6 +49,7 @@ from kdqn_sumo.errors import SimulationError, UserError
 from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.idm import IdmConfig
+from kdqn_sumo.mpc import MpcConfig
 from kdqn_sumo.records import Road, VehicleState
 from kdqn_sumo.scenario import (
     EGO_TYPE,
@@ -133,6 +134,7 @@ class EnvConfig:
     # Safety layer and controller (the ablations of Sec. VI)
     inspector: bool = True
     mpc: bool = True
+    mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
     horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
     # Outputs
     sumo_output_dir: str = (
@@ -209,8 +211,21 @@ class RoundaboutEnv(gym.Env):
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
     def _build_controllers(self) -> None:
-        """Hook for the action inspector and the MPC; without them the target speed is applied
-        directly within the ego's acceleration limits."""
+        """The MPC (Sec. V) when ``mpc``; without it the target speed is applied directly within
+        the ego's acceleration limits."""
+        cfg = self.cfg
+        if cfg.mpc and cfg.ego_driver == "agent":
+            from kdqn_sumo.mpc import MpcController
+
+            self.mpc_config = replace(
+                cfg.mpc_config,
+                sim_step=cfg.step_length,
+                v_max=min(cfg.mpc_config.v_max, cfg.v_max),
+                a_min=-cfg.ego_decel_max,
+                a_max=cfg.ego_accel_max,
+                ring_entry_radius=self.geo.lane_radius(0),
+            )
+            self._mpc = MpcController(self.mpc_config)
 
     def set_action_preferences(self, q_values: np.ndarray | None) -> None:
         """The policy's preference over actions for the next step (e.g. K-DQN's Q-values); the
@@ -505,11 +520,34 @@ class RoundaboutEnv(gym.Env):
         return raw[_LANE] if raw else ""
 
     def _control(self, v_target: float, follow_idm: bool) -> tuple[float, int]:
-        """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back."""
+        """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back
+        (once per solve)."""
         cfg = self.cfg
-        v = self._ego.speed
-        a = (v_target - v) / self.dt
-        return float(np.clip(a, -cfg.ego_decel_max, cfg.ego_accel_max)), 0
+        ego = self._ego
+        fell_back = 0
+        if self._mpc is not None:
+            if self._mpc.will_solve(v_target):
+                self._neigh = self.adapter.neighbours()
+            res = self._mpc.control(ego, v_target, self._neigh, self._mpc_path(ego))
+            a = res.u
+            fell_back = int(res.fallback and not res.held)
+        else:
+            a = (v_target - ego.speed) / self.dt
+        return float(np.clip(a, -cfg.ego_decel_max, cfg.ego_accel_max)), fell_back
+
+    def _mpc_path(self, ego: VehicleState):
+        """The lane the MPC's prediction follows: the ring lane, or the straight arm; on an
+        approach, the ring lane it feeds once the ego is within the MPC's look-ahead of it."""
+        from kdqn_sumo.mpc import PathSpec
+
+        if ego.road is Road.RING and ego.ring_lane is not None:
+            return PathSpec.ring(self.geo.lane_radius(ego.ring_lane))
+        if ego.road is Road.APPROACH:
+            lane = min(max(ego.lane_index, 0), 1)
+            reach = ego.speed * self.mpc_config.n_p * self.mpc_config.dt
+            if ego.radius - self.geo.lane_radius(lane) < reach:
+                return PathSpec.ring(self.geo.lane_radius(lane))
+        return PathSpec.straight(ego.x, ego.y, ego.heading)
 
     def _apply_inner_lane_rule(self) -> None:
         """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""

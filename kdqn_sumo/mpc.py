@@ -682,6 +682,14 @@ class MpcController:
 
     # -- control -----------------------------------------------------------------------------
 
+    def will_solve(self, v_target: float) -> bool:
+        """Whether :meth:`control` solves at this step (so the caller reads fresh neighbours)."""
+        return (
+            self._held is None
+            or self._steps_since_solve >= self.cfg.hold_steps
+            or self._held_target != v_target
+        )
+
     def control(
         self,
         ego: VehicleState,
