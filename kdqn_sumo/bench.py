@@ -41,6 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--sim-seconds", type=float, default=600.0, help="[s] simulated time per env measurement"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--record-scenes",
+        type=int,
+        default=0,
+        metavar="N",
+        help=f"first record N MPC scenes from random-policy SUMO episodes into {MPC_SCENES}",
+    )
 
 
 def bench_env_mode(mode: str, sim_seconds: float, seed: int, **env_kw: Any) -> dict[str, float]:
@@ -140,15 +147,63 @@ def bench_kan() -> dict[str, float]:
     return bench_networks()
 
 
+class _SceneRecorder:
+    """Wraps an env's MPC controller and keeps the inputs of every solve."""
+
+    def __init__(self, controller, scenes: list, quota: int) -> None:
+        self.controller, self.scenes, self.quota = controller, scenes, quota
+        self.real_control = controller.control
+        self.episode = 0
+
+    def __call__(self, ego, v_target, neighbours, path_spec):
+        from kdqn_sumo.mpc import MpcScene
+
+        if self.controller.will_solve(v_target) and len(self.scenes) < self.quota:
+            self.scenes.append(MpcScene(ego, v_target, tuple(neighbours), path_spec, self.episode))
+        return self.real_control(ego, v_target, neighbours, path_spec)
+
+
+def record_mpc_scenes(
+    path: Path, n: int, seed: int, modes: tuple[str, ...] = ("normal", "hard")
+) -> int:
+    """Record the MPC's inputs at every solve of random-policy episodes in SUMO, ``n`` scenes in
+    all (half per mode), into ``path`` (:func:`kdqn_sumo.mpc.save_scenes`)."""
+    from kdqn_sumo import mpc
+    from kdqn_sumo.env import RoundaboutEnv
+
+    scenes: list = []
+    episode = 0
+    for m_i, mode in enumerate(modes):
+        env = RoundaboutEnv(mode=mode, inspector=False)
+        rng = np.random.default_rng(seed + m_i)
+        recorder = _SceneRecorder(env._mpc, scenes, (n * (m_i + 1)) // len(modes))
+        env._mpc.control = recorder
+        try:
+            ep = 0
+            while len(scenes) < recorder.quota:
+                recorder.episode = episode
+                env.reset(seed=seed + ep)
+                done = False
+                while not done and len(scenes) < recorder.quota:
+                    _, _, term, trunc, _ = env.step(int(rng.integers(5)))
+                    done = term or trunc
+                ep += 1
+                episode += 1
+        finally:
+            env.close()
+    mpc.save_scenes(path, scenes)
+    return len(scenes)
+
+
 def bench_mpc(seed: int) -> dict[str, float]:
     from kdqn_sumo import mpc
 
     if MPC_SCENES.is_file():
-        scenes, source = mpc.load_scenes(MPC_SCENES), "recorded"
+        scenes, recorded = mpc.load_scenes(MPC_SCENES), 1.0
     else:
-        scenes, source = mpc.synthetic_scenes(300, seed), "synthetic"
+        scenes, recorded = mpc.synthetic_scenes(300, seed), 0.0
     out = mpc.bench_mpc(scenes)
-    out["mpc.scenes_recorded"] = float(source == "recorded")
+    out["mpc.scenes_recorded"] = recorded  # 1: recorded in SUMO (kdqn_sumo/data), 0: synthetic
     return out
 
 
@@ -157,6 +212,12 @@ def main(args: argparse.Namespace) -> int:
         raise UserError(f"--sim-seconds must be positive, got {args.sim_seconds}")
     if args.json is not None:
         check_writable_file(args.json)
+    if args.record_scenes < 0:
+        raise UserError(f"--record-scenes must be >= 0, got {args.record_scenes}")
+    if args.record_scenes:
+        MPC_SCENES.parent.mkdir(parents=True, exist_ok=True)
+        n = record_mpc_scenes(MPC_SCENES, args.record_scenes, args.seed)
+        print(f"recorded {n} MPC scenes into {MPC_SCENES}")
     parts = PARTS if args.part == "all" else (args.part,)
     results: dict[str, Any] = {}
     for part in parts:
