@@ -279,6 +279,11 @@ class RoundaboutEnv(gym.Env):
             self._mpc.reset()
         raw = self.adapter.ego_raw()
         self._ego = self.adapter.ego_state(raw)
+        self._ego_lane = raw[_LANE] if raw else ""
+        # The ego's speed over the ground is the controller's own state: SUMO's speed differs
+        # from it by the lane's length factor (see sumo_adapter.lane_table), and reading it back
+        # would show jumps of +-20 % at every junction that are not physics.
+        self._v_ground = self._ego.speed if self._ego is not None else 0.0
         self._neigh = self.adapter.neighbours()
         obs = self._observe()
         info = {
@@ -328,7 +333,8 @@ class RoundaboutEnv(gym.Env):
                 if agent:
                     a, fell_back = self._control(v_target, follow_idm)
                     mpc_fallbacks += fell_back
-                    self.adapter.set_ego_speed(self._ego.speed + a * self.dt)
+                    self._v_ground = max(0.0, self._v_ground + a * self.dt)
+                    self.adapter.set_ego_speed(self._v_ground, self._ego_lane)
                 self.adapter.step()
                 self._sim_time += self.dt
                 self._step_count += 1
@@ -343,6 +349,9 @@ class RoundaboutEnv(gym.Env):
                     end_reason = "collision" if collision else "ego_removed"
                     break
                 self._ego = self.adapter.ego_state(ego_raw)
+                self._ego_lane = ego_raw[_LANE]
+                if agent:
+                    self._ego = replace(self._ego, speed=self._v_ground)
                 speeds.append(self._ego.speed)
                 if collision:
                     end_reason = "collision"
@@ -486,7 +495,7 @@ class RoundaboutEnv(gym.Env):
         ad.setup_ego(agent_driven=cfg.ego_driver == "agent")
         raw = ad.ego_raw()
         if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
-            ad.set_ego_speed(cfg.ego_initial_speed)
+            ad.set_ego_speed(cfg.ego_initial_speed, raw[_LANE])
             ad.step()
             if cfg.ego_driver == "sumo":
                 ad.set_ego_speed(-1.0)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import libsumo
@@ -64,6 +64,12 @@ class LaneInfo:
     ring_lane: int | None  # 0 outer / 1 inner on the ring, else None
     lane_index: int
     internal: bool  # a lane inside a junction (no lane changes there)
+    ground_factor: float = 1.0  # [-] geometric length / SUMO driving length of the lane
+
+
+def _shape_length(shape: str) -> float:
+    pts = [tuple(map(float, p.split(","))) for p in shape.split()]
+    return sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False))
 
 
 def lane_table(net_file: Path) -> dict[str, LaneInfo]:
@@ -71,6 +77,11 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
 
     An internal lane belongs to the part of the roundabout its connection leads to: into a ring
     edge -> ring, into an outlet -> outlet.
+
+    ``ground_factor``: SUMO gives all lanes of an edge the same driving length (their average),
+    so on the ring a vehicle's SUMO speed is not its speed over the ground: on the outer lane
+    (r = 26 m) it covers about 8 % more ground, on the inner lane (22 m) 8 % less. The factor
+    (the lane's shape length over its driving length) converts one into the other.
     """
     root = ET.parse(net_file).getroot()
     table: dict[str, LaneInfo] = {}
@@ -84,13 +95,19 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
             return LaneInfo(Road.OUTLET, int(edge_id[3:]), None, index, internal)
         return None
 
+    factors: dict[str, float] = {}
     for edge in root.iter("edge"):
+        for lane in edge.iter("lane"):
+            length = float(lane.get("length"))
+            factors[lane.get("id")] = (
+                _shape_length(lane.get("shape")) / length if length > 0.5 else 1.0
+            )
         if edge.get("function") == "internal":
             continue
         for lane in edge.iter("lane"):
             info = classify(edge.get("id"), int(lane.get("index")), False)
             if info is not None:
-                table[lane.get("id")] = info
+                table[lane.get("id")] = replace(info, ground_factor=factors[lane.get("id")])
     # Internal lanes: follow 'via' chains to the first normal lane they lead into.
     via_to: dict[str, str] = {}
     for con in root.iter("connection"):
@@ -108,7 +125,7 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
             target = via_to.get(target, target)
         base = table.get(target)
         if base is not None:
-            table[lane_id] = LaneInfo(base.road, base.arm, base.ring_lane, base.lane_index, True)
+            table[lane_id] = replace(base, internal=True, ground_factor=factors.get(lane_id, 1.0))
     return table
 
 
@@ -361,9 +378,14 @@ class SumoAdapter:
         ctx = libsumo.vehicle.getContextSubscriptionResults(EGO_ID)
         return [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
 
-    def set_ego_speed(self, speed: float) -> None:
-        """Command the ego's speed for the next step [m/s]; -1 hands it back to SUMO."""
-        libsumo.vehicle.setSpeed(EGO_ID, speed if speed == -1.0 else max(0.0, speed))
+    def set_ego_speed(self, speed: float, lane_id: str = "") -> None:
+        """Command the ego's ground speed for the next step [m/s] (converted to SUMO's speed on
+        ``lane_id``, see :func:`lane_table`); -1 hands it back to SUMO."""
+        if speed == -1.0:
+            libsumo.vehicle.setSpeed(EGO_ID, -1.0)
+            return
+        info = self.lanes.get(lane_id)
+        libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
 
     def change_ego_lane(self, lane_index: int) -> None:
         libsumo.vehicle.changeLane(EGO_ID, lane_index, self.step_length)
@@ -378,7 +400,7 @@ class SumoAdapter:
             id=vid,
             x=x,
             y=y,
-            speed=raw[libsumo.VAR_SPEED],
+            speed=raw[libsumo.VAR_SPEED] * (info.ground_factor if info else 1.0),
             heading=_heading(raw[libsumo.VAR_ANGLE]),
             road=info.road if info else Road.RING,
             ring_lane=info.ring_lane if info else None,
