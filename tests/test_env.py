@@ -236,3 +236,25 @@ def test_bad_configuration_is_a_user_error():
     with pytest.raises(UserError, match="not found"):
         RoundaboutEnv(mode="normal", route_file="/nonexistent.rou.xml")
     assert EnvConfig().step_length == 0.1 and EnvConfig().decision_period == 10
+
+
+@pytest.mark.parametrize("lane", [0, 1])
+def test_ego_speed_is_its_speed_over_the_ground(lane):
+    """SUMO gives both ring lanes one driving length; the env converts, so that the reported
+    and commanded speed is the distance the ego really covers (a chord of the arc per step)."""
+    e = RoundaboutEnv(mode="normal", inspector=False, mpc=False)
+    try:
+        e.reset(seed=2, options={"entry_arm": 0, "exit_arm": 3, "ego_lane": lane})
+        ratios = []
+        for _ in range(8):
+            x0, y0 = e._ego.x, e._ego.y
+            _, _, term, trunc, info = e.step(IDLE)
+            if term or trunc:
+                break
+            if e._ego.road is Road.RING:
+                ratios.append(
+                    math.hypot(e._ego.x - x0, e._ego.y - y0) / np.mean(info["speed_samples"])
+                )
+        assert ratios and all(0.95 < r <= 1.01 for r in ratios), ratios
+    finally:
+        e.close()
