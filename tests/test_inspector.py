@@ -1,0 +1,351 @@
+"""Action inspector (Sec. IV-C, Alg. 1 lines 13-17, Alg. 2) on hand-built scenes, no SUMO.
+
+Positions are what SUMO reports (the middle of the front bumper, InspectorConfig's default).
+Arm 0 points south; its entrance joins the ring east of the axis, circulation is counter-
+clockwise. Ring lane 0 is the outer lane (r = 26 m), 1 the inner (r = 22 m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import FrozenInstanceError, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kdqn_sumo.config import config_from_dict
+from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.inspector import (
+    Action,
+    InspectorConfig,
+    Status,
+    feasible_actions,
+    idm_follow_command,
+    inspect,
+    port_lane_offset,
+    priority_list,
+    stop_line_gap,
+    target_speed_after,
+    time_to_collision,
+)
+from kdqn_sumo.records import Road, VehicleState
+
+G = RoundaboutGeometry()
+CFG = InspectorConfig()
+NET = Path(__file__).resolve().parents[1] / "sumo_net" / "roundabout.net.xml"
+LL, IDLE, LR, FASTER, SLOWER = (int(a) for a in Action)
+
+
+def on_ring(vid: str, angle_deg: float, lane: int, speed: float, **kw) -> VehicleState:
+    r = G.lane_radius(lane)
+    a = math.radians(angle_deg)
+    return VehicleState(
+        vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane, **kw
+    )
+
+
+def on_approach(vid: str, arm: int, lane: int, dist: float, speed: float, **kw) -> VehicleState:
+    """On an entrance, ``dist`` metres from the centre along the arm's axis."""
+    ax = G.arm_angle(arm)
+    off = port_lane_offset(G, lane)
+    x = dist * math.cos(ax) - off * math.sin(ax)
+    y = dist * math.sin(ax) + off * math.cos(ax)
+    return VehicleState(vid, x, y, speed, ax + math.pi, Road.APPROACH, None, lane, arm, **kw)
+
+
+def decide(ego: VehicleState, nbs: list[VehicleState], action: int, target: float, **kw):
+    return inspect(ego, nbs, G, kw.pop("cfg", CFG), policy_action=action, target_speed=target, **kw)
+
+
+def executed_is_safe(dec) -> bool:
+    """Alg. 2: the executed action was tested free of overlaps, or the ego follows with IDM."""
+    if dec.follow_idm:
+        return True
+    return any(a.action == dec.action and a.status is Status.SAFE for a in dec.assessments)
+
+
+# --- actions and the priority list (Alg. 1) -------------------------------------------------
+
+
+def test_feasible_actions_drop_lane_changes_off_the_road() -> None:
+    assert LL not in feasible_actions(on_ring("e", 0.0, 1, 10.0), G)
+    assert LR not in feasible_actions(on_ring("e", 0.0, 0, 10.0), G)
+    assert feasible_actions(on_approach("e", 0, 0, 50.0, 10.0), G) == (LL, IDLE, FASTER, SLOWER)
+
+
+def test_target_speed_steps_along_the_grid() -> None:
+    assert target_speed_after(10.0, FASTER, CFG) == 15.0
+    assert target_speed_after(10.0, SLOWER, CFG) == 5.0
+    assert target_speed_after(25.0, FASTER, CFG) == 25.0
+    assert target_speed_after(0.0, SLOWER, CFG) == 0.0
+    assert target_speed_after(11.0, IDLE, CFG) == 11.0
+    assert target_speed_after(11.0, FASTER, CFG) == 15.0  # from the nearest grid value
+
+
+def test_priority_list_puts_the_policys_action_first_then_q_order() -> None:
+    ego = on_ring("ego", 0.0, 0, 10.0)
+    q = np.array([0.1, 0.5, -1.0, 2.0, 0.3])
+    pt = priority_list(ego, G, policy_action=SLOWER, target_speed=10.0, q_values=q)
+    assert pt[0] == SLOWER  # e.g. an exploratory action: only safety may change it
+    assert pt[1] == FASTER  # the Q-argmax next
+    assert LR not in pt  # infeasible from the outer lane
+    assert sorted(pt) == [LL, IDLE, FASTER, SLOWER]
+
+
+def test_priority_score_rewards_the_planners_lane() -> None:
+    ego = on_ring("ego", 0.0, 0, 10.0)
+    plain = priority_list(ego, G, policy_action=IDLE, target_speed=10.0)
+    assert plain == (IDLE, FASTER, SLOWER, LL)  # by speed; a lane change costs alpha_4
+    towards = priority_list(ego, G, policy_action=IDLE, target_speed=10.0, planner_lane=1)
+    assert towards[1] == LL
+    with pytest.raises(ValueError):
+        priority_list(ego, G, policy_action=IDLE, target_speed=10.0, q_values=[1.0, 2.0])
+
+
+# --- conflict 1 (Fig. 1): entering in front of a circulating HDV ------------------------------
+
+
+def entering_ego(speed: float = 10.0, dist: float = 45.0) -> VehicleState:
+    return on_approach("ego", 0, 0, dist, speed, exit_arm=2)
+
+
+def test_entry_conflict_is_not_let_through() -> None:
+    ego = entering_ego()
+    hdv = on_ring("h", -165.0, 0, 20.0)  # reaches the entry together with the ego
+    for action in (FASTER, IDLE):
+        dec = decide(ego, [hdv], action, 10.0)
+        assert dec.overridden
+        assert dec.follow_idm
+        assert dec.action == IDLE
+        assert dec.assessments[0].status is not Status.SAFE
+        assert "h" in dec.assessments[0].conflicts
+    # Following: brake for the yield line instead of entering.
+    assert idm_follow_command(ego, [hdv], G) < -1.0
+
+
+def test_entry_conflict_slower_replaces_faster_when_that_lets_the_hdv_pass() -> None:
+    dec = decide(entering_ego(), [on_ring("h", -175.0, 0, 20.0)], FASTER, 10.0)
+    assert dec.overridden and not dec.follow_idm
+    assert dec.action == SLOWER
+    assert dec.assessments[0].kind == "behind"  # the HDV would close on the ego after merging
+    assert executed_is_safe(dec)
+
+
+def test_entry_with_a_far_hdv_is_let_through() -> None:
+    for hdv in (on_ring("h", 90.0, 0, 20.0), on_ring("h", -120.0, 0, 20.0)):  # far, or past
+        dec = decide(entering_ego(), [hdv], FASTER, 10.0)
+        assert dec.action == FASTER and not dec.follow_idm and not dec.overridden
+        assert dec.reason == "pass"
+
+
+def test_waiting_at_the_yield_line_until_the_gap_is_free() -> None:
+    ego = on_approach("ego", 0, 0, CFG.port_end_distance, 0.0, exit_arm=2)  # front on the line
+    assert stop_line_gap(ego, G) == pytest.approx(0.0, abs=1e-9)
+    coming = on_ring("h", -140.0, 0, 20.0)
+    assert idm_follow_command(ego, [coming], G) <= 1e-6
+    assert idm_follow_command(ego, [], G) > 2.0
+    for gone in (on_ring("h", -60.0, 0, 20.0), on_ring("h", 60.0, 0, 20.0)):  # past the entry
+        assert idm_follow_command(ego, [gone], G) > 2.0
+
+
+def test_yielding_ego_lets_a_platoon_pass_before_entering() -> None:
+    """Closed loop at 0.1 s, the ego in the following mode: three circulating HDVs 1.1 s apart.
+    It must not cross its yield line while one of them is close upstream, and it must enter
+    once they have passed."""
+    ego = on_approach("ego", 0, 0, 45.0, 8.0, exit_arm=2)
+    line_deg = math.degrees(math.atan2(-CFG.port_end_distance, port_lane_offset(G, 0)))
+    angles = [-150.0 - math.degrees(i * 22.0 / 26.0) for i in range(3)]  # 20 m/s, 22 m apart
+    dt, entered = 0.1, None
+    for k in range(100):
+        hdvs = [on_ring(f"h{i}", a, 0, 20.0) for i, a in enumerate(angles)]
+        acc = idm_follow_command(ego, hdvs, G)
+        assert min(ego.distance_to(h) for h in hdvs) > 4.7  # never touching
+        v = max(0.0, ego.speed + acc * dt)
+        ego = replace(ego, y=ego.y + 0.5 * (ego.speed + v) * dt, speed=v)  # arm 0: northwards
+        angles = [a + math.degrees(20.0 * dt / 26.0) for a in angles]
+        gap = stop_line_gap(ego, G)
+        if gap is None or gap < -0.5:
+            entered = k * dt
+            break
+    assert entered is not None and entered < 6.0
+    upstream_m = [math.radians(line_deg - a) * 26.0 for a in angles]  # > 0: not past yet
+    assert all(u < 0.0 or u > 40.0 for u in upstream_m), upstream_m
+
+
+def test_no_prediction_with_horizon_zero() -> None:
+    """T_n = 0 (the paper's sweep): current positions only, the entry conflict is not seen."""
+    cfg = replace(CFG, horizon_steps=0)
+    dec = decide(entering_ego(), [on_ring("h", -165.0, 0, 20.0)], FASTER, 10.0, cfg=cfg)
+    assert dec.action == FASTER and not dec.overridden
+
+
+# --- conflict 2 (Fig. 2 (a)): an HDV merging in front of the ego -------------------------------
+
+
+def test_hdv_merging_in_front_is_not_run_into() -> None:
+    ego = on_ring("ego", -40.0, 0, 15.0, exit_arm=3)
+    hdv = on_approach("h", 1, 0, 36.0, 6.0)  # about to enter at arm 1, ahead of the ego
+    dec = decide(ego, [hdv], FASTER, 15.0)
+    assert dec.overridden
+    assert executed_is_safe(dec)
+    assert dec.action != FASTER
+    assert "h" in dec.assessments[0].conflicts
+    if dec.follow_idm:
+        assert idm_follow_command(ego, [hdv], G) < 0.0
+
+
+def test_hdv_far_or_waiting_at_its_entrance_lets_the_ego_go() -> None:
+    ego = on_ring("ego", -40.0, 0, 15.0, exit_arm=3)
+    for hdv in (on_approach("h", 1, 0, 80.0, 8.0), on_approach("h", 1, 0, 31.0, 0.0)):
+        dec = decide(ego, [hdv], FASTER, 15.0)
+        assert dec.action == FASTER and not dec.overridden
+
+
+# --- conflict 3 (Fig. 2 (b)): exiting from the inner lane beside an HDV on the outer lane ------
+
+
+def test_inner_lane_exit_beside_an_outer_hdv_is_not_let_through() -> None:
+    ego = on_ring("ego", -60.0, 1, 12.0, exit_arm=1)  # its exit leaves the ring at about -31 deg
+    hdv = on_ring("h", -60.0, 0, 12.0)  # alongside on the outer lane
+    dec = decide(ego, [hdv], IDLE, 12.0)
+    assert dec.overridden
+    assert executed_is_safe(dec)
+    assert dec.assessments[0].kind == "crossing"
+    if dec.follow_idm:
+        assert idm_follow_command(ego, [hdv], G) < 0.0  # let it pass first
+
+
+def test_inner_lane_exit_with_the_outer_hdv_far_behind_is_let_through() -> None:
+    ego = on_ring("ego", -60.0, 1, 12.0, exit_arm=1)
+    dec = decide(ego, [on_ring("h", -110.0, 0, 12.0)], IDLE, 12.0)
+    assert dec.action == IDLE and not dec.overridden
+
+
+# --- Alg. 2's other branches ------------------------------------------------------------------
+
+
+def test_closing_on_a_vehicle_ahead_in_the_lane_means_idm_following() -> None:
+    ego = on_ring("ego", 0.0, 0, 15.0)
+    leader = on_ring("l", 40.0, 0, 5.0)  # about 18 m ahead, much slower
+    dec = decide(ego, [leader], FASTER, 15.0)
+    assert dec.follow_idm and dec.overridden and dec.action == IDLE
+    assert dec.reason.startswith("follow leader")
+    assert idm_follow_command(ego, [leader], G) < 0.0
+    assert idm_follow_command(ego, [], G) > 0.0  # free road: IDM accelerates
+    far = on_ring("l", 150.0, 0, 15.0)
+    assert not decide(ego, [far], FASTER, 15.0).overridden
+
+
+def test_lane_change_into_an_occupied_lane_is_replaced_by_the_next_action() -> None:
+    ego = on_ring("ego", 0.0, 0, 15.0)
+    beside = on_ring("b", 2.0, 1, 15.0)
+    q = np.array([3.0, 2.0, 0.0, 1.0, 0.5])  # LANE_LEFT, then IDLE, FASTER, SLOWER
+    dec = decide(ego, [beside], LL, 15.0, q_values=q)
+    assert dec.priority[:2] == (LL, IDLE)
+    assert dec.assessments[0].status is Status.UNSAFE
+    assert dec.assessments[0].kind == "adjacent"
+    assert dec.action == IDLE and dec.overridden and not dec.follow_idm
+    # The same lane change with the inner lane free passes.
+    free = decide(ego, [on_ring("b", 120.0, 1, 15.0)], LL, 15.0, q_values=q)
+    assert free.action == LL and not free.overridden
+
+
+def test_slowing_down_in_front_of_a_fast_follower_is_replaced() -> None:
+    ego = on_ring("ego", 0.0, 0, 10.0)
+    close = on_ring("f", -30.0, 0, 20.0)  # 13.6 m behind, 10 m/s faster
+    dec = decide(ego, [close], SLOWER, 10.0)
+    assert dec.assessments[0].kind == "behind"
+    assert dec.action != SLOWER and dec.overridden
+    # A follower that can brake for the ego gently (MOBIL's b_safe) does not veto it.
+    far = on_ring("f", -110.0, 0, 12.0)  # about 50 m behind
+    assert decide(ego, [far], SLOWER, 10.0).action == SLOWER
+
+
+def test_a_faster_hdv_closing_beyond_a_short_horizon_still_counts() -> None:
+    """With T_n = 3 (1.5 s) a fast HDV 60 m behind a slow ego that has just entered overlaps
+    nothing within the horizon, but would need more than b_safe to brake for it afterwards."""
+    cfg = replace(CFG, horizon_steps=3)
+    ego = on_ring("ego", -63.0, 0, 3.0, exit_arm=2)
+    hdv = on_ring("h", -63.0 - math.degrees(60.0 / 26.0), 0, 20.0)
+    dec = decide(ego, [hdv], IDLE, 5.0, cfg=cfg)
+    assert dec.overridden and dec.assessments[0].kind == "behind"
+    assert dec.assessments[0].time_to_overlap_s == pytest.approx(1.5)  # the horizon's end
+    far = on_ring("h", -63.0 - math.degrees(90.0 / 26.0), 0, 20.0)
+    assert not decide(ego, [far], IDLE, 5.0, cfg=cfg).overridden
+
+
+def test_a_braking_leader_is_predicted_with_its_deceleration() -> None:
+    ego = on_ring("ego", 0.0, 0, 15.0)
+    cruising = on_ring("l", 55.0, 0, 15.0)
+    assert decide(ego, [cruising], IDLE, 15.0).reason == "pass"
+    braking = replace(cruising, accel=-4.5)
+    assert decide(ego, [braking], IDLE, 15.0).follow_idm
+
+
+# --- time to collision, stop line, records, config ---------------------------------------------
+
+
+def test_time_to_collision() -> None:
+    ego = on_ring("ego", 0.0, 0, 15.0)
+    leader = on_ring("l", math.degrees(20.0 / 26.0), 0, 5.0)  # 20 m ahead along the lane
+    ttc = time_to_collision(ego, [leader], G)
+    expected = (20.0 - 4.7) / (15.0 - 5.0)  # bumper gap over closing speed
+    step = CFG.prediction_dt / CFG.substeps
+    assert expected - 0.2 <= ttc <= expected + step + 0.2
+    assert decide(ego, [leader], IDLE, 15.0).min_ttc_s == ttc
+    assert time_to_collision(ego, [], G) == math.inf
+    assert time_to_collision(ego, [on_ring("x", 1.0, 0, 15.0)], G) == 0.0
+    assert time_to_collision(ego, [on_ring("s", 40.0, 0, 15.0)], G) == math.inf  # same speed
+
+
+def test_stop_line_gap() -> None:
+    assert stop_line_gap(entering_ego(dist=45.0), G) == pytest.approx(45.0 - CFG.port_end_distance)
+    assert stop_line_gap(entering_ego(dist=CFG.port_end_distance - 0.5), G) == pytest.approx(-0.5)
+    assert stop_line_gap(entering_ego(dist=CFG.port_end_distance - 3.0), G) is None
+    assert stop_line_gap(on_ring("ego", 0.0, 0, 10.0), G) is None
+
+
+def test_decision_is_a_frozen_record_and_repeatable() -> None:
+    ego, hdv = entering_ego(), on_ring("h", -165.0, 0, 20.0)
+    a, b = decide(ego, [hdv], FASTER, 10.0), decide(ego, [hdv], FASTER, 10.0)
+    assert a == b
+    assert 0.0 <= a.safety_margin <= math.pi / 2
+    with pytest.raises(FrozenInstanceError):
+        a.action = FASTER  # type: ignore[misc]
+
+
+def test_inspector_config_validation_and_from_dict() -> None:
+    cfg = config_from_dict(
+        InspectorConfig, {"horizon_steps": 3, "target_speeds": [0, 10, 20], "idm": {"a_max": 2.0}}
+    )
+    assert cfg.horizon_steps == 3 and cfg.target_speeds == (0.0, 10.0, 20.0)
+    assert cfg.idm.a_max == 2.0
+    for bad in ({"horizon_steps": -1}, {"substeps": 0}, {"position_reference": "rear"},
+                {"target_speeds": (10.0, 5.0)}, {"d_safe": 0.0}):  # fmt: skip
+        with pytest.raises(ValueError):
+            InspectorConfig(**bad)
+    with pytest.raises(ValueError):
+        decide(entering_ego(), [], 7, 10.0)
+
+
+@pytest.mark.skipif(not NET.is_file(), reason="the SUMO network has not been generated")
+def test_port_geometry_matches_the_network() -> None:
+    """The inspector's port constants are measured from the generated network: keep them so."""
+    sumolib = pytest.importorskip("sumolib")
+    net = sumolib.net.readNet(str(NET))
+    for arm in range(G.n_arms):
+        axis = G.arm_angle(arm)
+        for lane in (0, 1):
+            x, y = net.getEdge(f"in{arm}").getLanes()[lane].getShape()[-1]
+            along = x * math.cos(axis) + y * math.sin(axis)
+            side = -x * math.sin(axis) + y * math.cos(axis)
+            assert along == pytest.approx(CFG.port_end_distance, abs=0.05)
+            assert side == pytest.approx(port_lane_offset(G, lane), abs=0.05)
+            shape = net.getEdge(f"ring_m{arm}").getLanes()[lane].getShape()
+            start = math.degrees(math.atan2(shape[0][1], shape[0][0]) - axis)
+            end = math.degrees(G.arm_angle(arm + 1) - math.atan2(shape[-1][1], shape[-1][0]))
+            assert (start + 180.0) % 360.0 - 180.0 == pytest.approx(
+                CFG.entry_join_deg[lane], abs=0.1
+            )
+            assert (end + 180.0) % 360.0 - 180.0 == pytest.approx(CFG.exit_split_deg[lane], abs=0.1)
