@@ -49,12 +49,15 @@ from kdqn_sumo.errors import SimulationError, UserError
 from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.idm import IdmConfig
+from kdqn_sumo.inspector import InspectorConfig
 from kdqn_sumo.mpc import MpcConfig
+from kdqn_sumo.planner import PlannerConfig
 from kdqn_sumo.records import Road, VehicleState
 from kdqn_sumo.scenario import (
     EGO_TYPE,
     HDV_TYPE,
     ScenarioConfig,
+    ring_path,
     route_id,
     sample_circulating,
     scenario_for,
@@ -136,6 +139,9 @@ class EnvConfig:
     mpc: bool = True
     mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
     horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
+    follow_period: int = 3  # [steps] the IDM following of Alg. 2 re-evaluated every 0.3 s (as the MPC)
+    inspector_config: InspectorConfig = field(default_factory=InspectorConfig)
+    planner_config: PlannerConfig = field(default_factory=PlannerConfig)
     # Outputs
     sumo_output_dir: str = (
         ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
@@ -211,9 +217,23 @@ class RoundaboutEnv(gym.Env):
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
     def _build_controllers(self) -> None:
-        """The MPC (Sec. V) when ``mpc``; without it the target speed is applied directly within
-        the ego's acceleration limits."""
+        """The route planner (always), the action inspector (Sec. IV, when ``inspector``) and the
+        MPC (Sec. V, when ``mpc``; without it the target speed is applied directly within the
+        ego's acceleration limits)."""
+        import sumolib
+
+        from kdqn_sumo.planner import RoadGraph
+
         cfg = self.cfg
+        self.graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
+        self.inspector_config = replace(
+            cfg.inspector_config,
+            horizon_steps=cfg.horizon,
+            target_speeds=tuple(cfg.target_speeds),
+            idm=cfg.idm,
+        )
+        if cfg.inspector and cfg.ego_driver == "agent":
+            self._inspector = self._inspect_with_layer
         if cfg.mpc and cfg.ego_driver == "agent":
             from kdqn_sumo.mpc import MpcController
 
@@ -275,6 +295,8 @@ class RoundaboutEnv(gym.Env):
         self._hdv_caps: dict[str, float] = {}
         self._step_count = 0
         self._preferences = None
+        self._follow_acc = None
+        self._route = ring_path(self.geo, entry, exit_, start_on_ring=False)
         if self._mpc is not None:
             self._mpc.reset()
         raw = self.adapter.ego_raw()
@@ -307,6 +329,8 @@ class RoundaboutEnv(gym.Env):
         overridden = False
         min_ttc = math.inf
         agent = cfg.ego_driver == "agent"
+        if agent:
+            self._replan()
         decision = self._inspect(action) if agent else None
         if decision is not None:
             action, follow_idm, overridden = (
@@ -314,8 +338,15 @@ class RoundaboutEnv(gym.Env):
                 decision.follow_idm,
                 decision.overridden,
             )
-            min_ttc = min(min_ttc, decision.min_ttc_s)
+            min_ttc = decision.min_ttc_s
+        elif self._ego is not None:
+            from kdqn_sumo.inspector import time_to_collision
+
+            min_ttc = time_to_collision(
+                self._ego_record(), self._neigh, self.geo, self.inspector_config
+            )
         self._preferences = None
+        self._follow_acc = None
 
         collision = arrived = False
         end_reason = ""
@@ -326,7 +357,9 @@ class RoundaboutEnv(gym.Env):
         ego_raw = None
         v_target = cfg.target_speeds[self._target_idx]
         try:
-            lane_change = self._apply_action(action) if agent else False
+            # While following (Alg. 2) the target speed and lane are kept: resuming is the
+            # inspector's call at the next decision.
+            lane_change = self._apply_action(action) if agent and not follow_idm else False
             v_target = cfg.target_speeds[self._target_idx]
             self._apply_inner_lane_rule()  # once per decision, on the states read at its start
             for _ in range(cfg.decision_period):
@@ -373,10 +406,8 @@ class RoundaboutEnv(gym.Env):
 
         if ego_raw is not None and not end_reason.startswith("sumo_error"):
             self._neigh = self.adapter.neighbours()
-        leader_gap, leader_speed = self._leader()
+        leader_gap, _ = self._leader()
         v = self._ego.speed if self._ego is not None else 0.0
-        if leader_gap is not None and v > leader_speed + 1e-6:
-            min_ttc = min(min_ttc, leader_gap / (v - leader_speed))
 
         # Reward (eq. 11), each weighted term by name.
         mean_v = float(np.mean(speeds)) if speeds else v
@@ -501,9 +532,46 @@ class RoundaboutEnv(gym.Env):
                 ad.set_ego_speed(-1.0)
 
     def _inspect(self, action: int):
+        """The safety-efficiency layer once per decision (Alg. 1 and 2), or None when it is off."""
         if self._inspector is None:
             return None
         return self._inspector(action)
+
+    def _ego_record(self) -> VehicleState:
+        """The ego as the decision logic sees it: with its target outlet."""
+        return replace(self._ego, exit_arm=self.exit_arm)
+
+    def _inspect_with_layer(self, action: int):
+        from kdqn_sumo.inspector import inspect
+        from kdqn_sumo.planner import preferred_lane
+
+        ego = self._ego_record()
+        lane = preferred_lane(
+            ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
+        )
+        return inspect(
+            ego,
+            self._neigh,
+            self.geo,
+            self.inspector_config,
+            policy_action=action,
+            target_speed=self.cfg.target_speeds[self._target_idx],
+            q_values=self._preferences,
+            planner_lane=lane,
+        )
+
+    def _replan(self) -> None:
+        """The modified BFS (eqs. 27-30) on live vehicle counts; SUMO's route follows the plan."""
+        from kdqn_sumo.planner import plan_route
+
+        current = self.adapter.ego_road()
+        if current.startswith(":") or current == self._target_outlet:
+            return
+        counts = self.adapter.edge_vehicle_counts([e.id for e in self.graph.edges])
+        plan = plan_route(self.graph, current, self._target_outlet, counts, self.cfg.planner_config)
+        if plan != self._route:
+            self.adapter.set_ego_route(plan)
+            self._route = plan
 
     def _apply_action(self, action: int) -> bool:
         """Apply a high-level action; returns whether a lane change was commanded."""
@@ -534,7 +602,16 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         ego = self._ego
         fell_back = 0
-        if self._mpc is not None:
+        if follow_idm:  # the inspector's IDM following mode (Alg. 2)
+            from kdqn_sumo.inspector import idm_follow_command
+
+            if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
+                self._neigh = self.adapter.neighbours()
+                self._follow_acc = idm_follow_command(
+                    self._ego_record(), self._neigh, self.geo, self.inspector_config
+                )
+            a = self._follow_acc
+        elif self._mpc is not None:
             if self._mpc.will_solve(v_target):
                 self._neigh = self.adapter.neighbours()
             res = self._mpc.control(ego, v_target, self._neigh, self._mpc_path(ego))
@@ -542,7 +619,7 @@ class RoundaboutEnv(gym.Env):
             fell_back = int(res.fallback and not res.held)
         else:
             a = (v_target - ego.speed) / self.dt
-        return float(np.clip(a, -cfg.ego_decel_max, cfg.ego_accel_max)), fell_back
+        return min(cfg.ego_accel_max, max(-cfg.ego_decel_max, float(a))), fell_back
 
     def _mpc_path(self, ego: VehicleState):
         """The lane the MPC's prediction follows: the ring lane, or the straight arm; on an

@@ -38,7 +38,8 @@ class RoundaboutGeometry:
     lane_width: float = 4.0  # [m]
     n_arms: int = 4
     arm_length: float = 100.0  # [m] length of each entrance/outlet road
-    port_half_angle_deg: float = 10.0  # [deg] arm axis to merge/diverge point (~ atan(4 m / 24 m))
+    port_half_angle_deg: float = 28.5  # [deg] arm axis to merge/diverge point (measured in the net:
+    #   entries join the outer / inner ring lane 26.3 / 30.8 deg past the axis, exits as far before)
     speed_limit: float = 25.0  # [m/s] on every edge
     first_arm_angle_deg: float = -90.0  # [deg] arm 0 points south
 

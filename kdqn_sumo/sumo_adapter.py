@@ -387,6 +387,19 @@ class SumoAdapter:
         info = self.lanes.get(lane_id)
         libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
 
+    def ego_road(self) -> str:
+        """The id of the edge (or internal junction edge) the ego is on."""
+        raw = self.ego_raw()
+        return raw[libsumo.VAR_ROAD_ID] if raw else ""
+
+    def edge_vehicle_counts(self, edge_ids: Iterable[str]) -> dict[str, int]:
+        """Vehicles on each edge in the last step (the N_e of eq. 27)."""
+        return {e: libsumo.edge.getLastStepVehicleNumber(e) for e in edge_ids}
+
+    def set_ego_route(self, edges: Sequence[str]) -> None:
+        """Give the ego a new route; it must start with the edge the ego is on."""
+        libsumo.vehicle.setRoute(EGO_ID, list(edges))
+
     def change_ego_lane(self, lane_index: int) -> None:
         libsumo.vehicle.changeLane(EGO_ID, lane_index, self.step_length)
 
