@@ -352,6 +352,7 @@ class RoundaboutEnv(gym.Env):
         end_reason = ""
         speeds: list[float] = []
         mpc_fallbacks = 0
+        self._mpc_solves = 0
         hdv_collisions = 0
         lane_change = False
         ego_raw = None
@@ -451,6 +452,7 @@ class RoundaboutEnv(gym.Env):
             "inspector_override": overridden,
             "mpc_fallback": mpc_fallbacks > 0,
             "mpc_fallbacks_step": mpc_fallbacks,
+            "mpc_solves_step": self._mpc_solves,
             "lane_change": lane_change,
             "action_chosen": chosen,
             "action_applied": action,
@@ -617,6 +619,7 @@ class RoundaboutEnv(gym.Env):
             res = self._mpc.control(ego, v_target, self._neigh, self._mpc_path(ego))
             a = res.u
             fell_back = int(res.fallback and not res.held)
+            self._mpc_solves += int(not res.held)
         else:
             a = (v_target - ego.speed) / self.dt
         return min(cfg.ego_accel_max, max(-cfg.ego_decel_max, float(a))), fell_back

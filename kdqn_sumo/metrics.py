@@ -35,6 +35,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "inspector_overrides",
     "mpc_fallbacks",
     "min_ttc_s",
+    "mpc_solves",
     "speed_std_mps",
     "end_reason",
     "entry_arm",
@@ -63,6 +64,7 @@ class EpisodeRecorder:
     lane_changes: int = 0
     inspector_overrides: int = 0
     mpc_fallbacks: int = 0
+    mpc_solves: int = 0
     min_ttc_s: float = math.inf
     sim_time_s: float = 0.0
     end_reason: str = ""
@@ -89,6 +91,7 @@ class EpisodeRecorder:
         self.lane_changes += int(info.get("lane_change", 0))
         self.inspector_overrides += int(bool(info.get("inspector_override", False)))
         self.mpc_fallbacks += int(info.get("mpc_fallbacks_step", info.get("mpc_fallback", 0)))
+        self.mpc_solves += int(info.get("mpc_solves_step", 0))
         ttc = info.get("min_ttc_s")
         if ttc is not None:
             self.min_ttc_s = min(self.min_ttc_s, float(ttc))
@@ -139,6 +142,7 @@ class EpisodeRecorder:
             "inspector_overrides": self.inspector_overrides,
             "mpc_fallbacks": self.mpc_fallbacks,
             "min_ttc_s": "" if math.isinf(self.min_ttc_s) else round(self.min_ttc_s, 4),
+            "mpc_solves": self.mpc_solves,
             "speed_std_mps": round(self.speed_std, 4),
             "end_reason": self.end_reason,
             "entry_arm": self.entry_arm,
