@@ -160,6 +160,7 @@ class SumoAdapter:
         self.extra_args = tuple(extra_args)
         self._running = False
         self._ego_subscribed = False
+        self._ring_factors: dict[int, float] | None = None
         self.time = 0.0
 
     # --- life cycle ------------------------------------------------------------------------
@@ -406,14 +407,39 @@ class SumoAdapter:
     def lane_info(self, lane_id: str) -> LaneInfo | None:
         return self.lanes.get(lane_id)
 
+    def _ring_mean_factor(self, lane: int) -> float:
+        """Ground length over driving length of a whole lap of ring lane ``lane`` (1.08 outer,
+        0.92 inner by default)."""
+        if self._ring_factors is None:
+            n = len({i.arm for i in self.lanes.values() if i.road is Road.RING and not i.internal})
+            self._ring_factors = {
+                ln: sum(
+                    length * self.lanes[lid].ground_factor for seg in segs for lid, length in seg
+                )
+                / sum(length for seg in segs for _, length in seg)
+                for ln, segs in self.ring_circuits(n).items()
+            }
+        return self._ring_factors[lane]
+
     def _state(self, vid: str, raw: dict[int, object]) -> VehicleState:
+        """A vehicle's state, its speed over the ground. For other vehicles on the ring the
+        factor of a whole lap is used, not the current lane's: their speed is kept over the
+        predictions' horizon, across ring edges (factor 1.22 / 0.78) and junctions (1.0)."""
         x, y = raw[libsumo.VAR_POSITION]
         info = self.lanes.get(raw[libsumo.VAR_LANE_ID])
+        factor = info.ground_factor if info else 1.0
+        if (
+            vid != EGO_ID
+            and info is not None
+            and info.road is Road.RING
+            and info.ring_lane is not None
+        ):
+            factor = self._ring_mean_factor(info.ring_lane)
         return VehicleState(
             id=vid,
             x=x,
             y=y,
-            speed=raw[libsumo.VAR_SPEED] * (info.ground_factor if info else 1.0),
+            speed=raw[libsumo.VAR_SPEED] * factor,
             heading=_heading(raw[libsumo.VAR_ANGLE]),
             road=info.road if info else Road.RING,
             ring_lane=info.ring_lane if info else None,
