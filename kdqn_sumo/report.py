@@ -1,0 +1,129 @@
+"""``kdqn-sumo report DIR... --out DIR``: tables (CSV, Markdown) and plots (PNG) from runs.
+
+Every per-episode CSV under the given folders (``kdqn-sumo run``/``train``/``eval`` outputs) is
+one row of the summary: episodes, collision and arrival rates, average speed and its per-episode
+standard deviation, reward, inspector overrides per episode and the MPC's fallback rate. Runs
+with ``phase == train`` also get a plot of their training curves (rolling over 100 episodes,
+the paper's "collisions per 100 episodes").
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import atomic_open, atomic_write_text, ensure_writable_dir
+from kdqn_sumo.metrics import CSV_COLUMNS
+
+REQUIRED = {"algo", "mode", "phase", "episode", "collision", "arrived", "avg_speed_mps", "reward"}
+ROLLING = 100  # [episodes] window of the training curves
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dirs", nargs="+", type=Path, help="run folders (searched for per-episode CSVs)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="folder for summary.csv, summary.md, *.png"
+    )
+
+
+def find_runs(dirs: list[Path]) -> dict[str, pd.DataFrame]:
+    """``{run name: per-episode frame}`` for every per-episode CSV under ``dirs``."""
+    runs: dict[str, pd.DataFrame] = {}
+    for d in dirs:
+        if not d.exists():
+            raise UserError(f"no such run folder: {d}")
+        files = [d] if d.is_file() else sorted(d.rglob("*.csv"))
+        for f in files:
+            try:
+                df = pd.read_csv(f)
+            except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+                raise UserError(f"malformed CSV {f}: {str(exc).splitlines()[0]}") from None
+            if not REQUIRED <= set(df.columns):
+                continue  # not a per-episode CSV (a summary, say)
+            base = d if d.is_dir() else d.parent
+            name = str(f.relative_to(base).with_suffix("")) if f != d else f.stem
+            runs[f"{d.name}/{name}" if len(dirs) > 1 else name] = df
+    if not runs:
+        raise UserError(f"no per-episode CSV found under {', '.join(map(str, dirs))}")
+    return runs
+
+
+def summarise(name: str, df: pd.DataFrame) -> dict:
+    solves = df["mpc_solves"].sum() if "mpc_solves" in df else 0
+    row = {
+        "run": name,
+        "algo": ",".join(sorted(map(str, df["algo"].unique()))),
+        "mode": ",".join(sorted(map(str, df["mode"].unique()))),
+        "phase": ",".join(sorted(map(str, df["phase"].unique()))),
+        "episodes": len(df),
+        "collision_rate_pct": 100.0 * df["collision"].mean(),
+        "arrival_rate_pct": 100.0 * df["arrived"].mean(),
+        "avg_speed_mps": df["avg_speed_mps"].mean(),
+        "speed_std_mps": df["speed_std_mps"].mean() if "speed_std_mps" in df else float("nan"),
+        "mean_reward": df["reward"].mean(),
+        "overrides_per_episode": df["inspector_overrides"].mean()
+        if "inspector_overrides" in df
+        else 0.0,
+        "mpc_fallback_rate_pct": 100.0 * df["mpc_fallbacks"].sum() / solves
+        if solves
+        else float("nan"),
+    }
+    if "travel_time_s" in df:
+        row["mean_travel_time_s"] = pd.to_numeric(df["travel_time_s"], errors="coerce").mean()
+    return row
+
+
+def markdown(table: pd.DataFrame) -> str:
+    cols = list(table.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in table.iterrows():
+        cells = [f"{v:.2f}" if isinstance(v, float) else str(v) for v in r]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_training(name: str, df: pd.DataFrame, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df = df.sort_values("episode")
+    roll = df[["reward", "collision", "avg_speed_mps"]].rolling(ROLLING, min_periods=1).mean()
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for ax, col, label in zip(
+        axes,
+        ("reward", "collision", "avg_speed_mps"),
+        ("reward", f"collisions per episode (rolling {ROLLING})", "avg speed [m/s]"),
+        strict=True,
+    ):
+        ax.plot(df["episode"], roll[col])
+        ax.set_xlabel("episode")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(name, fontsize=10)
+    fig.tight_layout()
+    path = out / (name.replace("/", "__") + ".png")
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(args: argparse.Namespace) -> int:
+    runs = find_runs(list(args.dirs))
+    out = ensure_writable_dir(args.out)
+    table = pd.DataFrame([summarise(n, df) for n, df in runs.items()])
+    with atomic_open(out / "summary.csv", "w", encoding="utf-8", newline="") as fh:
+        table.to_csv(fh, index=False, float_format="%.4f")
+    atomic_write_text(out / "summary.md", markdown(table))
+    plots = [plot_training(n, df, out) for n, df in runs.items() if (df["phase"] == "train").any()]
+    print(markdown(table), end="")
+    print(f"wrote {out / 'summary.csv'}, {out / 'summary.md'} and {len(plots)} plot(s)")
+    return 0
+
+
+__all__ = ["CSV_COLUMNS", "find_runs", "summarise"]

@@ -1,0 +1,64 @@
+"""`kdqn-sumo report`: summary tables and training plots from per-episode CSVs."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from kdqn_sumo.metrics import CSV_COLUMNS, EpisodeCsv
+
+
+def write_run(path, phase, collisions, speeds):
+    out = EpisodeCsv(path)
+    for i, (c, v) in enumerate(zip(collisions, speeds, strict=True)):
+        out.append(
+            {
+                "algo": "kdqn",
+                "mode": "normal",
+                "seed": 0,
+                "episode": i,
+                "phase": phase,
+                "steps": 10,
+                "reward": 1.0 - 100 * c,
+                "collision": c,
+                "arrived": 1 - c,
+                "truncated": 0,
+                "avg_speed_mps": v,
+                "speed_std_mps": 1.0,
+                "mpc_fallbacks": 1,
+                "mpc_solves": 10,
+                "inspector_overrides": 2,
+            }
+        )
+
+
+def test_summary_and_plots(cli, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    write_run(run / "episodes.csv", "train", [1, 0, 0, 1], [10.0, 12.0, 14.0, 16.0])
+    write_run(run / "eval.csv", "eval", [0, 0], [20.0, 22.0])
+    (run / "config.csv").write_text("a,b\n1,2\n")  # not a per-episode CSV: ignored
+    out = tmp_path / "report"
+    code, stdout, _ = cli("report", run, "--out", out)
+    assert code == 0 and "wrote" in stdout
+    table = pd.read_csv(out / "summary.csv").set_index("run")
+    assert set(table.index) == {"episodes", "eval"}
+    assert table.loc["episodes", "collision_rate_pct"] == 50.0
+    assert table.loc["eval", "avg_speed_mps"] == 21.0
+    assert table.loc["eval", "mpc_fallback_rate_pct"] == 10.0
+    assert (out / "summary.md").read_text().startswith("| run |")
+    pngs = list(out.glob("*.png"))
+    assert len(pngs) == 1 and pngs[0].read_bytes()[:4] == b"\x89PNG"
+    assert list(pd.read_csv(run / "episodes.csv").columns) == list(CSV_COLUMNS)
+
+
+def test_bad_input(cli, tmp_path):
+    code, _, err = cli("report", tmp_path / "missing", "--out", tmp_path / "r")
+    assert code == 2 and "no such run folder" in err and len(err.strip().splitlines()) == 1
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, err = cli("report", empty, "--out", tmp_path / "r")
+    assert code == 2 and "no per-episode CSV" in err
+    bad = empty / "bad.csv"
+    bad.write_bytes(b"\xff\xfe\x00garbage")
+    code, _, err = cli("report", empty, "--out", tmp_path / "r")
+    assert code == 2
