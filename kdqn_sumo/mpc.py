@@ -53,13 +53,18 @@ It is solved by CasADi's ``sqpmethod`` with the dense active-set QP solver DAQP,
 (eigenvalues clipped to keep the QPs convex), ``expand=True``, quiet, warm-started from the
 shifted previous solution (primal and dual) and evaluated through ``Function.buffer`` on
 preallocated arrays. Measured with ``bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on
-this 2-core machine: the whole ``solve()`` call median 0.32 ms, p99 1.25 ms (the solver alone
-0.15 / 0.95 ms; cold starts 0.37 / 1.3 ms), 2.5 SQP iterations on average, success 97 %; IPOPT
+this 2-core machine: the whole ``solve()`` call median 0.20 ms, p99 1.1 ms (the solver alone
+0.14 / 0.93 ms; cold starts 0.20 / 1.1 ms), 2.6 SQP iterations on average, success 96 %; IPOPT
 with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, success 97 %. On
 2000 other scenes the two agree on all but 3 (two other local optima; one solved by IPOPT only).
 qpOASES is as good as DAQP but prints a licence banner that cannot be switched off; qrqp has
 50-400 ms outliers; OSQP is inexact (more SQP iterations, 93 %). The failures are infeasible
-scenes, IPOPT agreeing.
+scenes, IPOPT agreeing. The rest of ``solve()`` (neighbour selection and prediction, initial
+guess, check: median 0.05 ms, a third of what the numpy version took) runs in plain floats and
+small CasADi functions (:func:`_select_fast`, :func:`_slots_function`,
+:func:`_distance_functions`, :func:`_candidates_function`); it gives the numpy version's
+neighbours, predictions and solutions bit for bit (on 46 000 random scenes and 10 000 solves;
+the tests pin it).
 
 The function from ``to_function`` never raises on failure: the solver status is read on every
 solve *and* the rollout of the returned plan is checked against eq. 37; a failure, an
@@ -70,6 +75,7 @@ puts it in ``info["mpc_fallback"]``).
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import json
@@ -328,6 +334,123 @@ def _rollout_function(cfg: MpcConfig) -> ca.Function:
     )
 
 
+def _distance_functions(rollout: ca.Function, cfg: MpcConfig) -> tuple[ca.Function, ca.Function]:
+    """The reductions of :meth:`MpcController._margin` and ``_check`` in CasADi (hypot is the
+    C library's, as numpy's; min and max are exact): one call instead of a dozen numpy ones.
+
+    ``margin(x0, u, path, gains, nb) -> [d[M], total]``: least distance of the rollout of u to
+    each slot over k = 2..n_p; ``check(u, X, delta, nb) -> [bounds[5], d[M], total]``: min and
+    max of u, of v(k) over k = 1..n_p and max |delta|, least distance to each slot over
+    k = 1..n_p. ``total`` sums every number the reductions read: not finite, they would pass
+    over a NaN (CasADi's fmin) where numpy's propagate it, and the caller uses numpy instead.
+    """
+    M, n_p = cfg.max_neighbours, cfg.n_p
+    x0, u = ca.SX.sym("x0", 4), ca.SX.sym("u", cfg.n_c)
+    path, gains = ca.SX.sym("path", 5), ca.SX.sym("gains", 2)
+    nb = ca.SX.sym("nb", 2 * M, n_p)
+
+    def least(X: ca.SX, k0: int) -> list[ca.SX]:  # X (4, n_p + 1); k = k0 .. n_p
+        return [
+            ca.mmin(ca.hypot(X[0, k0:] - nb[2 * j, k0 - 1 :], X[1, k0:] - nb[2 * j + 1, k0 - 1 :]))
+            for j in range(M)
+        ]
+
+    X, _ = rollout(x0, u, path, gains)
+    total = ca.sum1(ca.sum2(X[0:2, 2:])) + ca.sum1(ca.sum2(nb[:, 1:]))
+    margin = ca.Function("margin", [x0, u, path, gains, nb], [ca.vertcat(*least(X, 2), total)])
+    X = ca.SX.sym("X", 4, n_p + 1)
+    delta = ca.SX.sym("delta", 1, n_p)
+    v = X[2, 1:]
+    bounds = ca.vertcat(ca.mmin(u), ca.mmax(u), ca.mmin(v), ca.mmax(v), ca.mmax(ca.fabs(delta)))
+    total = ca.sum1(u) + ca.sum1(ca.sum2(X[:, 1:])) + ca.sum2(delta) + ca.sum1(ca.sum2(nb))
+    check = ca.Function("check", [u, X, delta, nb], [ca.vertcat(bounds, *least(X, 1), total)])
+    return margin, check
+
+
+def _candidates_function(rollout: ca.Function, cfg: MpcConfig) -> ca.Function:
+    """``candidates(x0, path, gains, nb, e) -> (U[n_c, m], d[M, m], total)``, e = (speed,
+    a_goal, v_min, v_max, a_min, a_max): the m = _N_CANDIDATES initial guesses of
+    :meth:`MpcController._initial_guess` as :func:`constant_profiles` computes them (the same
+    operations; the bounds are inputs, as the config's of the moment, and so that CasADi does
+    not turn 0 - v into -v), and their margins as ``margin`` of :func:`_distance_functions`
+    (``total``: see there)."""
+    M, n_p, n_c = cfg.max_neighbours, cfg.n_p, cfg.n_c
+    x0, path, gains = ca.SX.sym("x0", 4), ca.SX.sym("path", 5), ca.SX.sym("gains", 2)
+    nb = ca.SX.sym("nb", 2 * M, n_p)
+    e = ca.SX.sym("e", 6)
+    speed, a_goal, v_min, v_max, a_min, a_max = ca.vertsplit(e)
+    accels = [*np.linspace(cfg.a_max, cfg.a_min, _N_CANDIDATES - 1).tolist(), a_goal]
+    plans, dists, total = [], [], ca.sum1(ca.sum2(nb[:, 1:]))
+    for acc in accels:
+        v, us = speed, []
+        for k in range(n_c):
+            span = cfg.dt * (1 if k < n_c - 1 else n_p - n_c + 1)
+            lo = ca.fmax(a_min, (v_min - v) / span)
+            hi = ca.fmin(a_max, (v_max - v) / span)
+            us.append(ca.fmin(ca.fmax(acc, lo), hi))
+            v = v + us[-1] * cfg.dt
+        X, _ = rollout(x0, ca.vertcat(*us), path, gains)
+        plans.append(ca.vertcat(*us))
+        dists.append(
+            ca.vertcat(
+                *[
+                    ca.mmin(ca.hypot(X[0, 2:] - nb[2 * j, 1:], X[1, 2:] - nb[2 * j + 1, 1:]))
+                    for j in range(M)
+                ]
+            )
+        )
+        total += ca.sum1(ca.sum2(X[0:2, 2:]))
+    return ca.Function(
+        "candidates", [x0, path, gains, nb, e], [ca.horzcat(*plans), ca.horzcat(*dists), total]
+    )
+
+
+_SLOT = 7  # [-] parameters of a slot in _slots_function
+
+
+def _slots_function(cfg: MpcConfig, ring: int) -> ca.Function:
+    """``slots(q[7 M + 2]) -> (nb[2M, n_p], w[M])``, the solver's neighbour inputs.
+
+    Slot j, when bit j of ``ring`` is set, holds the ring vehicle of q[7 j : 7 j + 7] =
+    (-, th, r, v0, ha, v_end, t_clip): its positions at k = 1..n_p as
+    :func:`predict_neighbours` computes them (the same operations; polar angle th and radius
+    r, and as :func:`_travel`: speed v0 clipped, half acceleration ha, v_end reached at
+    t_clip), weight 1; else it is empty: far away (the ego's x, y in q[7 M:] + _FAR), weight 0.
+    """
+    M, n_p = cfg.max_neighbours, cfg.n_p
+    q = ca.SX.sym("q", _SLOT * M + 2)
+    far_x, far_y = q[_SLOT * M] + _FAR, q[_SLOT * M + 1] + _FAR
+    rows, w = [], []
+    for j in range(M):
+        _, th, r, v0, ha, v_end, t_clip = ca.vertsplit(q[_SLOT * j : _SLOT * (j + 1)])
+        if not ring >> j & 1:
+            rows += [ca.repmat(far_x, 1, n_p), ca.repmat(far_y, 1, n_p)]
+            w.append(0.0)
+            continue
+        xs, ys = [], []
+        for t in _times(cfg.dt, n_p)[1:].tolist():
+            tc = ca.fmin(t, t_clip)
+            ang = th + (v0 * tc + ha * (tc * tc) + v_end * (t - tc)) / r
+            xs.append(r * ca.cos(ang))
+            ys.append(r * ca.sin(ang))
+        rows += [ca.horzcat(*xs), ca.horzcat(*ys)]
+        w.append(1.0)
+    return ca.Function("slots", [q], [ca.vertcat(*rows), ca.vertcat(*w)])
+
+
+def _slot_parameters(nv: VehicleState, th: float, cfg: MpcConfig) -> tuple[float, ...]:
+    """A used slot's parameters in :func:`_slots_function` for ring vehicle ``nv`` at polar
+    angle ``th`` (numpy's atan2): as in predict_neighbours and _travel."""
+    a = nv.accel if cfg.neighbour_model == "constant_accel" else 0.0
+    v0 = min(max(nv.speed, 0.0), cfg.v_max)
+    v_end = 0.0 if a < 0.0 else cfg.v_max
+    t_clip = (v_end - v0) / a if a != 0.0 else math.inf
+    return (1.0, th, max(abs(complex(nv.x, nv.y)), 1.0), v0, 0.5 * a, v_end, t_clip)
+
+
+_UNUSED_SLOT = (0.0,) * _SLOT
+
+
 def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
     """``nlpsol`` plugin and options for ``cfg.solver``: quiet, expanded to SX, never raising."""
     common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
@@ -400,6 +523,12 @@ def _times(dt: float, n_p: int) -> np.ndarray:
     return np.arange(n_p + 1) * dt
 
 
+@functools.lru_cache(maxsize=8)
+def _times_list(dt: float, n_p: int) -> tuple[float, ...]:
+    """:func:`_times` as floats."""
+    return tuple(_times(dt, n_p).tolist())
+
+
 def predict_neighbours(
     neighbours: Sequence[VehicleState], cfg: MpcConfig, v_cap: float | None = None
 ) -> np.ndarray:
@@ -436,8 +565,10 @@ def predict_neighbours(
         s_in = np.where(approach, _entry_distance(x, y, h, re), np.inf)  # (m,)
         rows, cols = np.nonzero(so > s_in[:, None])
         if rows.size:  # ... and, having reached the ring, counter-clockwise along it
-            ang_in = np.arctan2(y + s_in * sn, x + s_in * c)[rows]
-            ang = ang_in + (so[rows, cols] - s_in[rows]) / re
+            # (only rows that reach it: s_in is finite there, inf * 0 elsewhere would be NaN)
+            s_r, c_r, sn_r = s_in[rows], c[rows], sn[rows]
+            ang_in = np.arctan2(y[rows] + s_r * sn_r, x[rows] + s_r * c_r)
+            ang = ang_in + (so[rows, cols] - s_r) / re
             out[off[rows], cols, 0] = re * np.cos(ang)
             out[off[rows], cols, 1] = re * np.sin(ang)
     return out
@@ -480,6 +611,308 @@ def select_neighbours(
     dist = np.hypot(pred[idx, 0, 0] - ego.x, pred[idx, 0, 1] - ego.y)
     chosen = [int(i) for i in idx[np.argsort(dist, kind="stable")][: cfg.max_neighbours]]
     return chosen, pred
+
+
+# The choice of select_neighbours without predicting every neighbour (MpcController.solve
+# uses it): plain floats instead of numpy, whose per-call overhead dominates at n <= ~15, and a
+# pre-filter that drops the neighbours that cannot matter, from bounds on where each can be
+# over the horizon (within its maximal travel of where it is; a ring vehicle on a ring path at
+# a constant offset and an angle that only grows, tested at each k without its track). The
+# bounds only decide with a margin (_SKIP_M, _SKIP_RAD) far above the rounding of either
+# computation; the other neighbours are predicted (_tracks: predict_neighbours's operations in
+# the same order, bit for bit) and tested as in select_neighbours, but with math's atan2, which
+# may differ from numpy's in the last bit (only a tie to ~1e-14 m would tell). Pinned by
+# tests/test_mpc.py::test_fast_selection_matches_the_full_one.
+_SKIP_M = 1e-6  # [m]
+_SKIP_RAD = 1e-9  # [rad]
+_TIE_M = 1e-9  # [m] nearer than this, two distances are compared as select_neighbours does
+_HALF_PI = 0.5 * math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def _travel_at(v0: float, a: float, ts: Sequence[float], v_cap: float) -> list[float]:
+    """:func:`_travel` of one vehicle at the (increasing) times ``ts``, in plain floats: the
+    same operations (``v_end (t - tc)`` is 0 while ``tc = t``)."""
+    v0 = min(max(v0, 0.0), v_cap)
+    ha = 0.5 * a
+    if a == 0.0:
+        return [v0 * t + ha * (t * t) for t in ts]
+    v_end = 0.0 if a < 0.0 else v_cap
+    t_clip = (v_end - v0) / a
+    n = bisect.bisect_left(ts, t_clip)  # ts[:n] < t_clip <= ts[n:]
+    s_clip = v0 * t_clip + ha * (t_clip * t_clip)
+    return [v0 * t + ha * (t * t) for t in ts[:n]] + [s_clip + v_end * (t - t_clip) for t in ts[n:]]
+
+
+def _tracks(
+    vehicles: Sequence[VehicleState], cfg: MpcConfig, ts: Sequence[float]
+) -> list[tuple[list[float], list[float]]]:
+    """:func:`predict_neighbours` at the times ``ts`` as (xs, ys) per vehicle, in plain floats,
+    the same operations in the same order. numpy's hypot is the C library's, as the modulus
+    of a complex number (math.hypot is not), and numpy's atan2 is its own (SIMD; math's is
+    the C library's): the polar angles come from one numpy call."""
+    cos, sin, inf = math.cos, math.sin, math.inf
+    re = cfg.ring_entry_radius
+    const_accel = cfg.neighbour_model == "constant_accel"
+    if all(nv.road is Road.RING for nv in vehicles):  # the usual case, shorter
+        angles = np.arctan2([nv.y for nv in vehicles], [nv.x for nv in vehicles]).tolist()
+        out = []
+        for nv, th in zip(vehicles, angles, strict=True):
+            r = max(abs(complex(nv.x, nv.y)), 1.0)
+            s = _travel_at(nv.speed, nv.accel if const_accel else 0.0, ts, cfg.v_max)
+            xs, ys = [], []
+            for sk in s:
+                ang = th + sk / r
+                xs.append(r * cos(ang))
+                ys.append(r * sin(ang))
+            out.append((xs, ys))
+        return out
+    travel, geo = [], []  # per vehicle: s(t) and (c, sn, s_in) (None on the ring)
+    ay, ax = [], []  # atan2 arguments: ring vehicles' positions, then ring entry points
+    for nv in vehicles:
+        s = _travel_at(nv.speed, nv.accel if const_accel else 0.0, ts, cfg.v_max)
+        travel.append(s)
+        if nv.road is Road.RING:
+            geo.append(None)
+            ay.append(nv.y)
+            ax.append(nv.x)
+            continue
+        x, y, c, sn = nv.x, nv.y, cos(nv.heading), sin(nv.heading)
+        s_in = inf
+        if nv.road is Road.APPROACH:  # _entry_distance
+            pd = x * c + y * sn
+            disc = pd * pd - (x * x + y * y - re * re)
+            if x * x + y * y > re * re and pd < 0.0 and disc >= 0.0:
+                s_in = -pd - math.sqrt(max(disc, 0.0))
+        geo.append((c, sn, s_in))
+    n_ring = len(ay)
+    for nv, s, g in zip(vehicles, travel, geo, strict=True):
+        if g is not None and max(s) > g[2]:  # reaches the ring
+            ay.append(nv.y + g[2] * g[1])
+            ax.append(nv.x + g[2] * g[0])
+    angles = np.arctan2(ay, ax).tolist() if ay else []
+    out = []
+    i_ring, i_entry = 0, n_ring
+    for nv, s, g in zip(vehicles, travel, geo, strict=True):
+        if g is None:  # counter-clockwise on the circle through its position
+            r, th = max(abs(complex(nv.x, nv.y)), 1.0), angles[i_ring]
+            i_ring += 1
+            angs = [th + sk / r for sk in s]
+            out.append(([r * cos(a) for a in angs], [r * sin(a) for a in angs]))
+            continue
+        x, y, (c, sn, s_in) = nv.x, nv.y, g
+        if not max(s) > s_in:  # straight along its heading
+            out.append(([x + sk * c for sk in s], [y + sk * sn for sk in s]))
+            continue
+        ang_in = angles[i_entry]  # ... and, having reached the ring, along it
+        i_entry += 1
+        xs, ys = [], []
+        for sk in s:
+            if sk > s_in:
+                ang = ang_in + (sk - s_in) / re
+                xs.append(re * cos(ang))
+                ys.append(re * sin(ang))
+            else:
+                xs.append(x + sk * c)
+                ys.append(y + sk * sn)
+        out.append((xs, ys))
+    return out
+
+
+def _ego_reach_at(speed: float, cfg: MpcConfig, ts: Sequence[float]) -> tuple[list, list]:
+    """(s_min, reach) at the (increasing) times ``ts`` as in :func:`select_neighbours`, in
+    plain floats (as :func:`_travel_at`): the least the ego can travel, and the most plus
+    D_safe and the comfort distance."""
+    cap = cfg.v_max
+    v0 = min(max(speed, 0.0), cap)
+    h_lo, h_hi = 0.5 * cfg.a_min, 0.5 * cfg.a_max
+    t_lo, t_hi = (0.0 - v0) / cfg.a_min, (cap - v0) / cfg.a_max  # (a_min < 0 < a_max)
+    n_lo, n_hi = bisect.bisect_left(ts, t_lo), bisect.bisect_left(ts, t_hi)
+    s_lo = v0 * t_lo + h_lo * (t_lo * t_lo) + 0.0  # + 0 (t - t_lo): stopped
+    s_hi = v0 * t_hi + h_hi * (t_hi * t_hi)
+    d_safe, d_gap = cfg.d_safe, cfg.time_gap * cfg.v_max
+    return [v0 * t + h_lo * (t * t) for t in ts[:n_lo]] + [s_lo] * (len(ts) - n_lo), [
+        v0 * t + h_hi * (t * t) + d_safe + d_gap for t in ts[:n_hi]
+    ] + [s_hi + cap * (t - t_hi) + d_safe + d_gap for t in ts[n_hi:]]
+
+
+def _select_fast(
+    ego: VehicleState,
+    path: PathSpec,
+    neighbours: Sequence[VehicleState],
+    cfg: MpcConfig,
+    ts: Sequence[float],
+) -> tuple[list[int], list[tuple[list[float], list[float]] | None]]:
+    """:func:`select_neighbours`'s choice and the chosen neighbours' predicted positions
+    (xs, ys) at k = 1 .. n_p (``ts`` the prediction instants k dt, k = 0 .. n_p) where they
+    have been predicted, else None: ring vehicles, for :func:`_slots_function`."""
+    if not neighbours:
+        return [], []
+    atan2, hypot = math.atan2, math.hypot
+    SK, SR, HP, TP = _SKIP_M, _SKIP_RAD, _HALF_PI, _TWO_PI
+    ex, ey = ego.x, ego.y
+    ring_path = path.kind is PathKind.RING
+    if ring_path:
+        R = path.radius
+        th_e = atan2(ey, ex)
+        ego_lat = R - abs(complex(ex, ey))  # (numpy's hypot, see _tracks)
+    else:
+        c_p, s_p = math.cos(path.heading), math.sin(path.heading)
+        x_p, y_p = path.x0, path.y0
+        ego_lat = -(ex - x_p) * s_p + (ey - y_p) * c_p
+    lo, hi = min(0.0, ego_lat), max(0.0, ego_lat)
+    s_min, reach = _ego_reach_at(ego.speed, cfg, ts)
+    n_p, cap, t_end = len(ts) - 1, cfg.v_max, ts[-1]
+    s_lo_any, s_hi_any = s_min[1] - SK, reach[-1] + SK  # ahead: s(k) in between
+    const_accel = cfg.neighbour_model == "constant_accel"
+    ring, ew, margin = Road.RING, ego.width, cfg.corridor_margin
+    # the corridor is [lo - half, hi + half], half = (ego.width + width) / 2 + margin
+    lo_out, hi_out = lo - 0.5 * ew - margin - SK, hi + 0.5 * ew + margin + SK
+    relevant = []  # (distance now, i, nv, track or None)
+    candidates = []  # (i, nv, corridor bounds, in it at every k for sure): to predict
+    for i, nv in enumerate(neighbours):
+        x, y = nv.x, nv.y
+        rho = hypot(x, y)
+        on_ring = nv.road is ring
+        if ring_path and on_ring and rho > 1.0 + SK:  # on a circle about the path's centre
+            lat = R - rho  # (constant)
+            w2 = 0.5 * nv.width
+            if lat < lo_out - w2 or lat > hi_out + w2:
+                continue  # never in the corridor
+            half = 0.5 * (ew + nv.width) + margin
+            lo_c, hi_c = lo - half, hi + half
+            inside = lo_c + SK < lat < hi_c - SK
+            d0 = (atan2(y, x) - th_e + HP) % TP  # s = (d - pi/2) R, d grows by s_nb / rho
+            if not SR < d0 < TP - SR:  # s0 on its wrap
+                candidates.append((i, nv, lo_c, hi_c, inside))
+                continue
+            s0 = (d0 - HP) * R
+            if inside and s0 < -SK:
+                continue  # behind the ego in its corridor now
+            a = nv.accel if const_accel else 0.0  # its travel, as _travel
+            v0 = min(max(nv.speed, 0.0), cap)
+            v_end = 0.0 if a < 0.0 else cap
+            t_clip = (v_end - v0) / a if a != 0.0 else math.inf
+            ha = 0.5 * a
+            tc = t_end if t_end < t_clip else t_clip
+            d_end = d0 + (v0 * tc + ha * (tc * tc) + v_end * (t_end - tc) + SK) / rho
+            if d_end >= TP + TP - SR:  # (a small circle: more than a turn)
+                candidates.append((i, nv, lo_c, hi_c, inside))
+                continue
+            no_wrap = d_end < TP - SR  # then s only grows
+            if s0 > s_hi_any and (no_wrap or (d_end - TP - HP) * R < s_lo_any):
+                continue  # beyond the ego's reach, or (wrapped) behind where it can be
+            ahead = 0  # at k >= 1: 0 at none, 1 maybe, 2 at some k for sure
+            k = 1
+            while k <= n_p:
+                t = ts[k]
+                tc = t if t < t_clip else t_clip
+                d = d0 + (v0 * tc + ha * (tc * tc) + v_end * (t - tc)) / rho
+                if d >= TP:
+                    d -= TP  # (the mod of the exact computation)
+                if not SR < d < TP - SR:
+                    ahead = 1  # s on its wrap
+                elif (s := (d - HP) * R) > reach[k] + SK:
+                    if no_wrap:  # beyond the reach until it has grown to s
+                        k = bisect.bisect_left(reach, s - SK, k + 1, n_p + 1)
+                        continue
+                elif s_min[k] + SK < s < reach[k] - SK:
+                    ahead = 2
+                    break
+                elif s >= s_min[k] - SK:
+                    ahead = 1
+                k += 1
+            if ahead == 0:
+                continue
+            if ahead == 2 and inside and s0 > SK:
+                relevant.append((hypot(x - ex, y - ey), i, nv, None))
+            else:
+                candidates.append((i, nv, lo_c, hi_c, inside))
+            continue
+        half = 0.5 * (ew + nv.width) + margin
+        lo_c, hi_c = lo - half, hi + half
+        if on_ring and rho <= 1.0 + SK:  # predicted on the unit circle, not through (x, y)
+            candidates.append((i, nv, lo_c, hi_c, False))
+            continue
+        a = nv.accel if const_accel else 0.0
+        # elsewhere: the track stays within ``move`` (its most travel, + margin) of (x, y)
+        v0 = min(max(nv.speed, 0.0), cap)
+        v_end = 0.0 if a < 0.0 else cap
+        t_clip = (v_end - v0) / a if a != 0.0 else math.inf
+        tc = t_end if t_end < t_clip else t_clip
+        move = v0 * tc + 0.5 * a * (tc * tc) + v_end * (t_end - tc) + SK
+        if ring_path:
+            lat0 = R - rho
+            d0 = (atan2(y, x) - th_e + HP) % TP
+            s0 = (d0 - HP) * R
+            sure0 = SR < d0 < TP - SR  # s0 away from its wrap
+        else:
+            lat0 = -(x - x_p) * s_p + (y - y_p) * c_p
+            s0 = (x - ex) * c_p + (y - ey) * s_p
+            sure0 = True
+        if sure0 and lo_c + SK < lat0 < hi_c - SK and s0 < -SK:
+            continue  # behind the ego in its corridor now
+        if lat0 + move < lo_c - SK or lat0 - move > hi_c + SK:
+            continue  # never in the corridor
+        inside = lo_c + SK < lat0 - move and lat0 + move < hi_c - SK
+        if not ring_path:
+            if s0 - move > s_hi_any or s0 + move < s_lo_any:
+                continue  # never ahead
+        elif rho > move + SK:  # its polar angle stays within asin(move / rho) of now
+            da = math.asin(move / rho) + SR
+            if SR < d0 - da and d0 + da < TP - SR:
+                if (d0 - da - HP) * R > s_hi_any or (d0 + da - HP) * R < s_lo_any:
+                    continue
+        candidates.append((i, nv, lo_c, hi_c, inside))
+    # the others as select_neighbours, on their predicted tracks
+    tracks = _tracks([c[1] for c in candidates], cfg, ts) if candidates else []
+    for (i, nv, lo_c, hi_c, inside), (xs, ys) in zip(candidates, tracks, strict=True):
+        for k in range(n_p + 1):
+            qx, qy = xs[k], ys[k]
+            if ring_path:
+                s = ((atan2(qy, qx) - th_e + HP) % TP - HP) * R
+                in_k = inside or lo_c <= R - abs(complex(qx, qy)) <= hi_c
+            else:
+                s = (qx - ex) * c_p + (qy - ey) * s_p
+                in_k = inside or lo_c <= -(qx - x_p) * s_p + (qy - y_p) * c_p <= hi_c
+            if k == 0:
+                if in_k and s <= 0.0:
+                    break  # behind now
+            elif in_k and s_min[k] < s <= reach[k]:
+                relevant.append((abs(complex(xs[0] - ex, ys[0] - ey)), i, nv, (xs, ys)))
+                break
+    if not relevant:
+        return [], []
+    relevant.sort()  # nearest first (i breaks ties, as the stable argsort)
+    m = cfg.max_neighbours
+    head = relevant[: m + 1]
+    if any(b[0] - a[0] < _TIE_M for a, b in zip(head, head[1:], strict=False)):
+        # the order rests on rounding: the distances exactly as select_neighbours's
+        todo = [r[2] for r in relevant if r[3] is None]
+        new = iter(_tracks(todo, cfg, ts) if todo else [])
+        relevant = [r if r[3] is not None else (*r[:3], next(new)) for r in relevant]
+        dist = np.hypot([r[3][0][0] - ex for r in relevant], [r[3][1][0] - ey for r in relevant])
+        relevant = sorted(
+            [(d, *r[1:]) for d, r in zip(dist.tolist(), relevant, strict=True)],
+            key=lambda r: (r[0], r[1]),
+        )
+    chosen = relevant[:m]
+    return [r[1] for r in chosen], [
+        (r[3][0][1:], r[3][1][1:]) if r[3] is not None else None for r in chosen
+    ]
+
+
+def _constant_profile(speed: float, accel: float, cfg: MpcConfig) -> list[float]:
+    """:func:`constant_profiles` of one acceleration, in plain floats."""
+    v, out = float(speed), []
+    for k in range(cfg.n_c):
+        span = cfg.dt * (1 if k < cfg.n_c - 1 else cfg.n_p - cfg.n_c + 1)
+        lo = max(cfg.a_min, (cfg.v_min - v) / span)
+        hi = min(cfg.a_max, (cfg.v_max - v) / span)
+        u = min(max(accel, lo), hi)
+        out.append(u)
+        v = v + u * cfg.dt
+    return out
 
 
 def constant_profiles(speed: float, accels: np.ndarray, cfg: MpcConfig) -> np.ndarray:
@@ -564,10 +997,29 @@ class _Buffered:
         for i, arr in enumerate(self.res):
             self._buf.set_res(i, memoryview(arr))
 
+    def share_arg(self, i: int, arr: np.ndarray) -> None:
+        """Read input ``i`` from ``arr`` instead (contiguous, of its size: a view of a larger
+        buffer, another function's input buffer); the caller keeps ``arr`` alive."""
+        if arr.shape != self.args[i].shape or not arr.flags.c_contiguous:
+            raise ValueError(f"input {i}: cannot share an array of shape {arr.shape}")
+        self.args[i] = arr
+        self._buf.set_arg(i, memoryview(arr))
+
+    def share_res(self, i: int, arr: np.ndarray) -> None:
+        """Write output ``i`` into ``arr`` instead (as :meth:`share_arg`)."""
+        if arr.shape != self.res[i].shape or not arr.flags.c_contiguous:
+            raise ValueError(f"output {i}: cannot share an array of shape {arr.shape}")
+        self.res[i] = arr
+        self._buf.set_res(i, memoryview(arr))
+
     def __call__(self) -> int:
         """Evaluate; the return code (0 on success)."""
         self._eval()
         return int(self._buf.ret())
+
+    def evaluate(self) -> None:
+        """Evaluate, when the return code does not matter."""
+        self._eval()
 
     def stats(self) -> dict[str, Any]:
         return self._buf.stats()
@@ -603,18 +1055,45 @@ class MpcController:
     def __init__(self, cfg: MpcConfig | None = None) -> None:
         self.cfg = cfg or MpcConfig()
         cfg = self.cfg
+        M, n_p = cfg.max_neighbours, cfg.n_p
         rollout = _rollout_function(cfg)
-        self._rollout = _Buffered(rollout)  # the warm start's check, the fallback's prediction
-        self._candidates = _Buffered(  # initial-guess screening: x0, path, gains shared
-            rollout.map("candidates", "serial", _N_CANDIDATES, [0, 2, 3], [])
-        )
-        self._accels = np.linspace(cfg.a_max, cfg.a_min, _N_CANDIDATES - 1)  # [m/s^2]
         self._solver = _Buffered(self._build(rollout))
-        self._n_g = self._solver.function.nnz_in(7)
-        # views of the solver's input buffers: (x0, v*, path, gains, nb, w, u0, lam0)
-        a = self._solver.args
-        self._in_nb = a[4].reshape((2 * cfg.max_neighbours, cfg.n_p), order="F")  # (2M, n_p)
-        assert np.shares_memory(self._in_nb, a[4])  # a view: writing it sets the input
+        # the solver's inputs (x0, v*, path, gains, nb, w, u0, lam0): x0 (4), v* (1), path (5)
+        # and gains (2) in one buffer, set in one go; views of nb (2M, n_p) (writing them sets
+        # the input): its slot rows (M, n_p)
+        self._small_in = np.zeros(12 + _SLOT * M + 2)  # (+ the slots function's input)
+        for i, (lo, hi) in enumerate(((0, 4), (4, 5), (5, 10), (10, 12))):
+            self._solver.share_arg(i, self._small_in[lo:hi])
+        a, r = self._solver.args, self._solver.res
+        self._in_nb = a[4].reshape((2 * M, n_p), order="F")
+        assert np.shares_memory(self._in_nb, a[4])
+        self._nb_x, self._nb_y = self._in_nb[0::2], self._in_nb[1::2]
+        # nb and w from the slots' vehicles, by which slots hold ring vehicles (a bit mask):
+        # built when first needed, but the usual ones (the first j slots, j = 0..M)
+        self._slots: dict[int, _Buffered] = {}
+        for j in range(M + 1):
+            self._slots_buffer((1 << j) - 1)
+        # functions that read the solver's buffers (x0, path, gains, nb; its solution)
+        self._rollout = _Buffered(rollout)  # the fallback's prediction
+        margin, check = _distance_functions(rollout, cfg)
+        self._margin1 = _Buffered(margin)  # an initial guess's D_safe
+        self._cands = _Buffered(_candidates_function(rollout, cfg))  # and all candidates'
+        self._checker = _Buffered(check)  # eq. 37 on the solution
+        self._checker_pid = _Buffered(check)  # and on the fallback's plan
+        for f in (self._rollout, self._margin1):
+            for i in (0, 2, 3):
+                f.share_arg(i, a[i])
+        self._margin1.share_arg(4, a[4])
+        for i, arr in enumerate((a[0], a[2], a[3], a[4])):  # x0, path, gains, nb
+            self._cands.share_arg(i, arr)
+        ro_a, ro_r = self._rollout.args, self._rollout.res
+        for i, (arr, arr_pid) in enumerate(
+            zip((r[0], r[2], r[3], a[4]), (ro_a[1], ro_r[0], ro_r[1], a[4]), strict=True)
+        ):  # u, X, delta, nb
+            self._checker.share_arg(i, arr)
+            self._checker_pid.share_arg(i, arr_pid)
+        # [m/s^2] the constant accelerations of the initial guesses (+ the one towards v*)
+        self._accel_list = np.linspace(cfg.a_max, cfg.a_min, _N_CANDIDATES - 1).tolist()
         self.pid = PidSpeedController.from_config(cfg)
         self.n_solves = 0
         self.n_fallbacks = 0
@@ -664,6 +1143,17 @@ class MpcController:
         return opti.to_function(
             "mpc", [x0, v_ref, path, gains, nb, w, u, opti.lam_g], [u, opti.lam_g, X, delta]
         )
+
+    def _slots_buffer(self, ring: int) -> _Buffered:
+        """The :func:`_slots_function` of the slots in bit mask ``ring``, on the solver's
+        buffers."""
+        f = self._slots.get(ring)
+        if f is None:
+            f = self._slots[ring] = _Buffered(_slots_function(self.cfg, ring))
+            f.share_arg(0, self._small_in[12:])
+            f.share_res(0, self._solver.args[4])
+            f.share_res(1, self._solver.args[5])
+        return f
 
     # -- episode state -----------------------------------------------------------------------
 
@@ -724,38 +1214,26 @@ class MpcController:
         """
         t0 = time.perf_counter()
         cfg = self.cfg
-        chosen, pred = select_neighbours(ego, path, neighbours, cfg)
-        ids = tuple(neighbours[i].id for i in chosen)
+        chosen = self._set_inputs(ego, v_target, neighbours, path)
+        ids = tuple([neighbours[i].id for i in chosen])
+        n_used, ex, ey, speed = len(chosen), ego.x, ego.y, ego.speed
         a = self._solver.args
-        x0, path_p, gains, w = a[0], a[2], a[3], a[5]
-        x0[:] = (ego.x, ego.y, ego.speed, ego.heading)
-        a[1][0] = v_target
-        path_p[:] = path.as_parameter()
-        gains[:] = lookahead_gains(ego.speed, cfg)
-        nb = self._in_nb
-        nb[0::2, :] = ego.x + _FAR
-        nb[1::2, :] = ego.y + _FAR
-        w[:] = 0.0
-        for slot, i in enumerate(chosen):
-            nb[2 * slot, :] = pred[i, 1:, 0]
-            nb[2 * slot + 1, :] = pred[i, 1:, 1]
-            w[slot] = 1.0
-        n_used = len(chosen)
 
         # p(1) does not depend on u (eq. 36 is explicit): a violation there cannot be repaired.
-        h_mid = ego.heading + 0.5 * ego.speed * cfg.dt * path.curvature
-        p1x = ego.x + ego.speed * math.cos(h_mid) * cfg.dt
-        p1y = ego.y + ego.speed * math.sin(h_mid) * cfg.dt
+        h_mid = ego.heading + 0.5 * speed * cfg.dt * path.curvature
+        p1x = ex + speed * math.cos(h_mid) * cfg.dt
+        p1y = ey + speed * math.sin(h_mid) * cfg.dt
+        p1 = a[4][: 2 * n_used].tolist()  # the neighbours at k = 1
         if (
             n_used
-            and min(math.hypot(p1x - nb[2 * j, 0], p1y - nb[2 * j + 1, 0]) for j in range(n_used))
+            and min([math.hypot(p1x - p1[2 * j], p1y - p1[2 * j + 1]) for j in range(n_used)])
             < cfg.d_safe - cfg.check_tol
         ):
             return self._fallback(ego, v_target, ids, n_used, t0, "infeasible_now", 0)
 
-        u_init, lam_init = self._initial_guess(ego.speed, v_target, n_used)
+        u_init, lam_init = self._initial_guess(speed, v_target, n_used)
         a[6][:] = u_init
-        a[7][:] = lam_init
+        a[7][:] = 0.0 if lam_init is None else lam_init
         t_solver = time.perf_counter()
         ret = self._solver()
         solver_ms = (time.perf_counter() - t_solver) * 1e3
@@ -764,11 +1242,11 @@ class MpcController:
         iters = int(stats.get("iter_count", 0))
         r = self._solver.res
         u_sol = r[0].copy()
-        if ret != 0 or status not in _SUCCESS or not np.all(np.isfinite(u_sol)):
+        if ret != 0 or status not in _SUCCESS or not all(map(math.isfinite, u_sol.tolist())):
             return self._fallback(ego, v_target, ids, n_used, t0, status, iters, solver_ms)
         states = r[2].reshape((4, cfg.n_p + 1), order="F").T.copy()  # (n_p + 1, 4)
         delta = r[3].copy()  # (n_p,)
-        dmin, ok = self._check(u_sol, states, delta, n_used)
+        dmin, ok = self._check_by(self._checker, u_sol, states, delta, n_used)
         if not ok:
             return self._fallback(
                 ego, v_target, ids, n_used, t0, f"check_failed:{status}", iters, solver_ms
@@ -791,47 +1269,105 @@ class MpcController:
             iterations=iters,
         )
 
+    def _set_inputs(
+        self,
+        ego: VehicleState,
+        v_target: float,
+        neighbours: Sequence[VehicleState],
+        path: PathSpec,
+    ) -> list[int]:
+        """Set the solver's inputs but the initial guess: x0, v*, path, gains and, for the
+        neighbours :func:`select_neighbours` chooses (returned), nb and w: the ring vehicles'
+        tracks and the empty slots by :func:`_slots_function`, then the tracks
+        :func:`_select_fast` has predicted already."""
+        cfg = self.cfg
+        chosen, tracks = _select_fast(ego, path, neighbours, cfg, _times_list(cfg.dt, cfg.n_p))
+        if path.kind is PathKind.RING:  # path.as_parameter()
+            p = (1.0, path.radius, 0.0, 0.0, 0.0)
+        else:
+            p = (0.0, 1.0, path.x0, path.y0, path.heading)
+        q = [ego.x, ego.y, ego.speed, ego.heading, v_target, *p, *lookahead_gains(ego.speed, cfg)]
+        ring = [neighbours[i] for i, tr in zip(chosen, tracks, strict=True) if tr is None]
+        if len(ring) > 1:  # (numpy's atan2: see _tracks)
+            th = iter(np.arctan2([v.y for v in ring], [v.x for v in ring]).tolist())
+        else:
+            th = iter([float(np.arctan2(v.y, v.x)) for v in ring])
+        mask = 0  # the slots of ring vehicles
+        for slot, (i, tr) in enumerate(zip(chosen, tracks, strict=True)):
+            if tr is None:
+                q += _slot_parameters(neighbours[i], next(th), cfg)
+                mask |= 1 << slot
+            else:
+                q += _UNUSED_SLOT
+        q += _UNUSED_SLOT * (cfg.max_neighbours - len(chosen))
+        self._small_in[:] = [*q, ego.x, ego.y]
+        self._slots_buffer(mask).evaluate()
+        for slot, tr in enumerate(tracks):  # k = 1 .. n_p
+            if tr is not None:
+                self._nb_x[slot], self._nb_y[slot] = tr
+                self._solver.args[5][slot] = 1.0
+        return chosen
+
     def _initial_guess(
         self, speed: float, v_target: float, n_used: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Primal and dual starting point: the shifted previous solution when it keeps D_safe,
-        else the constant-acceleration profile (:func:`constant_profiles`) that keeps D_safe
-        nearest to the one reaching v* (the one violating least when none does).
+    ) -> tuple[Sequence[float], np.ndarray | None]:
+        """Primal and dual starting point (None: zeros): the shifted previous solution when it
+        keeps D_safe, else the constant-acceleration profile (:func:`constant_profiles`) that
+        keeps D_safe nearest to the one reaching v* (the one violating least when none does).
 
         The distance constraint keeps the ego outside a disc. Linearised about a guess that
         drives *through* a leader, it points forward, past the leader, and the solver ends in a
         local infeasibility; a guess that stays behind avoids that.
         """
         cfg = self.cfg
-        a_goal = target_speed_acceleration(speed, v_target, cfg, cfg.n_p * cfg.dt)
-        warm = None
         if self._warm_u is not None:
-            warm = np.clip(np.append(self._warm_u[1:], self._warm_u[-1]), cfg.a_min, cfg.a_max)
-        if n_used == 0:
-            if warm is not None:
+            prev = self._warm_u.tolist()
+            warm = [min(max(u, cfg.a_min), cfg.a_max) for u in prev[1:] + prev[-1:]]
+            if n_used == 0 or self._margin_of(warm, n_used) >= 0.0:
                 return warm, self._warm_lam
-            return constant_profiles(speed, np.array([a_goal]), cfg)[0], np.zeros(self._n_g)
-        if warm is not None and self._margin(self._rollout, warm[None, :], n_used)[0] >= 0.0:
-            return warm, self._warm_lam
-        accels = np.append(self._accels, a_goal)  # (m,)
-        cands = constant_profiles(speed, accels, cfg)  # (m, n_c)
-        margin = self._margin(self._candidates, cands, n_used)
-        feasible = np.flatnonzero(margin >= 0.0)
-        if feasible.size:
-            best = int(feasible[np.argmin(np.abs(accels[feasible] - a_goal))])
-        else:
-            best = int(np.argmax(margin))
-        return cands[best], np.zeros(self._n_g)
+        a_goal = target_speed_acceleration(speed, v_target, cfg, cfg.n_p * cfg.dt)
+        if n_used == 0:
+            return _constant_profile(speed, a_goal, cfg), None
+        # the candidate nearest to a_goal that keeps D_safe (a_goal's own, most often), else
+        # the one violating least (the first of equals, as np.argmax)
+        plan = _constant_profile(speed, a_goal, cfg)
+        if self._margin_of(plan, n_used) >= 0.0:
+            return plan, None
+        accels = [*self._accel_list, a_goal]
+        order = sorted(range(len(accels)), key=lambda i: (abs(accels[i] - a_goal), i))
+        f, n_c, M = self._cands, cfg.n_c, cfg.max_neighbours
+        f.args[4][:] = (speed, a_goal, cfg.v_min, cfg.v_max, cfg.a_min, cfg.a_max)
+        f.evaluate()  # all of them at once
+        if math.isfinite(f.res[2][0]):  # (see _distance_functions)
+            u, d = f.res[0].tolist(), f.res[1].tolist()
+            plans = [u[n_c * i : n_c * (i + 1)] for i in range(len(accels))]
+            margins = [min(d[M * i : M * i + n_used]) - cfg.d_safe for i in range(len(accels))]
+        else:  # one by one
+            plans = [_constant_profile(speed, acc, cfg) for acc in accels]
+            margins = [self._margin_of(plan, n_used) for plan in plans]
+        for i in order:
+            if margins[i] >= 0.0:
+                return plans[i], None
+        nan = [i for i, mg in enumerate(margins) if mg != mg]
+        return plans[nan[0] if nan else margins.index(max(margins))], None
+
+    def _margin_of(self, plan: Sequence[float], n_used: int) -> float:
+        """:meth:`_margin` of one control sequence (n_c,), by the margin function."""
+        f = self._margin1
+        f.args[1][:] = plan
+        f.evaluate()
+        out = f.res[0].tolist()  # [d[M], total]
+        if not math.isfinite(out[-1]):  # (see _distance_functions)
+            return float(self._margin(self._rollout, np.array([plan], dtype=float), n_used)[0])
+        return min(out[:n_used]) - self.cfg.d_safe
 
     def _margin(self, rollout: _Buffered, plans: np.ndarray, n_used: int) -> np.ndarray:
         """Least distance minus D_safe [m] over k = 2..n_p to the constrained neighbours of each
-        control sequence in ``plans`` (m, n_c), by ``rollout`` (mapped over m): shape (m,)."""
-        cfg, a = self.cfg, rollout.args
-        a[0][:] = self._solver.args[0]
-        a[1][:] = plans.ravel()  # (n_c, m) column-major = (m, n_c) row-major
-        a[2][:] = self._solver.args[2]
-        a[3][:] = self._solver.args[3]
-        rollout()
+        control sequence in ``plans`` (m, n_c), by ``rollout`` (mapped over m): shape (m,). In
+        numpy; :meth:`_margin_of` computes the same in one CasADi call."""
+        cfg = self.cfg
+        rollout.args[1][:] = plans.ravel()  # (n_c, m) column-major = (m, n_c) row-major
+        rollout()  # (x0, path and gains: shared with the solver)
         X = rollout.res[0].reshape((len(plans), cfg.n_p + 1, 4))[:, 2:, :]  # (m, n_p - 1, 4)
         nb = self._in_nb
         margin = np.full(len(plans), np.inf)
@@ -840,11 +1376,33 @@ class MpcController:
             margin = np.minimum(margin, d.min(axis=1) - cfg.d_safe)
         return margin
 
+    def _check_by(
+        self, c: _Buffered, u: np.ndarray, states: np.ndarray, delta: np.ndarray, n_used: int
+    ) -> tuple[float, bool]:
+        """:meth:`_check` by the check function ``c``, bound to the buffers of u, states and
+        delta (the solver's outputs, or the rollout's input and outputs)."""
+        c.evaluate()
+        out = c.res[0].tolist()  # [bounds[5], d[M], total]
+        if not math.isfinite(out[-1]):  # (see _distance_functions)
+            return self._check(u, states, delta, n_used)
+        cfg, tol = self.cfg, self.cfg.check_tol
+        u_lo, u_hi, v_lo, v_hi, delta_hi = out[:5]
+        dmin = min([math.inf, *out[5 : 5 + n_used]])
+        ok = (
+            u_lo >= cfg.a_min - tol
+            and u_hi <= cfg.a_max + tol
+            and v_lo >= cfg.v_min - tol
+            and v_hi <= cfg.v_max + tol
+            and delta_hi <= cfg.delta_max
+        )
+        return dmin, ok and dmin >= cfg.d_safe - tol
+
     def _check(
         self, u: np.ndarray, states: np.ndarray, delta: np.ndarray, n_used: int
     ) -> tuple[float, bool]:
         """Check eq. 37 on a plan and its rollout, independently of the solver's status:
-        (least distance to a constrained neighbour over k = 1..n_p [m], all bounds hold)."""
+        (least distance to a constrained neighbour over k = 1..n_p [m], all bounds hold). In
+        numpy; :meth:`_check_by` computes the same in one CasADi call."""
         cfg, tol = self.cfg, self.cfg.check_tol
         v = states[1:, 2]
         ok = bool(
@@ -876,15 +1434,11 @@ class MpcController:
         cfg = self.cfg
         u = self.pid(ego.speed, v_target)
         plan = np.full(cfg.n_c, u)
-        ra = self._rollout.args
-        ra[0][:] = self._solver.args[0]
-        ra[1][:] = plan
-        ra[2][:] = self._solver.args[2]
-        ra[3][:] = self._solver.args[3]
-        self._rollout()
+        self._rollout.args[1][:] = plan
+        self._rollout.evaluate()  # (x0, path and gains: shared with the solver)
         states = self._rollout.res[0].reshape((4, cfg.n_p + 1), order="F").T.copy()
         delta = self._rollout.res[1].copy()
-        dmin, _ = self._check(plan, states, delta, n_used)
+        dmin, _ = self._check_by(self._checker_pid, plan, states, delta, n_used)
         self._warm_u = None  # a failed solve is no starting point
         self._warm_lam = None
         self.n_solves += 1

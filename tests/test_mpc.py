@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from kdqn_sumo.mpc import (
     PathSpec,
     PidSpeedController,
     bench_mpc,
+    constant_profiles,
     load_scenes,
     predict_neighbours,
     save_scenes,
@@ -360,3 +362,141 @@ def test_bench_reports_the_interface_figures() -> None:
     assert out["mpc.solver"] == CFG.solver
     with pytest.raises(UserError):
         bench_mpc([])
+
+
+# -- the fast paths of MpcController.solve against the plain computations --------------------------
+
+
+def random_scene(rng: np.random.Generator) -> tuple[VehicleState, PathSpec, list[VehicleState]]:
+    """An ego on the ring or an arm, its path (its lane, the other lane, a line) and up to 15
+    vehicles anywhere: on either ring lane (some off its centre line, one near the centre),
+    approaching (some entering the ring, some heading exactly along x) or leaving."""
+    phi = float(rng.uniform(-math.pi, math.pi))
+    if rng.random() < 0.5:
+        radius = float(rng.choice([R_IN, R_OUT]))
+        ego = ring("ego", phi * radius, float(rng.uniform(0.0, 25.0)), radius)
+        u = rng.random()
+        path = PathSpec.ring(radius if u < 0.7 else R_IN + R_OUT - radius)
+        if u > 0.9:
+            path = PathSpec.straight(ego.x, ego.y, ego.heading)
+    else:
+        r0, inwards = float(rng.uniform(28.0, 80.0)), rng.random() < 0.75
+        h = phi + (math.pi if inwards else 0.0) + float(rng.normal(0.0, 0.05))
+        road = Road.APPROACH if inwards else Road.OUTLET
+        ego = VehicleState("ego", r0 * math.cos(phi), r0 * math.sin(phi), 10.0, h, road)
+        path = PathSpec.straight(ego.x, ego.y, h)
+        if inwards and rng.random() < 0.6:
+            path = PathSpec.ring(float(rng.choice([R_IN, R_OUT])))
+    nbs = []
+    for i in range(int(rng.integers(0, 16))):
+        speed = 0.0 if rng.random() < 0.1 else float(rng.uniform(0.0, 25.0))
+        accel = 0.0 if rng.random() < 0.2 else float(rng.uniform(-6.0, 3.0))
+        width = float(rng.choice([2.1, 1.8, 2.5]))
+        ang = float(rng.uniform(-math.pi, math.pi))
+        if rng.random() < 0.65:
+            radius = float(rng.choice([R_IN, R_OUT]))
+            if rng.random() < 0.3:
+                radius += float(rng.normal(0.0, 0.8))
+            if rng.random() < 0.01:
+                radius = 0.5
+            nv = ring(f"r{i}", ang * radius, speed, radius, accel)
+            nbs.append(dataclasses.replace(nv, width=width))
+            continue
+        r0, inwards = float(rng.uniform(20.0, 90.0)), rng.random() < 0.6
+        h = 0.0 if rng.random() < 0.05 else ang + (math.pi if inwards else 0.0) + rng.normal(0, 0.3)
+        road = Road.APPROACH if inwards else Road.OUTLET
+        x, y = r0 * math.cos(ang), r0 * math.sin(ang)
+        nbs.append(VehicleState(f"a{i}", x, y, speed, h, road, accel=accel, width=width))
+    return ego, path, nbs
+
+
+CONFIGS = [
+    CFG,
+    MpcConfig(neighbour_model="constant_speed"),
+    MpcConfig(max_neighbours=1),
+    MpcConfig(max_neighbours=2, corridor_margin=1.5, d_safe=10.0),
+]
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "constant_speed", "m1", "m2"])
+def test_fast_selection_matches_the_full_one(cfg: MpcConfig) -> None:
+    # solve() chooses the neighbours without predicting them all (pre-filter, plain floats)
+    # and predicts the ring vehicles in CasADi: the same neighbours, in the same order, and
+    # the same predictions in the solver's input as select_neighbours / predict_neighbours
+    rng = np.random.default_rng(11)
+    ctrl = MpcController(cfg)
+    n_chosen = 0
+    for _ in range(800):
+        ego, path, nbs = random_scene(rng)
+        chosen_ref, pred = select_neighbours(ego, path, nbs, cfg)
+        chosen = ctrl._set_inputs(ego, 15.0, nbs, path)
+        assert chosen == chosen_ref
+        n_chosen += len(chosen)
+        for slot, i in enumerate(chosen):
+            np.testing.assert_allclose(ctrl._nb_x[slot], pred[i, 1:, 0], rtol=0.0, atol=1e-9)
+            np.testing.assert_allclose(ctrl._nb_y[slot], pred[i, 1:, 1], rtol=0.0, atol=1e-9)
+        w = ctrl._solver.args[5]
+        assert np.all(w[: len(chosen)] == 1.0) and np.all(w[len(chosen) :] == 0.0)
+        assert np.all(ctrl._nb_x[len(chosen) :] == ego.x + 1e4)  # empty slots: far away
+        assert np.all(ctrl._nb_y[len(chosen) :] == ego.y + 1e4)
+    assert n_chosen > 300  # (the scenes do choose neighbours)
+
+
+def test_margins_checks_and_initial_guess_match_numpy() -> None:
+    # the warm-start margin and the check of eq. 37 are CasADi reductions, the candidates of
+    # the initial guess are screened one by one: the same numbers and the same choice as the
+    # numpy reductions over all candidates (the code before)
+    rng = np.random.default_rng(5)
+    ctrl = MpcController()
+    accels = np.linspace(CFG.a_max, CFG.a_min, 9)
+    n_checked, kinds = 0, {"a_goal": 0, "another": 0, "none": 0}  # which candidate keeps D_safe
+    while n_checked < 150:
+        ego, path, nbs = random_scene(rng)
+        n_used = len(ctrl._set_inputs(ego, 15.0, nbs, path))
+        if not n_used:
+            continue
+        n_checked += 1
+        plans = rng.uniform(CFG.a_min, CFG.a_max, (3, CFG.n_c))
+        for plan in plans:
+            assert (
+                ctrl._margin_of(plan, n_used) == ctrl._margin(ctrl._rollout, plan[None], n_used)[0]
+            )
+        # the check, on the rollout of the last plan (as the fallback does)
+        ctrl._rollout.args[1][:] = plans[-1]
+        ctrl._rollout.evaluate()
+        states = ctrl._rollout.res[0].reshape((4, CFG.n_p + 1), order="F").T.copy()
+        delta = ctrl._rollout.res[1].copy()
+        fast = ctrl._check_by(ctrl._checker_pid, plans[-1], states, delta, n_used)
+        assert fast == ctrl._check(plans[-1], states, delta, n_used)
+        # the initial guess without a warm start: the candidate nearest to a_goal that keeps
+        # D_safe, else the one violating least
+        v_target = float(rng.uniform(0.0, 25.0))
+        u0, lam0 = ctrl._initial_guess(ego.speed, v_target, n_used)
+        a_goal = min(CFG.a_max, max(CFG.a_min, (v_target - ego.speed) / (CFG.n_p * CFG.dt)))
+        acc = np.append(accels, a_goal)
+        cands = constant_profiles(ego.speed, acc, CFG)
+        margin = np.array([ctrl._margin(ctrl._rollout, c[None], n_used)[0] for c in cands])
+        feasible = np.flatnonzero(margin >= 0.0)
+        if feasible.size:
+            best = feasible[np.argmin(np.abs(acc[feasible] - a_goal))]
+        else:
+            best = np.argmax(margin)
+        np.testing.assert_array_equal(u0, cands[best])
+        assert lam0 is None
+        kinds["a_goal" if margin[-1] >= 0.0 else "another" if feasible.size else "none"] += 1
+    assert min(kinds.values()) >= 10  # (each way is tested)
+
+
+def test_prediction_along_x_warns_nothing() -> None:
+    # an approaching vehicle heading exactly along +x never reaching the ring (sin h = 0, the
+    # distance to the ring inf): inf * 0 is no longer computed
+    away = VehicleState("away", 40.0, 0.0, 10.0, 0.0, Road.APPROACH)  # heading away from it
+    entering = VehicleState("in", -40.0, 0.0, 10.0, 0.0, Road.APPROACH)  # entering at (-26, 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pred = predict_neighbours([away, entering], CFG)
+    t = np.arange(CFG.n_p + 1) * CFG.dt
+    np.testing.assert_allclose(pred[0, :, 0], 40.0 + 10.0 * t)
+    np.testing.assert_allclose(pred[0, :, 1], 0.0)
+    np.testing.assert_allclose(np.hypot(*pred[1, -1]), R_OUT)  # on the ring ...
+    assert pred[1, -1, 1] < 0.0  # ... counter-clockwise from (-26, 0)
