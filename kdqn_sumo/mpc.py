@@ -453,7 +453,14 @@ _UNUSED_SLOT = (0.0,) * _SLOT
 
 def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
     """``nlpsol`` plugin and options for ``cfg.solver``: quiet, expanded to SX, never raising."""
-    common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
+    common: dict[str, Any] = {
+        "expand": True,
+        "print_time": False,
+        "error_on_fail": False,
+        # a NaN in a derivative (the solver then fails and the PID takes over, counted) is not
+        # printed: the status is checked on every solve
+        "show_eval_warnings": False,
+    }
     if cfg.solver == "ipopt":
         return "ipopt", common | {
             "ipopt.print_level": 0,
