@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from kdqn_sumo.errors import UserError
+from kdqn_sumo.errors import SimulationError, UserError
 
 # sub-command -> (module, help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -54,6 +54,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"kdqn-sumo {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except SimulationError as exc:  # SUMO failed outside an episode (e.g. while resetting)
+        print(f"kdqn-sumo {args.command}: SUMO error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"kdqn-sumo {args.command}: interrupted", file=sys.stderr)
         return 130

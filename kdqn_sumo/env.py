@@ -513,18 +513,23 @@ class RoundaboutEnv(gym.Env):
             ad.step()
         present = set(ad.vehicle_ids())
         self._n_circulating_at_start = len(ids & present)
-        # The ego, ego_start_distance before the end of its entrance; HDVs in its way are removed.
+        # The ego, ego_start_distance before the end of its entrance. HDVs in its way are
+        # removed: from 15 m ahead back to 60 m behind (a follower at 20 m/s needs that much room
+        # for SUMO to insert the ego in front of it).
         in_edge = f"in{entry}"
         pos = ad.lane_length(f"{in_edge}_0") - cfg.ego_start_distance
         for vid, p in ad.vehicles_on(in_edge):
-            if abs(p - pos) < 15.0:
+            if pos - 60.0 < p < pos + 15.0:
                 ad.remove(vid)
         # "max": the highest safe speed, so a queue ahead delays nothing; then capped at the
         # configured initial speed (the ego starts at min(initial speed, safe speed)).
         ad.add_vehicle(EGO_ID, route_id(entry, exit_), EGO_TYPE, ego_lane, pos, "max")
-        ad.step()
-        if EGO_ID not in ad.vehicle_ids():
-            raise SimulationError("the ego could not be inserted")
+        for _ in range(50):  # SUMO retries a pending insertion every step
+            ad.step()
+            if EGO_ID in ad.vehicle_ids():
+                break
+        else:
+            raise SimulationError("the ego could not be inserted within 5 s")
         ad.setup_ego(agent_driven=cfg.ego_driver == "agent")
         raw = ad.ego_raw()
         if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
