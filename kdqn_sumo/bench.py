@@ -3,9 +3,10 @@
 Every number is measured in the run that prints it; nothing is cached or typed in.
 
 * ``env``: simulated seconds per wall-clock second of the roundabout environment with a random
-  policy and the full controller stack, against bare libsumo stepping the same scenario (the same
+  policy and the full controller stack (planner, inspector, MPC), and of the environment alone
+  (``core_*``: no inspector, no MPC), against bare libsumo stepping the same scenario (the same
   reset, then plain ``simulationStep`` calls with SUMO driving the ego) and, where highway-env is
-  installed, its ``roundabout-v0`` with a random policy. Resets are timed in both of ours.
+  installed, its ``roundabout-v0`` with a random policy. Resets are timed in all of ours.
 * ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP.
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
 """
@@ -130,6 +131,11 @@ def bench_env(sim_seconds: float, seed: int) -> dict[str, float]:
     out: dict[str, float] = {}
     for mode in ("normal", "hard"):
         out.update(bench_env_mode(mode, sim_seconds, seed))
+        # The environment alone (no inspector, no MPC: the target speed tracked directly), to
+        # separate what the env adds to SUMO from what the safety layer and the MPC cost.
+        core = bench_env_mode(mode, sim_seconds, seed, inspector=False, mpc=False)
+        out[f"env.{mode}.core_sim_seconds_per_second"] = core[f"env.{mode}.sim_seconds_per_second"]
+        out[f"env.{mode}.core_ratio_to_bare"] = core[f"env.{mode}.ratio_to_bare"]
     hw = bench_highway_env(min(sim_seconds, 200.0), seed)
     out.update(hw)
     if hw:
