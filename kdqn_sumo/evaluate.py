@@ -1,0 +1,130 @@
+"""``kdqn-sumo eval``: greedy evaluation of a training checkpoint on held-out seeds.
+
+The policy is ``argmax_a Q(s, a)`` of the checkpoint's Q-network (no exploration, no learning).
+Evaluation episode ``i`` of ``--seed S`` is seeded with ``episode_seed(S, i, held_out=True)``,
+which lies in [2^30, 2^31) while every training episode seed lies in [0, 2^30): evaluation never
+replays a traffic scene used for training, whatever the seeds of the two runs. Rows have
+``phase=eval``.
+
+:func:`load_policy` is the reusable part (``kdqn-sumo run --policy CHECKPOINT``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kdqn_sumo import ENV_ID
+from kdqn_sumo.config import config_from_dict
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import check_writable_file
+from kdqn_sumo.learner import (
+    ALGOS,
+    GreedyPolicy,
+    LearnerConfig,
+    episode_seed,
+    load_checkpoint,
+    make_q_network,
+    run_episode,
+)
+from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.train import MODES, _non_negative_int, make_env, space_dims
+
+
+def load_policy(path: Path) -> GreedyPolicy:
+    """The greedy policy of a checkpoint written by ``kdqn-sumo train``.
+
+    The returned object has ``act(obs) -> int``, ``q_values(obs) -> np.ndarray`` (shape
+    ``(n_actions,)``) and ``select_action(q) -> int``; ``policy.info`` holds ``algo``,
+    ``env_id``, ``mode``, ``env_kwargs``, ``obs_dim`` and ``n_actions`` of the training run.
+
+    Raises:
+        UserError: missing, truncated or corrupt checkpoint, or one of another kind.
+    """
+    ckpt = load_checkpoint(path)
+    try:
+        run = ckpt["run"]
+        algo = run["algo"]
+        if algo not in ALGOS:
+            raise ValueError(f"unknown algo {algo!r}")
+        cfg = config_from_dict(LearnerConfig, ckpt["learner"])
+        obs_dim, n_actions = int(ckpt["obs_dim"]), int(ckpt["n_actions"])
+        net = make_q_network(algo, obs_dim, n_actions, cfg)
+        net.load_state_dict(ckpt["agent"]["q_net"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise UserError(f"{path} is not a usable kdqn_sumo checkpoint ({exc})") from None
+    env_kwargs = {
+        k: run[k] for k in ("mode", "inspector", "mpc", "horizon") if run["env_id"] == ENV_ID
+    }
+    info = {
+        "algo": algo,
+        "env_id": run["env_id"],
+        "mode": run["mode"],
+        "env_kwargs": env_kwargs,
+        "obs_dim": obs_dim,
+        "n_actions": n_actions,
+    }
+    return GreedyPolicy(net, n_actions, info)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", type=Path, required=True, metavar="PATH")
+    parser.add_argument(
+        "--mode", choices=MODES, help="roundabout traffic mode (default: the training mode)"
+    )
+    parser.add_argument("--episodes", type=_non_negative_int, default=100, help="default 100")
+    parser.add_argument("--seed", type=_non_negative_int, default=0, help="evaluation seed")
+    parser.add_argument("--csv", type=Path, required=True, metavar="PATH", help="per-episode CSV")
+
+
+def evaluate(
+    policy: GreedyPolicy, *, mode: str | None, episodes: int, seed: int
+) -> list[dict[str, Any]]:
+    """Greedy episodes of ``policy`` on held-out seeds; one CSV row each."""
+    info = policy.info
+    kwargs = dict(info["env_kwargs"])
+    label = info["mode"]
+    if mode is not None:
+        if info["env_id"] != ENV_ID:
+            raise UserError(f"--mode applies to the roundabout, not to {info['env_id']}")
+        kwargs["mode"] = label = mode
+    env = make_env(info["env_id"], seed, **kwargs)
+    try:
+        if space_dims(env) != (info["obs_dim"], info["n_actions"]):
+            raise UserError(
+                f"{info['env_id']} has spaces {space_dims(env)}, the policy expects "
+                f"({info['obs_dim']}, {info['n_actions']})"
+            )
+        rows = []
+        for i in range(episodes):
+            rec = EpisodeRecorder(algo=info["algo"], mode=label, seed=seed, episode=i, phase="eval")
+            rows.append(
+                run_episode(env, policy, seed=episode_seed(seed, i, held_out=True), recorder=rec)
+            )
+        return rows
+    finally:
+        env.close()
+
+
+def main(args: argparse.Namespace) -> int:
+    csv = EpisodeCsv(check_writable_file(args.csv))
+    policy = load_policy(args.checkpoint)
+    rows = evaluate(policy, mode=args.mode, episodes=args.episodes, seed=args.seed)
+    for row in rows:
+        csv.rows.append(row)
+    csv.flush()
+    if rows:
+        mean = {
+            k: float(np.mean([float(r[k]) for r in rows]))
+            for k in ("reward", "collision", "arrived", "avg_speed_mps")
+        }
+        print(
+            f"eval {policy.info['algo']} on {rows[0]['mode']}: {len(rows)} episodes, reward "
+            f"{mean['reward']:.2f}, collision rate {100 * mean['collision']:.1f} %, arrived "
+            f"{100 * mean['arrived']:.1f} %, avg speed {mean['avg_speed_mps']:.2f} m/s"
+        )
+    print(f"wrote {csv.path}")
+    return 0

@@ -1,0 +1,425 @@
+"""Kolmogorov-Arnold Network (KAN) on PyTorch: the Q-network of K-DQN (paper, Sec. III-B).
+
+Every input-output edge ``(i, j)`` of a :class:`KANLinear` layer carries the learnable
+univariate function of eq. (6),
+
+    f_ij(x) = alpha_ij * spline(x; theta_ij) + beta_ij * SiLU(x),
+
+where ``spline(x; theta_ij) = sum_b theta_bij B_b(u(x))`` is a B-spline of order ``k`` on a
+uniform grid of ``G`` intervals, and output ``j`` is ``bias_j + sum_i f_ij(x_i)`` (eq. 12).
+:func:`spline_regularization` is R(theta) of eq. (8); parameter sharing (eq. 9) makes groups of
+neurons use their group-mean coefficients.
+
+**Keeping inputs inside the grid.** Outside its grid a B-spline and its gradient vanish, so a
+plain spline layer stops learning for inputs that drift out of range. Each layer therefore
+squashes its input elementwise, ``u = tanh((x - c) / r)`` with ``c, r`` the centre and
+half-width of ``KanConfig.grid_range``, and places the grid uniformly on ``u in [-1, 1]``.
+``tanh`` was chosen over LayerNorm (which mixes features, so an edge function would no longer
+depend on its own input alone, and maps a single input to 0) and over grid updates from data
+(which need statistics, make the layer depend on the data history, and still leave later inputs
+outside). The SiLU branch sees the raw ``x``, so no information is lost by the squashing.
+
+**Speed.** On a uniform grid the spline space is also spanned by ``nb = G + k`` truncated powers
+``|u - kappa_l|^k`` (odd k; ``relu(u - kappa_l)^k`` for even k) at fixed points ``kappa_l``, so
+``B(u) = P(u) @ D`` with a constant ``(nb, nb)`` matrix ``D`` (solved once, in float64, against
+the closed-form cardinal B-spline). A layer thus needs three branch-free elementwise ops on a
+``(batch, nb, in)`` tensor (subtract, abs/relu, power) instead of the Cox-de Boor recursion, and
+the change of basis moves to the weights, ``W = D @ (alpha * theta)``, where it costs one small
+matmul per step (and nothing at inference: the fused weight is cached until alpha or theta
+change). The spline branch is then one matmul against ``W``, the SiLU branch one ``addmm``.
+(The local closed form of the k + 1 non-zero bases per input would need an interval index and
+a gather or scatter per input; the dense form keeps every step a contiguous elementwise op or a
+matmul, which is what is cheap on a CPU at these sizes.) In float64 the bases equal Cox-de Boor to ~1e-13; in float32 to ~1e-5 (the truncated powers
+cancel), far below what Q-learning can resolve. The parameters stay the B-spline coefficients
+``theta``, so the optimisation, the regularizer and the sharing are the ones the paper defines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+from torch.optim.optimizer import register_optimizer_step_post_hook
+
+
+@dataclass(frozen=True)
+class KanConfig:
+    """Shape and regularization of the KAN Q-network (paper, Sec. III-B)."""
+
+    grid_size: int = 5  # G: number of uniform grid intervals on the squashed axis u in [-1, 1]
+    spline_order: int = 3  # k: B-spline order (3 = cubic)
+    # [input units] interval of a layer's input mapped by u = tanh((x - c) / r) onto the grid,
+    # c and r its centre and half-width; its ends land at u = +-0.76, every input stays inside.
+    grid_range: tuple[float, float] = (-1.0, 1.0)
+    spline_init_scale: float = 0.1  # std of theta at init, times 1/sqrt(fan_in) (efficient-kan)
+    lambda1: float = 0.0  # lambda_1 of eq. (8): weight of sum_i |theta_i| (sparsity)
+    lambda2: float = 0.0  # lambda_2 of eq. (8): weight of sum_i sum_{j!=i} |theta_i - theta_j|
+    # eq. (9): consecutive neurons of each hidden layer, in groups of this size, use the group
+    # mean of their spline coefficients (1 = no sharing). The output layer is never shared: it
+    # would tie the Q-values of different actions.
+    share_group_size: int = 1
+
+    def __post_init__(self) -> None:
+        if self.grid_size < 1:
+            raise ValueError(f"grid_size must be >= 1, got {self.grid_size}")
+        if not 1 <= self.spline_order <= 7:
+            raise ValueError(f"spline_order must be in 1..7, got {self.spline_order}")
+        lo, hi = self.grid_range
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"grid_range must be finite with lo < hi, got {self.grid_range}")
+        if self.spline_init_scale < 0:
+            raise ValueError("spline_init_scale must be >= 0")
+        if self.lambda1 < 0 or self.lambda2 < 0:
+            raise ValueError("lambda1 and lambda2 must be >= 0")
+        if self.share_group_size < 1:
+            raise ValueError(f"share_group_size must be >= 1, got {self.share_group_size}")
+
+    @property
+    def n_bases(self) -> int:
+        """Number of B-spline bases per edge, G + k."""
+        return self.grid_size + self.spline_order
+
+
+# ------------------------------------------------------------------------------------------------
+# B-splines on the squashed axis
+
+
+def uniform_knots(grid_size: int, spline_order: int, dtype: torch.dtype = torch.float64) -> Tensor:
+    """The extended uniform knot vector on [-1, 1]: G + 2k + 1 knots, k beyond each end."""
+    h = 2.0 / grid_size
+    j = torch.arange(-spline_order, grid_size + spline_order + 1, dtype=dtype)
+    return -1.0 + j * h  # (G + 2k + 1,)
+
+
+def cox_de_boor(u: Tensor, knots: Tensor, spline_order: int) -> Tensor:
+    """Reference B-spline bases by the Cox-de Boor recursion (efficient-kan's ``b_splines``).
+
+    Used by the tests to check the fast bases; not used by the layers.
+
+    Args:
+        u: points, any shape ``S``.
+        knots: the knot vector, ``(G + 2k + 1,)``.
+        spline_order: k.
+
+    Returns:
+        ``S + (G + k,)`` bases. Intervals are half-open, so the value at the last knot of the
+        grid is 0; evaluate inside ``[-1, 1)``.
+    """
+    x = u.unsqueeze(-1)  # S + (1,)
+    t = knots.to(u.dtype)
+    bases = ((x >= t[:-1]) & (x < t[1:])).to(u.dtype)  # S + (G + 2k,)
+    for p in range(1, spline_order + 1):
+        left = (x - t[: -(p + 1)]) / (t[p:-1] - t[: -(p + 1)]) * bases[..., :-1]
+        right = (t[p + 1 :] - x) / (t[p + 1 :] - t[1:-p]) * bases[..., 1:]
+        bases = left + right  # S + (G + 2k - p,)
+    return bases  # S + (G + k,)
+
+
+def cardinal_bspline(t: Tensor, spline_order: int) -> Tensor:
+    """Cardinal B-spline N_k(t) on [0, k+1]: (1/k!) sum_m (-1)^m C(k+1, m) (t - m)_+^k."""
+    k = spline_order
+    out = torch.zeros_like(t)
+    for m in range(k + 2):
+        out = out + (-1) ** m * math.comb(k + 1, m) * torch.clamp(t - m, min=0) ** k
+    return out / math.factorial(k)
+
+
+def _feature_points(grid_size: int, spline_order: int) -> tuple[np.ndarray, bool]:
+    """Points ``kappa_l`` of the truncated powers spanning the spline space on [-1, 1].
+
+    Odd k: ``|u - kappa|^k`` at the G - 1 interior knots (each adds one kink) and at k + 1
+    points at or beyond the ends (pure polynomials there), split between both sides so that the
+    features stay small and the change of basis well conditioned. Even k (where |u - kappa|^k
+    is a polynomial): the classical ``relu(u - t_l)^k`` at the first G + k knots.
+    """
+    k, g = spline_order, grid_size
+    h = 2.0 / g
+    knots = -1.0 + np.arange(-k, g + k + 1) * h
+    if k % 2 == 1:
+        interior = list(knots[k + 1 : g + k])  # G - 1 knots strictly inside (-1, 1)
+        m = (k + 1) // 2
+        outside = [-1.0 - 3.0 * i * h for i in range(m)] + [1.0 + 3.0 * i * h for i in range(m)]
+        return np.array(interior + outside), True
+    return knots[: g + k].copy(), False
+
+
+def _change_of_basis(grid_size: int, spline_order: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(kappa, D, use_abs)`` with B(u) = P(u) @ D on [-1, 1], solved in float64."""
+    kappa, use_abs = _feature_points(grid_size, spline_order)
+    u = torch.linspace(-1.0, 1.0, 16 * (grid_size + spline_order) + 1, dtype=torch.float64)
+    z = u[:, None] - torch.from_numpy(kappa)[None, :]
+    feats = (z.abs() if use_abs else z.clamp(min=0)) ** spline_order  # (n, nb)
+    knots = uniform_knots(grid_size, spline_order)
+    h = 2.0 / grid_size
+    target = cardinal_bspline(
+        (u[:, None] - knots[None, : grid_size + spline_order]) / h, spline_order
+    )
+    d = torch.linalg.lstsq(feats, target).solution  # (nb, nb)
+    err = (feats @ d - target).abs().max().item()
+    if not err < 1e-9:  # the features must span the spline space exactly
+        raise RuntimeError(f"KAN change of basis is inexact (residual {err:.2e})")
+    return kappa, d.numpy(), use_abs
+
+
+# ------------------------------------------------------------------------------------------------
+# Regularization (eq. 8) and sharing (eq. 9)
+
+
+def pairwise_abs_diff_sum(x: Tensor, dim: int = -1) -> Tensor:
+    """sum over the other dims of sum_i sum_{j != i} |x_i - x_j| along ``dim``, in O(n log n).
+
+    For sorted values s_0 <= ... <= s_{n-1}, each pair counts twice and
+    sum_{i<j} (s_j - s_i) = sum_k (2k - n + 1) s_k, so the double sum is 2 sum_k (2k - n + 1) s_k.
+    """
+    n = x.shape[dim]
+    s = torch.sort(x, dim=dim).values
+    w = 2.0 * torch.arange(n, dtype=x.dtype, device=x.device) - (n - 1)  # (n,)
+    shape = [1] * x.dim()
+    shape[dim] = n
+    return 2.0 * (s * w.view(shape)).sum()
+
+
+def spline_regularization(theta: Tensor, lambda1: float, lambda2: float, dim: int = -1) -> Tensor:
+    """R(theta) of eq. (8): lambda1 sum |theta_i| + lambda2 sum_i sum_{j!=i} |theta_i - theta_j|.
+
+    ``dim`` indexes the neurons i, j; theta_i is neuron i's coefficient vector and
+    |theta_i - theta_j| its L1 distance to neuron j's, i.e. the pairwise term is summed over
+    all other coordinates.
+    """
+    return lambda1 * theta.abs().sum() + lambda2 * pairwise_abs_diff_sum(theta, dim=dim)
+
+
+def share_groups(theta: Tensor, group_size: int) -> Tensor:
+    """eq. (9): replace the coefficients of each group of ``group_size`` consecutive neurons
+    (last dim) by their group mean. Differentiable; the identity for ``group_size == 1``."""
+    if group_size == 1:
+        return theta
+    *lead, n = theta.shape
+    g = theta.reshape(*lead, n // group_size, group_size)  # (..., groups, size)
+    return g.mean(dim=-1, keepdim=True).expand_as(g).reshape(*lead, n)
+
+
+# ------------------------------------------------------------------------------------------------
+# The layer
+
+# Optimizer steps since import. The inference cache of a layer is keyed on it as well as on the
+# parameters' version counters, because fused optimizers (``Adam(fused=True)``) update the
+# parameters in place *without* bumping their version counters.
+_optimizer_steps = [0]
+
+
+def _count_optimizer_step(optimizer: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
+    _optimizer_steps[0] += 1
+
+
+register_optimizer_step_post_hook(_count_optimizer_step)
+
+
+class KANLinear(nn.Module):
+    """One KAN layer, ``in_features -> out_features`` (eqs. 6 and 12).
+
+    Parameters (the paper's symbols): ``theta (nb, in, out)`` spline coefficients, ``alpha
+    (in, out)`` spline scales, ``beta (in, out)`` SiLU weights, ``bias (out,)``.
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        cfg: KanConfig | None = None,
+        *,
+        share: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        if in_features < 1 or out_features < 1:
+            raise ValueError("in_features and out_features must be >= 1")
+        cfg = cfg if cfg is not None else KanConfig()
+        self.in_features = in_features
+        self.out_features = out_features
+        self.cfg = cfg
+        self.group_size = cfg.share_group_size if share else 1
+        if out_features % self.group_size:
+            raise ValueError(
+                f"share_group_size {self.group_size} does not divide layer width {out_features}"
+            )
+        nb = cfg.n_bases
+        kappa, d, self._abs = _change_of_basis(cfg.grid_size, cfg.spline_order)
+        self._kappa64, self._d64 = kappa.reshape(nb, 1), d  # exact values, for any dtype
+        self.register_buffer(
+            "kappa", torch.tensor(self._kappa64, dtype=torch.float32), persistent=False
+        )  # (nb, 1)
+        self.register_buffer(
+            "basis_change", torch.tensor(d, dtype=torch.float32), persistent=False
+        )  # D: (nb, nb)
+        lo, hi = cfg.grid_range
+        self._centre = 0.5 * (lo + hi)
+        self._inv_half_width = 2.0 / (hi - lo)
+        self._affine = (lo, hi) != (-1.0, 1.0)
+        self._k = cfg.spline_order
+
+        self.theta = nn.Parameter(torch.empty(nb, in_features, out_features))
+        self.alpha = nn.Parameter(torch.empty(in_features, out_features))
+        self.beta = nn.Parameter(torch.empty(in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(out_features))
+        self._cache: tuple[tuple[int, ...], tuple[Tensor, ...]] | None = None
+        self.reset_parameters(generator)
+
+    @torch.no_grad()
+    def reset_parameters(self, generator: torch.Generator | None = None) -> None:
+        """beta and bias as ``nn.Linear`` (uniform +-1/sqrt(in)), alpha = 1, theta ~ small noise."""
+        bound = 1.0 / math.sqrt(self.in_features)
+        self.beta.uniform_(-bound, bound, generator=generator)
+        self.bias.uniform_(-bound, bound, generator=generator)
+        self.alpha.fill_(1.0)
+        self.theta.normal_(0.0, self.cfg.spline_init_scale * bound, generator=generator)
+        self.theta.copy_(share_groups(self.theta, self.group_size))
+        self._cache = None
+
+    def _apply(self, fn: Callable[[Tensor], Tensor], recurse: bool = True) -> KANLinear:
+        # .double() etc.: rebuild the constant buffers from float64 rather than cast rounded ones.
+        super()._apply(fn, recurse)
+        k, d = self.kappa, self.basis_change
+        self.kappa = torch.tensor(self._kappa64, dtype=k.dtype, device=k.device)
+        self.basis_change = torch.tensor(self._d64, dtype=d.dtype, device=d.device)
+        self._cache = None
+        return self
+
+    def extra_repr(self) -> str:
+        c = self.cfg
+        return (
+            f"in={self.in_features}, out={self.out_features}, G={c.grid_size}, "
+            f"k={c.spline_order}, share={self.group_size}"
+        )
+
+    # -- the pieces ---------------------------------------------------------------------------
+
+    def squash(self, x: Tensor) -> Tensor:
+        """u = tanh((x - c) / r), in (-1, 1): the point on the grid axis."""
+        if self._affine:
+            x = (x - self._centre) * self._inv_half_width
+        return torch.tanh(x)
+
+    def effective_theta(self) -> Tensor:
+        """theta after parameter sharing (eq. 9), ``(nb, in, out)``."""
+        return share_groups(self.theta, self.group_size)
+
+    def weight(self) -> Tensor:
+        """Spline weight in the truncated-power basis, ``W = D @ (alpha * theta)``: (nb*in, out)."""
+        nb, i, o = self.theta.shape
+        c = (self.effective_theta() * self.alpha).view(nb, i * o)  # (nb, in*out)
+        return torch.mm(self.basis_change, c).view(nb * i, o)  # (nb*in, out)
+
+    def _powers(self, u: Tensor, inplace: bool) -> Tensor:
+        """Truncated powers P(u): (B, in) -> (B, nb, in)."""
+        z = torch.sub(u.unsqueeze(1), self.kappa)  # (B, nb, in)
+        if self._abs:
+            z = z.abs_() if inplace else z.abs()
+        else:
+            z = z.relu_()  # relu's backward needs only its output: safe in place
+        k = self.cfg.spline_order
+        if k == 1:
+            return z
+        return z.pow_(k) if inplace else z.pow(k)
+
+    def bases(self, x: Tensor) -> Tensor:
+        """The B-spline bases B_b(u(x)) the layer uses, ``(B, in) -> (B, in, nb)`` (for tests)."""
+        p = self._powers(self.squash(x), inplace=False)  # (B, nb, in)
+        return torch.einsum("bli,lk->bik", p, self.basis_change)  # (B, in, nb)
+
+    # -- forward --------------------------------------------------------------------------------
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``(B, in) -> (B, out)``; under ``torch.no_grad`` the fused weight is cached."""
+        if not torch.is_grad_enabled():
+            return self._infer(x)
+        b = x.shape[0]
+        p = self._powers(self.squash(x), inplace=False)  # (B, nb, in)
+        y = torch.addmm(self.bias, F.silu(x), self.beta)  # (B, out): bias + SiLU branch
+        return torch.addmm(y, p.view(b, -1), self.weight())  # (B, out): + spline branch
+
+    def invalidate_cache(self) -> None:
+        """Drop the cached fused weight. Needed only after editing parameters through ``.data``
+        (which bypasses version counting); optimizers, ``copy_`` and ``load_state_dict`` are
+        detected."""
+        self._cache = None
+
+    def _fast_state(self) -> tuple[Tensor, ...]:
+        """(fused weight, kappa, beta, bias), rebuilt when alpha or theta may have changed: after
+        any optimizer step, an in-place edit (version counter) or a new storage."""
+        params = self._parameters  # dict access: cheaper than Module.__getattr__
+        a, t = params["alpha"], params["theta"]
+        key = (_optimizer_steps[0], a._version, t._version, a.data_ptr(), t.data_ptr())
+        cache = self._cache
+        if cache is None or cache[0] != key:
+            with torch.no_grad():
+                w = self.weight()
+            cache = (key, (w, self._buffers["kappa"], params["beta"], params["bias"]))
+            self._cache = cache
+        return cache[1]
+
+    def _infer(self, x: Tensor) -> Tensor:
+        """Forward without autograd, with the cached fused weight (as ``forward`` under no_grad)."""
+        w, kappa, beta, bias = self._fast_state()
+        b = x.shape[0]
+        u = torch.tanh((x - self._centre) * self._inv_half_width if self._affine else x)
+        # (B, nb, in); one state: (in,) - (nb, 1) -> (nb, in), the same memory layout
+        z = torch.sub(u, kappa) if b == 1 else torch.sub(u.unsqueeze(1), kappa)
+        z = z.abs_() if self._abs else z.relu_()
+        if self._k > 1:
+            z = z.pow_(self._k)
+        y = torch.addmm(bias, F.silu(x), beta)  # (B, out)
+        return y.addmm_(z.view(b, -1), w)  # (B, out)
+
+    def regularization(self) -> Tensor:
+        """R(theta) of eq. (8) for this layer, the neurons being its outputs."""
+        c = self.cfg
+        return spline_regularization(self.effective_theta(), c.lambda1, c.lambda2, dim=-1)
+
+
+class KAN(nn.Module):
+    """A stack of :class:`KANLinear` layers, e.g. widths (35, 64, 5): the K-DQN Q-network."""
+
+    def __init__(
+        self,
+        widths: Sequence[int],
+        cfg: KanConfig | None = None,
+        *,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        cfg = cfg if cfg is not None else KanConfig()
+        widths = tuple(int(w) for w in widths)
+        if len(widths) < 2:
+            raise ValueError(f"a KAN needs at least an input and an output width, got {widths}")
+        self.widths = widths
+        self.cfg = cfg
+        n = len(widths) - 1
+        self.layers = nn.ModuleList(
+            KANLinear(a, b, cfg, share=i < n - 1, generator=generator)
+            for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True))
+        )
+        self.has_regularization = cfg.lambda1 > 0 or cfg.lambda2 > 0
+        self._layer_list: list[KANLinear] = list(self.layers)  # plain list: no __getattr__ cost
+
+    def forward(self, x: Tensor) -> Tensor:
+        if torch.is_grad_enabled():
+            for layer in self.layers:
+                x = layer(x)
+        else:  # inference: no module-call overhead, cached fused weights
+            for layer in self._layer_list:
+                x = layer._infer(x)
+        return x
+
+    def regularization(self) -> Tensor:
+        """R(theta) of eq. (8) summed over the layers."""
+        total = self.layers[0].regularization()
+        for layer in self.layers[1:]:
+            total = total + layer.regularization()
+        return total

@@ -1,0 +1,620 @@
+"""The (K-)DQN learner (paper, Sec. III-A and III-C): replay memory, Q-network, target network.
+
+One learner for both algorithms; only the Q-network differs (:func:`make_q_network`):
+``kdqn`` uses the KAN of :mod:`kdqn_sumo.kan`, ``dqn`` the paper's MLP baseline of the same
+layer widths. The update is the TD target of eq. (2),
+
+    y = r_t + gamma * (1 - done) * max_a' Q(s_{t+1}, a'; theta'),
+
+with theta' the target network (a hard copy of the Q-network every C environment steps), and
+the squared loss of eq. (3) (or its Huber variant) plus, for the KAN, R(theta) of eq. (8).
+Exploration is epsilon-greedy with epsilon decaying linearly from 0.9 to 0.1.
+
+Works with any gymnasium environment with a Box observation and a Discrete action space. All
+randomness goes through one seeded ``numpy.random.Generator`` (exploration, replay sampling) and
+a ``torch.Generator`` (network initialisation), so a seed fixes a run.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import io
+import math
+import statistics
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import atomic_write_bytes
+from kdqn_sumo.kan import KAN, KanConfig
+from kdqn_sumo.metrics import EpisodeRecorder
+
+ALGOS: tuple[str, ...] = ("kdqn", "dqn")
+CHECKPOINT_FORMAT = "kdqn_sumo.checkpoint/1"
+_SEED_BITS = 30  # training episode seeds lie in [0, 2^30), held-out ones in [2^30, 2^31)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Hyper-parameters of the (K-)DQN learner. Steps are environment (policy) steps."""
+
+    hidden: tuple[int, ...] = (64,)  # widths of the hidden layers, KAN and MLP alike
+    gamma: float = 0.99  # discount factor of eq. (2)
+    lr: float = 5e-4  # Adam step size
+    batch_size: int = 64  # [transitions] per gradient step
+    buffer_size: int = 50_000  # [transitions] replay memory capacity
+    learning_starts: int = 1_000  # [steps] before the first gradient step
+    train_freq: int = 1  # [steps] between updates
+    gradient_steps: int = 1  # gradient steps per update
+    target_update_interval: int = 500  # C [steps] between hard target-network syncs
+    eps_start: float = 0.9  # epsilon at step 0 (paper, Sec. III-A)
+    eps_end: float = 0.1  # epsilon after the decay (paper, Sec. III-A)
+    eps_decay_steps: int = 20_000  # [steps] of the linear decay from eps_start to eps_end
+    huber: bool = True  # Huber (smooth L1) instead of the squared loss of eq. (3)
+    max_grad_norm: float | None = 10.0  # gradient-norm clip (None: no clipping)
+    kan: KanConfig = field(default_factory=KanConfig)  # the KAN of algo "kdqn"
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(int(w) < 1 for w in self.hidden):
+            raise ValueError(f"hidden widths must be >= 1, got {self.hidden}")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.target_update_interval < 1:
+            raise ValueError("target_update_interval must be >= 1")
+        if self.learning_starts < 0 or self.eps_decay_steps < 0:
+            raise ValueError("learning_starts and eps_decay_steps must be >= 0")
+        if not (0.0 <= self.eps_end <= 1.0 and 0.0 <= self.eps_start <= 1.0):
+            raise ValueError("eps_start and eps_end must be in [0, 1]")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError("max_grad_norm must be > 0 or None")
+        if not isinstance(self.kan, KanConfig):
+            raise ValueError("kan must be a KanConfig")
+
+
+# Hyper-parameter presets, per algorithm; the learner code is the same for all of them.
+# "paper": the roundabout runs (epsilon 0.9 -> 0.1 as in Sec. III-A).
+# "cartpole": CartPole-v1 solved in a few minutes on 2 cores (tests, `train --env CartPole-v1`):
+# bursts of 128 gradient steps every 256 steps against a target refreshed between bursts
+# (rl-zoo's DQN setting), epsilon down to 0.02 because "solved" is judged on the
+# epsilon-greedy training episodes. The two networks want different step sizes there: the MLP
+# never leaves the random-policy plateau at 3e-4 or 5e-4 (seeds 0-2), while the KAN, which
+# fits the same Q-targets far more closely per step, oscillates at 1e-3 and solves at 3e-4
+# (seeds 0-3, 15k-62k steps; the MLP at 1e-3: 57k-74k steps).
+_CARTPOLE = LearnerConfig(
+    lr=1e-3,
+    learning_starts=1_000,
+    train_freq=256,
+    gradient_steps=128,
+    target_update_interval=10,
+    eps_decay_steps=8_000,
+    eps_end=0.02,
+)
+PRESETS: dict[str, dict[str, LearnerConfig]] = {
+    "paper": {"kdqn": LearnerConfig(), "dqn": LearnerConfig()},
+    "cartpole": {"kdqn": dataclasses.replace(_CARTPOLE, lr=3e-4), "dqn": _CARTPOLE},
+}
+
+
+def preset(name: str, algo: str) -> LearnerConfig:
+    """The learner config of preset ``name`` for ``algo``."""
+    try:
+        return PRESETS[name][algo]
+    except KeyError:
+        raise ValueError(f"no preset {name!r} for algo {algo!r}") from None
+
+
+# ------------------------------------------------------------------------------------------------
+# Small helpers (SB3 style), tested on their own
+
+
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """``start`` at t = 0, linearly to ``end`` at t = duration, ``end`` afterwards."""
+    if duration <= 0 or t >= duration:
+        return end
+    return start + (end - start) * (t / duration)
+
+
+def td_target(rewards: Tensor, dones: Tensor, next_q: Tensor, gamma: float) -> Tensor:
+    """eq. (2): y = r + gamma * (1 - done) * max_a' Q_target(s', a'); ``next_q`` is (B, A)."""
+    return rewards + gamma * (1.0 - dones) * next_q.max(dim=1).values
+
+
+def hard_update(target: nn.Module, source: nn.Module) -> None:
+    """theta' <- theta: copy every parameter and buffer of ``source`` into ``target``."""
+    with torch.no_grad():
+        for t, s in zip(target.state_dict().values(), source.state_dict().values(), strict=True):
+            t.copy_(s)
+
+
+def episode_seed(run_seed: int, episode: int, *, held_out: bool = False) -> int:
+    """Environment seed of one episode: well mixed from (run seed, episode index).
+
+    Training episodes get seeds in [0, 2^30), held-out (evaluation) episodes seeds in
+    [2^30, 2^31): the two sets are disjoint for every run seed, so a policy is never evaluated
+    on a traffic scene it was trained on. Both fit SUMO's 31-bit ``--seed``.
+    """
+    ss = np.random.SeedSequence([int(run_seed), int(episode), int(held_out)])
+    low = int(ss.generate_state(1, dtype=np.uint32)[0]) & ((1 << _SEED_BITS) - 1)
+    return low | ((1 << _SEED_BITS) if held_out else 0)
+
+
+# ------------------------------------------------------------------------------------------------
+# Replay memory
+
+
+class ReplayBatch(NamedTuple):
+    """A sampled mini-batch (torch tensors on the CPU)."""
+
+    obs: Tensor  # (B, obs_dim) float32
+    actions: Tensor  # (B,) int64
+    rewards: Tensor  # (B,) float32
+    next_obs: Tensor  # (B, obs_dim) float32
+    dones: Tensor  # (B,) float32: 1 where the episode terminated at next_obs (not truncated)
+
+
+class ReplayMemory:
+    """Fixed-capacity ring buffer of transitions (s, a, r, s', done) in numpy arrays."""
+
+    def __init__(self, capacity: int, obs_dim: int) -> None:
+        self.capacity = int(capacity)
+        self.obs_dim = int(obs_dim)
+        self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
+        self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
+        self.actions = np.zeros(self.capacity, dtype=np.int64)
+        self.rewards = np.zeros(self.capacity, dtype=np.float32)
+        self.dones = np.zeros(self.capacity, dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(
+        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+    ) -> None:
+        """Store one transition. A truncated (time-limit) step is stored with done = 0, so that
+        the target still bootstraps from s' (the episode did not end for the task)."""
+        i = self.pos
+        self.obs[i] = obs
+        self.next_obs[i] = next_obs
+        self.actions[i] = action
+        self.rewards[i] = reward
+        self.dones[i] = float(terminated)
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> ReplayBatch:
+        """Uniform sample with replacement. ``torch.tensor`` copies into torch-owned (64-byte
+        aligned) memory, which keeps the matmuls bitwise reproducible across runs."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay memory")
+        idx = rng.integers(0, self.size, size=batch_size)
+        return ReplayBatch(
+            obs=torch.tensor(self.obs[idx]),
+            actions=torch.tensor(self.actions[idx]),
+            rewards=torch.tensor(self.rewards[idx]),
+            next_obs=torch.tensor(self.next_obs[idx]),
+            dones=torch.tensor(self.dones[idx]),
+        )
+
+    def state_dict(self) -> dict[str, Any]:
+        n = self.size
+        return {
+            "capacity": self.capacity,
+            "obs_dim": self.obs_dim,
+            "pos": self.pos,
+            "size": n,
+            "obs": torch.from_numpy(self.obs[:n].copy()),
+            "next_obs": torch.from_numpy(self.next_obs[:n].copy()),
+            "actions": torch.from_numpy(self.actions[:n].copy()),
+            "rewards": torch.from_numpy(self.rewards[:n].copy()),
+            "dones": torch.from_numpy(self.dones[:n].copy()),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if (state["capacity"], state["obs_dim"]) != (self.capacity, self.obs_dim):
+            raise ValueError(
+                f"replay memory shape mismatch: checkpoint {state['capacity']}x{state['obs_dim']}, "
+                f"learner {self.capacity}x{self.obs_dim}"
+            )
+        n = int(state["size"])
+        for name in ("obs", "next_obs", "actions", "rewards", "dones"):
+            getattr(self, name)[:n] = state[name].numpy()
+        self.size, self.pos = n, int(state["pos"])
+
+
+# ------------------------------------------------------------------------------------------------
+# Q-networks
+
+
+class MLP(nn.Sequential):
+    """The paper's DQN baseline: a ReLU multi-layer perceptron, e.g. widths (35, 64, 5)."""
+
+    def __init__(self, widths: Sequence[int], *, generator: torch.Generator | None = None) -> None:
+        widths = tuple(int(w) for w in widths)
+        layers: list[nn.Module] = []
+        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True)):
+            lin = nn.Linear(a, b)
+            bound = 1.0 / math.sqrt(a)  # nn.Linear's own init, drawn from our generator
+            with torch.no_grad():
+                nn.init.kaiming_uniform_(lin.weight, a=math.sqrt(5), generator=generator)
+                lin.bias.uniform_(-bound, bound, generator=generator)
+            layers.append(lin)
+            if i < len(widths) - 2:
+                layers.append(nn.ReLU())
+        super().__init__(*layers)
+        self.widths = widths
+
+
+def make_q_network(
+    algo: str,
+    obs_dim: int,
+    n_actions: int,
+    cfg: LearnerConfig,
+    *,
+    generator: torch.Generator | None = None,
+) -> nn.Module:
+    """The Q-network of ``algo``: ``kdqn`` -> KAN, ``dqn`` -> MLP, both obs_dim -> hidden -> A."""
+    widths = (int(obs_dim), *cfg.hidden, int(n_actions))
+    if algo == "kdqn":
+        return KAN(widths, cfg.kan, generator=generator)
+    if algo == "dqn":
+        return MLP(widths, generator=generator)
+    raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(ALGOS)})")
+
+
+# ------------------------------------------------------------------------------------------------
+# Policies and the agent
+
+
+class Policy(Protocol):
+    """What an episode runner needs from a policy."""
+
+    def act(self, obs: np.ndarray) -> int: ...
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray: ...
+
+    def select_action(self, q: np.ndarray) -> int: ...
+
+
+def _obs_tensor(obs: np.ndarray) -> Tensor:
+    return torch.tensor(np.asarray(obs, dtype=np.float32).reshape(1, -1))  # (1, obs_dim)
+
+
+class GreedyPolicy:
+    """argmax_a Q(s, a) of a trained Q-network (evaluation, ``run --policy CHECKPOINT``)."""
+
+    def __init__(
+        self, q_net: nn.Module, n_actions: int, info: dict[str, Any] | None = None
+    ) -> None:
+        self.q_net = q_net.eval()
+        self.n_actions = int(n_actions)
+        self.info: dict[str, Any] = dict(info or {})  # algo, env id, ... of its checkpoint
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.q_net(_obs_tensor(obs))[0].numpy()  # (A,)
+
+    def select_action(self, q: np.ndarray) -> int:
+        return int(np.argmax(q))
+
+    def act(self, obs: np.ndarray) -> int:
+        return self.select_action(self.q_values(obs))
+
+
+class DQNAgent:
+    """DQN with a pluggable Q-network (``kdqn`` or ``dqn``); everything else is shared.
+
+    ``act``/``select_action`` are epsilon-greedy during training (``greedy=True`` for the greedy
+    action); ``observe`` stores a transition and runs the updates that are due.
+    """
+
+    def __init__(
+        self, obs_dim: int, n_actions: int, algo: str, cfg: LearnerConfig, seed: int
+    ) -> None:
+        if algo not in ALGOS:
+            raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(ALGOS)})")
+        self.algo = algo
+        self.cfg = cfg
+        self.obs_dim = int(obs_dim)
+        self.n_actions = int(n_actions)
+        self.rng = np.random.default_rng(seed)  # exploration and replay sampling
+        gen = torch.Generator().manual_seed(int(seed))  # network initialisation
+        self.q_net = make_q_network(algo, obs_dim, n_actions, cfg, generator=gen)
+        self.target_net = make_q_network(algo, obs_dim, n_actions, cfg, generator=gen)
+        hard_update(self.target_net, self.q_net)
+        self.target_net.requires_grad_(False)
+        self._params = [p for p in self.q_net.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, fused=True)
+        self.replay = ReplayMemory(cfg.buffer_size, obs_dim)
+        self._regularized = bool(getattr(self.q_net, "has_regularization", False))
+        self.env_steps = 0  # transitions observed
+        self.grad_steps = 0  # gradient steps taken
+        self.episodes_done = 0
+        self._last_loss: Tensor | None = None
+
+    # -- acting ---------------------------------------------------------------------------------
+
+    @property
+    def epsilon(self) -> float:
+        c = self.cfg
+        return linear_schedule(c.eps_start, c.eps_end, c.eps_decay_steps, self.env_steps)
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Q(s, .) of the Q-network, shape (n_actions,)."""
+        with torch.no_grad():
+            return self.q_net(_obs_tensor(obs))[0].numpy()
+
+    def select_action(self, q: np.ndarray, greedy: bool = False) -> int:
+        """epsilon-greedy on given Q-values; draws from the agent's generator exactly as ``act``."""
+        if not greedy and self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return int(np.argmax(q))
+
+    def act(self, obs: np.ndarray, greedy: bool = False) -> int:
+        """epsilon-greedy action; the Q-network is only evaluated for a greedy choice."""
+        if not greedy and self.rng.random() < self.epsilon:
+            return int(self.rng.integers(self.n_actions))
+        return int(np.argmax(self.q_values(obs)))
+
+    # -- learning -------------------------------------------------------------------------------
+
+    def observe(
+        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+    ) -> None:
+        """Store (s, a, r, s', done) and run the gradient steps and target sync that are due."""
+        c = self.cfg
+        self.replay.add(
+            np.asarray(obs).reshape(-1),
+            action,
+            reward,
+            np.asarray(next_obs).reshape(-1),
+            terminated,
+        )
+        self.env_steps += 1
+        if self.env_steps >= c.learning_starts and self.env_steps % c.train_freq == 0:
+            for _ in range(c.gradient_steps):
+                self.update()
+        if self.env_steps % c.target_update_interval == 0:
+            hard_update(self.target_net, self.q_net)
+
+    def update(self) -> None:
+        """One gradient step on a uniformly sampled mini-batch."""
+        self.gradient_step(self.replay.sample(self.cfg.batch_size, self.rng))
+
+    def gradient_step(self, batch: ReplayBatch) -> Tensor:
+        """TD target (eq. 2), loss (eq. 3, + R(theta) of eq. 8 for the KAN), Adam; the loss."""
+        with torch.no_grad():
+            y = td_target(
+                batch.rewards, batch.dones, self.target_net(batch.next_obs), self.cfg.gamma
+            )
+        q = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)  # (B,)
+        loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
+        if self._regularized:
+            loss = loss + self.q_net.regularization()
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self._params, self.cfg.max_grad_norm, foreach=True)
+        self.optimizer.step()
+        self.grad_steps += 1
+        self._last_loss = loss.detach()
+        return self._last_loss
+
+    @property
+    def last_loss(self) -> float | None:
+        """Loss of the last gradient step (None before the first)."""
+        return None if self._last_loss is None else float(self._last_loss)
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs: networks, optimizer, replay, counters, RNG states."""
+        return {
+            "algo": self.algo,
+            "q_net": self.q_net.state_dict(),
+            "target_net": self.target_net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "env_steps": self.env_steps,
+            "grad_steps": self.grad_steps,
+            "episodes_done": self.episodes_done,
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state["algo"] != self.algo:
+            raise ValueError(f"state is for algo {state['algo']!r}, agent is {self.algo!r}")
+        self.q_net.load_state_dict(state["q_net"])
+        self.target_net.load_state_dict(state["target_net"])
+        # deep copy: Optimizer.load_state_dict keeps the given state tensors, which would
+        # otherwise be shared with (and updated twice by) the agent the state came from
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
+        self.replay.load_state_dict(state["replay"])
+        self.env_steps = int(state["env_steps"])
+        self.grad_steps = int(state["grad_steps"])
+        self.episodes_done = int(state["episodes_done"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+
+
+# ------------------------------------------------------------------------------------------------
+# Episodes
+
+
+def run_episode(
+    env: gym.Env,
+    policy: Policy,
+    *,
+    seed: int,
+    recorder: EpisodeRecorder,
+    learner: DQNAgent | None = None,
+) -> dict[str, Any]:
+    """Play one episode from ``env.reset(seed=seed)``; return the recorder's CSV row.
+
+    If the environment offers ``set_action_preferences`` (the roundabout's action inspector,
+    which orders its priority list by them), it gets the Q-values before every step. With a
+    ``learner``, each transition is passed to ``learner.observe``.
+    """
+    prefs = getattr(env.unwrapped, "set_action_preferences", None)
+    obs, info = env.reset(seed=int(seed))
+    recorder.start(info)
+    while True:
+        if prefs is not None:
+            q = policy.q_values(obs)
+            prefs(q)
+            action = policy.select_action(q)
+        else:
+            action = policy.act(obs)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        recorder.step(float(reward), bool(terminated), bool(truncated), info)
+        if learner is not None:
+            learner.observe(obs, action, float(reward), next_obs, bool(terminated))
+        if terminated or truncated:
+            return recorder.row()
+        obs = next_obs
+
+
+def train_episodes(
+    env: gym.Env,
+    agent: DQNAgent,
+    *,
+    episodes: int,
+    run_seed: int,
+    mode: str,
+    start_episode: int = 0,
+) -> Iterator[dict[str, Any]]:
+    """The training loop: episodes ``start_episode .. episodes - 1``, one CSV row each.
+
+    Episode ``e`` is seeded with :func:`episode_seed` (run_seed, e), so a run resumed at an
+    episode boundary from a checkpoint replays exactly the episodes of an uninterrupted run.
+    """
+    for e in range(start_episode, episodes):
+        rec = EpisodeRecorder(algo=agent.algo, mode=mode, seed=run_seed, episode=e, phase="train")
+        row = run_episode(env, agent, seed=episode_seed(run_seed, e), recorder=rec, learner=agent)
+        agent.episodes_done = e + 1
+        yield row
+
+
+# ------------------------------------------------------------------------------------------------
+# Checkpoints
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """Write ``payload`` (plus the format tag) atomically: a crash never leaves half a file."""
+    buf = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, **payload}, buf)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint` (tensors and plain data only).
+
+    Raises:
+        UserError: the file is missing, truncated, corrupt, or not a kdqn_sumo checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"no checkpoint at {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many kinds on a damaged zip/pickle
+        raise UserError(
+            f"cannot read checkpoint {path}: truncated or corrupt file ({type(exc).__name__})"
+        ) from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"{path} is not a kdqn_sumo checkpoint")
+    return data
+
+
+# ------------------------------------------------------------------------------------------------
+# Benchmark of the two Q-networks (`kdqn-sumo bench kan`)
+
+
+def _median_us(fn: Any, repeats: int, warmup: int, flush: np.ndarray | None = None) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for i in range(repeats):
+        if flush is not None:
+            flush.fill(i)  # evict the caches, as the environment step between updates does
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e6
+
+
+def bench_networks(
+    obs_dim: int = 35,
+    n_actions: int = 5,
+    hidden: tuple[int, ...] = (64,),
+    batch: int = 64,
+    repeats: int = 1000,
+    *,
+    threads: int | None = 1,
+    cfg: LearnerConfig | None = None,
+) -> dict[str, float]:
+    """Time the K-DQN Q-network against the MLP of the same layer widths.
+
+    A *train step* is exactly :meth:`DQNAgent.gradient_step` on a fixed batch of ``batch``
+    transitions: target-network forward, TD target, forward, loss (+ R(theta) if configured),
+    backward, gradient clipping, Adam step. *Inference* is one state through the Q-network
+    under ``torch.no_grad``. Medians over ``repeats`` calls after a warm-up, with
+    ``torch.set_num_threads(threads)`` (restored afterwards). ``*_cold`` figures evict the
+    CPU caches (an 8 MB write) before each call, as the simulator does in a real run.
+    """
+    cfg = dataclasses.replace(cfg or LearnerConfig(), hidden=tuple(hidden), batch_size=batch)
+    old_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        gen = torch.Generator().manual_seed(0)
+        fixed = ReplayBatch(
+            obs=torch.randn(batch, obs_dim, generator=gen),
+            actions=torch.randint(0, n_actions, (batch,), generator=gen),
+            rewards=torch.randn(batch, generator=gen),
+            next_obs=torch.randn(batch, obs_dim, generator=gen),
+            dones=(torch.rand(batch, generator=gen) < 0.1).float(),
+        )
+        state = torch.randn(1, obs_dim, generator=gen)
+        flush = np.zeros(2 * 1024 * 1024, dtype=np.float32)  # 8 MB
+        out: dict[str, float] = {"torch_threads": float(torch.get_num_threads())}
+        for algo, key in (("kdqn", "kan"), ("dqn", "mlp")):
+            agent = DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
+            net = agent.q_net
+
+            def infer(net: nn.Module = net) -> None:
+                with torch.no_grad():
+                    net(state)
+
+            def step(agent: DQNAgent = agent) -> None:
+                agent.gradient_step(fixed)
+
+            warm = max(20, repeats // 10)
+            out[f"{key}.train_step_ms"] = _median_us(step, repeats, warm) / 1e3
+            out[f"{key}.train_step_ms_cold"] = (
+                _median_us(step, max(50, repeats // 5), warm, flush) / 1e3
+            )
+            out[f"{key}.inference_us"] = _median_us(infer, 5 * repeats, warm)
+            out[f"{key}.params"] = float(sum(p.numel() for p in net.parameters()))
+        out["kan_over_mlp.train_step"] = out["kan.train_step_ms"] / out["mlp.train_step_ms"]
+        out["kan_over_mlp.inference"] = out["kan.inference_us"] / out["mlp.inference_us"]
+        return out
+    finally:
+        torch.set_num_threads(old_threads)

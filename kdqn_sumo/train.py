@@ -1,0 +1,402 @@
+"""``kdqn-sumo train``: train K-DQN (``--algo kdqn``) or the MLP DQN baseline (``--algo dqn``).
+
+Writes into ``--out DIR``:
+
+* ``config.json`` -- the resolved configs (``run``, ``learner`` with its nested ``kan``);
+* ``episodes.csv`` -- one row per training episode (:mod:`kdqn_sumo.metrics`, phase ``train``);
+* ``checkpoint.pt`` -- networks, optimizer, replay memory, epsilon/step counters, RNG states and
+  the CSV rows so far; written atomically every ``--checkpoint-every`` episodes and at the end.
+
+``--resume`` continues from ``checkpoint.pt``: episode ``e`` is always seeded from (seed, e) and
+the learner state is restored exactly, so an interrupted-and-resumed run writes the same CSV
+rows as an uninterrupted one. Ctrl-C lets the current episode finish, saves a checkpoint and
+exits with status 130 (a second Ctrl-C aborts at once; the last checkpoint stays valid).
+
+Without ``--env`` the environment is ``kdqn_sumo/Roundabout-v0`` (``--mode``, ``--horizon``,
+``--no-inspector``, ``--no-mpc``); with ``--env ID`` any registered gymnasium environment with a
+Box observation and a Discrete action space (e.g. ``CartPole-v1``), for which the CSV's ``mode``
+column holds the environment id.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import math
+import signal
+import sys
+import time
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from kdqn_sumo import ENV_ID
+from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import ensure_writable_dir
+from kdqn_sumo.learner import (
+    ALGOS,
+    PRESETS,
+    DQNAgent,
+    LearnerConfig,
+    load_checkpoint,
+    save_checkpoint,
+    train_episodes,
+)
+from kdqn_sumo.learner import preset as learner_preset
+from kdqn_sumo.metrics import EpisodeCsv
+
+MODES: tuple[str, ...] = ("normal", "hard")
+DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action inspector
+CONFIG_NAME = "config.json"
+CSV_NAME = "episodes.csv"
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a training run is: algorithm, environment, seed and bookkeeping."""
+
+    algo: str  # kdqn | dqn
+    env_id: str  # gymnasium id
+    mode: str  # normal | hard for the roundabout; the env id for --env runs
+    seed: int  # seeds the learner (numpy Generator, torch) and, with the episode index, the env
+    episodes: int  # total number of training episodes
+    preset: str  # learner hyper-parameter preset (learner.PRESETS)
+    checkpoint_every: int  # [episodes] between checkpoints
+    inspector: bool | None = None  # roundabout only: action inspector on
+    mpc: bool | None = None  # roundabout only: MPC on (else the PID fallback)
+    horizon: int | None = None  # roundabout only: inspector prediction horizon T_n [steps]
+    torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        if self.env_id != ENV_ID:
+            return {}
+        return {
+            "mode": self.mode,
+            "inspector": self.inspector,
+            "mpc": self.mpc,
+            "horizon": self.horizon,
+        }
+
+
+# ------------------------------------------------------------------------------------------------
+# Environment factory (shared with evaluation)
+
+
+def make_env(env_id: str, seed: int, **kwargs: Any) -> gym.Env:
+    """Build ``env_id`` as training and evaluation both do (CleanRL's ``make_env``).
+
+    The observation is flattened to 1-D if needed; ``seed`` seeds the spaces' own samplers (the
+    episodes themselves are seeded by ``reset(seed=...)``).
+
+    Raises:
+        UserError: unknown id, environment that cannot be built, or unsupported spaces.
+    """
+    try:
+        env = gym.make(env_id, **kwargs)
+    except gym.error.Error as exc:
+        raise UserError(f"cannot make environment {env_id!r}: {exc}") from None
+    except ModuleNotFoundError as exc:
+        raise UserError(f"cannot make environment {env_id!r}: missing module {exc.name}") from None
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        env.close()
+        raise UserError(f"{env_id}: the action space must be Discrete, got {env.action_space}")
+    if not isinstance(env.observation_space, gym.spaces.Box):
+        env.close()
+        raise UserError(
+            f"{env_id}: the observation space must be a Box, got {env.observation_space}"
+        )
+    if len(env.observation_space.shape) != 1:
+        env = gym.wrappers.FlattenObservation(env)
+    env.action_space.seed(seed)
+    env.observation_space.seed(seed)
+    return env
+
+
+def space_dims(env: gym.Env) -> tuple[int, int]:
+    """(observation size, number of actions)."""
+    return int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+
+
+# ------------------------------------------------------------------------------------------------
+# Command line
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = _non_negative_int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", choices=ALGOS, required=True, help="kdqn (KAN) or dqn (MLP)")
+    parser.add_argument("--mode", choices=MODES, help="roundabout traffic mode (default normal)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0, help="run seed (default 0)")
+    parser.add_argument(
+        "--episodes", type=_non_negative_int, default=1000, help="total training episodes"
+    )
+    parser.add_argument(
+        "--no-inspector", action="store_true", help="roundabout: no action inspector"
+    )
+    parser.add_argument("--no-mpc", action="store_true", help="roundabout: no MPC (PID only)")
+    parser.add_argument(
+        "--horizon",
+        type=_non_negative_int,
+        help=f"roundabout: inspector horizon T_n (default {DEFAULT_HORIZON})",
+    )
+    parser.add_argument(
+        "--env", metavar="ID", help="another gymnasium id (Box obs, Discrete actions)"
+    )
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="run folder")
+    parser.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
+    parser.add_argument(
+        "--checkpoint-every",
+        type=_positive_int,
+        default=50,
+        metavar="N",
+        help="episodes (default 50)",
+    )
+    parser.add_argument(
+        "--preset",
+        choices=("auto", *PRESETS),
+        default="auto",
+        help="learner hyper-parameters (auto: cartpole for CartPole-*, else paper)",
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="JSON",
+        help='overrides of the learner config, e.g. {"lr": 1e-3, "kan": {"grid_size": 8}}',
+    )
+    parser.add_argument(
+        "--threads", type=_positive_int, default=1, help="torch threads (default 1)"
+    )
+
+
+def _resolve(args: argparse.Namespace) -> tuple[RunConfig, LearnerConfig]:
+    """The run and learner configs of a new run, from the command line."""
+    if args.env:
+        given = [
+            flag
+            for flag, on in (
+                ("--mode", args.mode is not None),
+                ("--no-inspector", args.no_inspector),
+                ("--no-mpc", args.no_mpc),
+                ("--horizon", args.horizon is not None),
+            )
+            if on
+        ]
+        if given:
+            raise UserError(
+                f"{', '.join(given)}: only for the roundabout, not for --env {args.env}"
+            )
+        env_id, mode, extra = args.env, args.env, {}
+    else:
+        env_id, mode = ENV_ID, args.mode or "normal"
+        horizon = DEFAULT_HORIZON if args.horizon is None else args.horizon
+        extra = {"inspector": not args.no_inspector, "mpc": not args.no_mpc, "horizon": horizon}
+    preset = args.preset
+    if preset == "auto":
+        preset = "cartpole" if env_id.startswith("CartPole") else "paper"
+    learner = learner_preset(preset, args.algo)
+    if args.config is not None:
+        learner = _apply_overrides(learner, args.config)
+    run = RunConfig(
+        algo=args.algo,
+        env_id=env_id,
+        mode=mode,
+        seed=args.seed,
+        episodes=args.episodes,
+        preset=preset,
+        checkpoint_every=args.checkpoint_every,
+        torch_threads=args.threads,
+        **extra,
+    )
+    return run, learner
+
+
+def _apply_overrides(base: LearnerConfig, path: Path) -> LearnerConfig:
+    try:
+        overrides = json.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UserError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(overrides, dict):
+        raise UserError(f"{path}: expected a JSON object")
+    merged = config_to_dict(base)
+    for key, value in overrides.items():
+        if key == "kan" and isinstance(value, dict) and isinstance(merged.get("kan"), dict):
+            merged["kan"] = {**merged["kan"], **value}
+        else:
+            merged[key] = value
+    return config_from_dict(LearnerConfig, merged)
+
+
+def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
+    old = ckpt["run"]
+    for key in ("algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon"):
+        if old.get(key) != getattr(run, key):
+            raise UserError(
+                f"{path} was trained with {key}={old.get(key)!r}, the command asks for "
+                f"{key}={getattr(run, key)!r}"
+            )
+
+
+@contextlib.contextmanager
+def _graceful_interrupt() -> Iterator[list[bool]]:
+    """First Ctrl-C sets a flag (checked after each episode); a second one aborts."""
+    flag = [False]
+
+    def handler(signum: int, frame: Any) -> None:
+        if flag[0]:
+            raise KeyboardInterrupt
+        flag[0] = True
+        print(
+            "\nkdqn-sumo train: stopping after this episode and saving a checkpoint "
+            "(Ctrl-C again to abort)",
+            file=sys.stderr,
+        )
+
+    try:
+        old = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: keep the default behaviour
+        yield flag
+        return
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _rolling(rows: list[dict[str, Any]], key: str, n: int = 100) -> float:
+    tail = rows[-n:]
+    return float(np.mean([float(r[key]) for r in tail])) if tail else math.nan
+
+
+def main(args: argparse.Namespace) -> int:
+    out = ensure_writable_dir(args.out)
+    ckpt_path, csv_path = out / CHECKPOINT_NAME, out / CSV_NAME
+    run, learner_cfg = _resolve(args)
+
+    rows: list[dict[str, Any]] = []
+    agent_state: dict[str, Any] | None = None
+    if args.resume:
+        ckpt = load_checkpoint(ckpt_path)
+        _check_resumable(ckpt, run, ckpt_path)
+        try:
+            learner_cfg = config_from_dict(LearnerConfig, ckpt["learner"])
+            run = dataclasses.replace(run, preset=ckpt["run"]["preset"])
+            rows = [dict(r) for r in ckpt["rows"]]
+            agent_state = ckpt["agent"]
+        except (KeyError, TypeError) as exc:
+            raise UserError(f"{ckpt_path} is not a complete kdqn_sumo checkpoint ({exc})") from None
+    elif ckpt_path.exists() or csv_path.exists():
+        raise UserError(f"{out} already holds a run; use --resume to continue it or another --out")
+
+    torch.set_num_threads(run.torch_threads)
+    torch.manual_seed(run.seed)
+    env = make_env(run.env_id, run.seed, **run.env_kwargs())
+    try:
+        obs_dim, n_actions = space_dims(env)
+        agent = DQNAgent(obs_dim, n_actions, run.algo, learner_cfg, seed=run.seed)
+        if agent_state is not None:
+            try:
+                agent.load_state_dict(agent_state)
+            except (KeyError, ValueError, RuntimeError) as exc:
+                raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
+        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
+        csv = EpisodeCsv(csv_path, rows)
+        csv.flush()
+        return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions)
+    finally:
+        env.close()
+
+
+def _train(
+    env: gym.Env,
+    agent: DQNAgent,
+    run: RunConfig,
+    learner_cfg: LearnerConfig,
+    csv: EpisodeCsv,
+    ckpt_path: Path,
+    obs_dim: int,
+    n_actions: int,
+) -> int:
+    from tqdm import tqdm
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "run": config_to_dict(run),
+                "learner": config_to_dict(learner_cfg),
+                "obs_dim": obs_dim,
+                "n_actions": n_actions,
+                "agent": agent.state_dict(),
+                "rows": csv.rows,
+            },
+        )
+
+    start = len(csv.rows)
+    collisions: deque[int] = deque((int(r["collision"]) for r in csv.rows[-100:]), maxlen=100)
+    t0, steps0 = time.perf_counter(), agent.env_steps
+    stopped = False
+    bar = tqdm(
+        total=run.episodes, initial=start, desc=f"{run.algo} {run.mode}", unit="ep", disable=None
+    )
+    with bar, _graceful_interrupt() as stop:
+        for row in train_episodes(
+            env, agent, episodes=run.episodes, run_seed=run.seed, mode=run.mode, start_episode=start
+        ):
+            csv.append(row)
+            collisions.append(int(row["collision"]))
+            bar.update(1)
+            bar.set_postfix(
+                R=f"{float(row['reward']):.1f}",
+                coll=f"{100.0 * sum(collisions) / len(collisions):.0f}%",
+                v=f"{float(row['avg_speed_mps']):.1f}",
+                eps=f"{agent.epsilon:.2f}",
+                refresh=False,
+            )
+            done = row["episode"] + 1
+            if stop[0]:
+                stopped = True
+                break
+            if done % run.checkpoint_every == 0 and done < run.episodes:
+                checkpoint()
+    checkpoint()
+    wall = time.perf_counter() - t0
+    n = len(csv.rows)
+    summary = (
+        f"{run.algo} on {run.mode}: {n}/{run.episodes} episodes, {agent.env_steps} steps "
+        f"({agent.env_steps - steps0} in {wall:.1f} s); last 100 episodes: reward "
+        f"{_rolling(csv.rows, 'reward'):.2f}, collision rate {100 * _rolling(csv.rows, 'collision'):.1f} %, "
+        f"avg speed {_rolling(csv.rows, 'avg_speed_mps'):.2f} m/s"
+    )
+    print(summary)
+    print(f"wrote {csv.path}, {ckpt_path}, {ckpt_path.parent / CONFIG_NAME}")
+    if stopped:
+        print(f"interrupted: resume with --resume --out {ckpt_path.parent}", file=sys.stderr)
+        return 130
+    return 0

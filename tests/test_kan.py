@@ -1,0 +1,248 @@
+"""The KAN layer (paper, Sec. III-B): bases, eq. (6), regularizer (eq. 8), sharing (eq. 9)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from kdqn_sumo.config import config_from_dict
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.kan import (
+    KAN,
+    KanConfig,
+    KANLinear,
+    cox_de_boor,
+    pairwise_abs_diff_sum,
+    share_groups,
+    spline_regularization,
+    uniform_knots,
+)
+from kdqn_sumo.learner import MLP
+
+ORDERS_AND_GRIDS = [(3, 5), (1, 4), (2, 5), (3, 8), (5, 3)]
+
+
+def _points(n: int = 301, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """Inputs spread over and far beyond the grid, 3 features."""
+    x = torch.linspace(-6.0, 6.0, n, dtype=dtype)
+    return torch.stack([x, 0.3 * x, torch.tanh(x) * 0.999], dim=1)  # (n, 3)
+
+
+@pytest.mark.parametrize(("k", "g"), ORDERS_AND_GRIDS)
+def test_fast_bases_equal_cox_de_boor(k: int, g: int) -> None:
+    layer = KANLinear(3, 2, KanConfig(grid_size=g, spline_order=k)).double()
+    x = _points()
+    fast = layer.bases(x)  # (n, 3, G + k)
+    ref = cox_de_boor(layer.squash(x), uniform_knots(g, k), k)
+    assert fast.shape == ref.shape == (x.shape[0], 3, g + k)
+    assert (fast - ref).abs().max().item() < 1e-6
+
+
+def test_fast_bases_float32_close_to_reference() -> None:
+    layer = KANLinear(3, 2)  # float32, default k = 3, G = 5
+    x = _points(dtype=torch.float32)
+    ref = cox_de_boor(layer.squash(x.double()), uniform_knots(5, 3), 3)
+    assert (layer.bases(x).double() - ref).abs().max().item() < 2e-5
+
+
+@pytest.mark.parametrize(("k", "g"), ORDERS_AND_GRIDS)
+def test_bases_are_a_nonnegative_partition_of_unity(k: int, g: int) -> None:
+    layer = KANLinear(3, 2, KanConfig(grid_size=g, spline_order=k)).double()
+    b = layer.bases(_points())
+    assert b.min().item() >= -1e-12
+    assert (b.sum(-1) - 1.0).abs().max().item() < 1e-12
+    # inside the grid exactly k + 1 bases are non-zero (the local support of a B-spline)
+    inner = b[(layer.squash(_points()).abs() < 0.99)]
+    assert ((inner > 1e-12).sum(-1) <= k + 1).all()
+
+
+def test_inputs_never_leave_the_grid() -> None:
+    """Squashing keeps even huge inputs on the grid: the spline term and its gradient survive."""
+    layer = KANLinear(1, 1).double()
+    x = torch.tensor([[-1e6], [-30.0], [30.0], [1e6]], dtype=torch.float64)
+    u = layer.squash(x)
+    assert ((u >= -1.0) & (u <= 1.0)).all()
+    assert torch.allclose(layer.bases(x).sum(-1), torch.ones(4, 1, dtype=torch.float64))
+    layer(x).sum().backward()
+    assert layer.theta.grad.abs().sum().item() > 0
+
+
+def test_layer_is_eq6_summed_over_inputs() -> None:
+    """y_j = bias_j + sum_i alpha_ij spline(x_i; theta_ij) + beta_ij SiLU(x_i), Cox-de Boor bases."""
+    torch.manual_seed(0)
+    layer = KANLinear(3, 4, KanConfig(spline_init_scale=1.0)).double()
+    with torch.no_grad():
+        layer.alpha.uniform_(0.5, 1.5)
+    x = _points(97)
+    bases = cox_de_boor(layer.squash(x), uniform_knots(5, 3), 3)  # (n, in, nb)
+    spline = torch.einsum("nib,bio->nio", bases, layer.theta)  # (n, in, out) per edge
+    ref = layer.bias + (layer.alpha * spline + layer.beta * F.silu(x)[:, :, None]).sum(1)
+    assert (layer(x) - ref).abs().max().item() < 1e-10
+
+
+def test_gradient_reaches_alpha_beta_theta_and_bias() -> None:
+    torch.manual_seed(1)
+    net = KAN([3, 5, 2])
+    x = torch.randn(16, 3)
+    net(x).pow(2).sum().backward()
+    for layer in net.layers:
+        for name in ("alpha", "beta", "theta", "bias"):
+            grad = getattr(layer, name).grad
+            assert grad is not None and grad.abs().sum().item() > 0, name
+
+
+def test_gradients_are_correct() -> None:
+    torch.manual_seed(2)
+    layer = KANLinear(2, 3, KanConfig(spline_init_scale=1.0)).double()
+    x = torch.randn(5, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(layer, (x,))
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_inference_path_equals_training_path_and_follows_updates(fused: bool) -> None:
+    """The no-grad path caches the fused weight; it must see every parameter update, also from
+    a fused optimizer (which does not bump version counters)."""
+    torch.manual_seed(3)
+    net = KAN([4, 8, 3])
+    x = torch.randn(7, 4)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2, fused=fused)
+    for _ in range(3):
+        with torch.no_grad():
+            fast = net(x)
+        slow = net(x)
+        assert torch.equal(fast, slow)
+        with torch.no_grad():  # the single-state path (no unsqueeze) agrees as well
+            assert (net(x[:1]) - slow[:1]).abs().max().item() < 1e-6
+        slow.pow(2).mean().backward()
+        opt.step()
+        opt.zero_grad()
+    with torch.no_grad():
+        before = net(x)
+        net.load_state_dict({k: v + 0.1 for k, v in net.state_dict().items()})
+        assert not torch.allclose(before, net(x))
+
+
+def test_kan_fits_sin_where_a_same_size_mlp_does_not() -> None:
+    """sin(3x) on [-pi, pi], fixed seed, same steps and optimizer: KAN 1-8-1 reaches an error
+    that neither the MLP 1-8-1 nor an MLP with at least as many parameters gets near."""
+    x = torch.linspace(-math.pi, math.pi, 256).view(-1, 1)
+    y = torch.sin(3.0 * x)
+
+    def fit(net: torch.nn.Module) -> float:
+        opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+        for _ in range(600):
+            loss = F.mse_loss(net(x), y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return F.mse_loss(net(x), y).item()
+
+    kan = KAN(
+        [1, 8, 1],
+        KanConfig(grid_range=(-math.pi, math.pi)),
+        generator=torch.Generator().manual_seed(0),
+    )
+    n_kan = sum(p.numel() for p in kan.parameters())
+    wide = (n_kan - 1) // 3 + 1  # an MLP 1-w-1 has 3w + 1 parameters
+    mlp_same = MLP([1, 8, 1], generator=torch.Generator().manual_seed(0))
+    mlp_big = MLP([1, wide, 1], generator=torch.Generator().manual_seed(0))
+    assert sum(p.numel() for p in mlp_big.parameters()) >= n_kan
+    err_kan, err_same, err_big = fit(kan), fit(mlp_same), fit(mlp_big)
+    assert err_kan < 1e-3
+    assert err_kan < err_same / 50
+    assert err_kan < err_big / 50
+
+
+def test_pairwise_term_equals_naive_double_sum() -> None:
+    g = torch.Generator().manual_seed(4)
+    for shape, dim in (((6,), 0), ((3, 4, 5), -1), ((5, 2, 3), 0)):
+        x = torch.randn(*shape, generator=g, dtype=torch.float64)
+        d = dim % x.dim()
+        # all ordered pairs (i, j); the pairs i == j add 0
+        naive = (x.unsqueeze(d) - x.unsqueeze(d + 1)).abs().sum()
+        assert torch.allclose(pairwise_abs_diff_sum(x, dim=dim), naive)
+    x = torch.tensor([1.0, 1.0, 1.0])  # ties
+    assert pairwise_abs_diff_sum(x).item() == 0.0
+
+
+def test_regularizer_value_and_gradient_match_eq8() -> None:
+    g = torch.Generator().manual_seed(5)
+    theta = torch.randn(2, 3, 6, generator=g, dtype=torch.float64, requires_grad=True)
+    lam1, lam2 = 0.3, 0.07
+    r = spline_regularization(theta, lam1, lam2, dim=-1)
+    naive = (
+        lam1 * theta.abs().sum() + lam2 * (theta.unsqueeze(-1) - theta.unsqueeze(-2)).abs().sum()
+    )
+    assert torch.allclose(r, naive)
+    (g_fast,) = torch.autograd.grad(r, theta)
+    (g_naive,) = torch.autograd.grad(naive, theta)
+    assert torch.allclose(g_fast, g_naive)
+
+
+def test_network_regularization_sums_layers() -> None:
+    cfg = KanConfig(lambda1=1e-3, lambda2=1e-4)
+    net = KAN([3, 4, 2], cfg)
+    assert net.has_regularization
+    expected = sum(spline_regularization(layer.theta, 1e-3, 1e-4, dim=-1) for layer in net.layers)
+    assert torch.allclose(net.regularization(), expected)
+    assert not KAN([3, 4, 2]).has_regularization
+
+
+def test_share_groups_is_the_group_mean() -> None:
+    x = torch.arange(12.0).view(1, 12)
+    s = share_groups(x, 4)
+    assert torch.equal(s[0, :4], torch.full((4,), 1.5))
+    assert torch.equal(s[0, 8:], torch.full((4,), 9.5))
+    assert share_groups(x, 1) is x
+
+
+def test_parameter_sharing_makes_group_members_equal() -> None:
+    cfg = KanConfig(share_group_size=4)
+    net = KAN([3, 8, 2], cfg, generator=torch.Generator().manual_seed(6))
+    hidden, out = net.layers
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    x = torch.randn(32, 3, generator=torch.Generator().manual_seed(7))
+    for _ in range(5):
+        loss = net(x).pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    theta = hidden.effective_theta()  # (nb, in, 8)
+    for group in (theta[..., :4], theta[..., 4:]):
+        assert torch.allclose(group, group[..., :1].expand_as(group))
+    assert not torch.allclose(theta[..., 0], theta[..., 4])  # two different groups
+    assert out.group_size == 1  # the output layer (Q-values of different actions) is not shared
+    with pytest.raises(ValueError, match="does not divide"):
+        KAN([3, 6, 2], cfg)
+
+
+def test_config_validation_and_unknown_keys() -> None:
+    with pytest.raises(ValueError):
+        KanConfig(grid_size=0)
+    with pytest.raises(ValueError):
+        KanConfig(grid_range=(1.0, -1.0))
+    with pytest.raises(ValueError):
+        KanConfig(lambda1=-1.0)
+    with pytest.raises(UserError, match="unknown key"):
+        config_from_dict(KanConfig, {"grid_sise": 5})
+    assert config_from_dict(KanConfig, {"grid_range": [-2, 2]}).grid_range == (-2, 2)
+
+
+def test_double_keeps_the_exact_change_of_basis() -> None:
+    layer = KANLinear(3, 2).double()
+    assert layer.kappa.dtype == torch.float64
+    x = _points()
+    ref = cox_de_boor(layer.squash(x), uniform_knots(5, 3), 3)
+    assert (layer.bases(x) - ref).abs().max().item() < 1e-10
+
+
+def test_initialisation_is_seeded() -> None:
+    a = KAN([4, 6, 2], generator=torch.Generator().manual_seed(8))
+    b = KAN([4, 6, 2], generator=torch.Generator().manual_seed(8))
+    c = KAN([4, 6, 2], generator=torch.Generator().manual_seed(9))
+    sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc[k]) for k in sa)
