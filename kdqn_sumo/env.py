@@ -660,18 +660,11 @@ class RoundaboutEnv(gym.Env):
 
     def _leader(self) -> tuple[float | None, float]:
         """(gap [m], speed [m/s]) of the vehicle ahead of the ego on its route, if any."""
-        if self._ego is None or self._done:
-            pass
-        try:
-            import libsumo
-
-            lead = libsumo.vehicle.getLeader(EGO_ID, self.cfg.obs_range)
-        except Exception:  # the ego is gone
-            return None, 0.0
-        if not lead or not lead[0]:
+        lead = self.adapter.ego_leader(self.cfg.obs_range)
+        if lead is None:
             return None, 0.0
         speed = next((n.speed for n in self._neigh if n.id == lead[0]), 0.0)
-        return max(0.0, float(lead[1])), speed
+        return lead[1], speed
 
     def _observe(self) -> np.ndarray:
         cfg = self.cfg

@@ -388,6 +388,17 @@ class SumoAdapter:
         info = self.lanes.get(lane_id)
         libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
 
+    def ego_leader(self, distance: float) -> tuple[str, float] | None:
+        """(id, bumper-to-bumper gap [m]) of the vehicle ahead of the ego on its route within
+        ``distance``, or None (no leader, or the ego is gone)."""
+        try:
+            lead = libsumo.vehicle.getLeader(EGO_ID, distance)
+        except libsumo.TraCIException:
+            return None
+        if not lead or not lead[0]:
+            return None
+        return lead[0], max(0.0, float(lead[1]))
+
     def ego_road(self) -> str:
         """The id of the edge (or internal junction edge) the ego is on."""
         raw = self.ego_raw()
