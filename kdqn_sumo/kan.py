@@ -29,16 +29,20 @@ matmul per step (and nothing at inference: the fused weight is cached until alph
 change). The spline branch is then one matmul against ``W``, the SiLU branch one ``addmm``.
 (The local closed form of the k + 1 non-zero bases per input would need an interval index and
 a gather or scatter per input; the dense form keeps every step a contiguous elementwise op or a
-matmul, which is what is cheap on a CPU at these sizes.) In float64 the bases equal Cox-de Boor to ~1e-13; in float32 to ~1e-5 (the truncated powers
-cancel), far below what Q-learning can resolve. The parameters stay the B-spline coefficients
-``theta``, so the optimisation, the regularizer and the sharing are the ones the paper defines.
+matmul, which is what is cheap on a CPU at these sizes.) In float64 the bases equal Cox-de Boor
+to ~1e-13; in float32 to ~1e-5 (the truncated powers cancel), far below what Q-learning can
+resolve. The parameters stay the B-spline coefficients ``theta``, so the optimisation, the
+regularizer and the sharing are the ones the paper defines. ``D`` is solved exactly, in rational
+arithmetic, so that it is bit-identical in every process (runs and resumed runs reproduce).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -130,7 +134,7 @@ def cardinal_bspline(t: Tensor, spline_order: int) -> Tensor:
     return out / math.factorial(k)
 
 
-def _feature_points(grid_size: int, spline_order: int) -> tuple[np.ndarray, bool]:
+def _feature_points(grid_size: int, spline_order: int) -> tuple[list[Fraction], bool]:
     """Points ``kappa_l`` of the truncated powers spanning the spline space on [-1, 1].
 
     Odd k: ``|u - kappa|^k`` at the G - 1 interior knots (each adds one kink) and at k + 1
@@ -139,50 +143,114 @@ def _feature_points(grid_size: int, spline_order: int) -> tuple[np.ndarray, bool
     is a polynomial): the classical ``relu(u - t_l)^k`` at the first G + k knots.
     """
     k, g = spline_order, grid_size
-    h = 2.0 / g
-    knots = -1.0 + np.arange(-k, g + k + 1) * h
+    h = Fraction(2, g)
+    knots = [-1 + (j - k) * h for j in range(g + 2 * k + 1)]
     if k % 2 == 1:
-        interior = list(knots[k + 1 : g + k])  # G - 1 knots strictly inside (-1, 1)
         m = (k + 1) // 2
-        outside = [-1.0 - 3.0 * i * h for i in range(m)] + [1.0 + 3.0 * i * h for i in range(m)]
-        return np.array(interior + outside), True
-    return knots[: g + k].copy(), False
+        outside = [-1 - 3 * i * h for i in range(m)] + [1 + 3 * i * h for i in range(m)]
+        return knots[k + 1 : g + k] + outside, True  # G - 1 interior knots, k + 1 outside
+    return knots[: g + k], False
 
 
+def _cardinal_exact(t: Fraction, k: int) -> Fraction:
+    return sum(
+        ((-1) ** m * math.comb(k + 1, m) * max(t - m, Fraction(0)) ** k for m in range(k + 2)),
+        Fraction(0),
+    ) / math.factorial(k)
+
+
+@functools.cache
 def _change_of_basis(grid_size: int, spline_order: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``(kappa, D, use_abs)`` with B(u) = P(u) @ D on [-1, 1], solved in float64."""
-    kappa, use_abs = _feature_points(grid_size, spline_order)
-    u = torch.linspace(-1.0, 1.0, 16 * (grid_size + spline_order) + 1, dtype=torch.float64)
-    z = u[:, None] - torch.from_numpy(kappa)[None, :]
-    feats = (z.abs() if use_abs else z.clamp(min=0)) ** spline_order  # (n, nb)
-    knots = uniform_knots(grid_size, spline_order)
-    h = 2.0 / grid_size
-    target = cardinal_bspline(
-        (u[:, None] - knots[None, : grid_size + spline_order]) / h, spline_order
-    )
-    d = torch.linalg.lstsq(feats, target).solution  # (nb, nb)
-    err = (feats @ d - target).abs().max().item()
-    if not err < 1e-9:  # the features must span the spline space exactly
+    """``(kappa, D, use_abs)`` with B(u) = P(u) @ D on [-1, 1].
+
+    Solved *exactly* in rational arithmetic (least squares on 4 nb + 1 grid points, which is
+    exact because the truncated powers span the spline space) and rounded once to float64, so
+    that every process gets bit-identical constants; a floating-point solver (LAPACK) does not
+    guarantee that, and a last-bit difference in D makes runs irreproducible.
+    """
+    k, g = spline_order, grid_size
+    nb = g + k
+    kappa, use_abs = _feature_points(g, k)
+    h = Fraction(2, g)
+    knots = [-1 + (j - k) * h for j in range(nb)]
+    pts = [-1 + Fraction(2 * s, 4 * nb) for s in range(4 * nb + 1)]
+
+    def feature(u: Fraction, c: Fraction) -> Fraction:
+        z = u - c
+        return (abs(z) if use_abs else max(z, Fraction(0))) ** k
+
+    feats = [[feature(u, c) for c in kappa] for u in pts]  # (n, nb)
+    target = [[_cardinal_exact((u - t) / h, k) for t in knots] for u in pts]  # (n, nb)
+    # normal equations (F^T F) D = F^T B, solved by Gauss-Jordan elimination
+    a = [[sum((f[i] * f[j] for f in feats), Fraction(0)) for j in range(nb)] for i in range(nb)]
+    r = [
+        [
+            sum((f[i] * b[j] for f, b in zip(feats, target, strict=True)), Fraction(0))
+            for j in range(nb)
+        ]
+        for i in range(nb)
+    ]
+    for col in range(nb):
+        piv = next((row for row in range(col, nb) if a[row][col] != 0), None)
+        if piv is None:
+            raise RuntimeError("KAN truncated powers do not span the spline space")
+        a[col], a[piv], r[col], r[piv] = a[piv], a[col], r[piv], r[col]
+        inv = 1 / a[col][col]
+        a[col] = [v * inv for v in a[col]]
+        r[col] = [v * inv for v in r[col]]
+        for row in range(nb):
+            if row != col and a[row][col] != 0:
+                f = a[row][col]
+                a[row] = [x - f * y for x, y in zip(a[row], a[col], strict=True)]
+                r[row] = [x - f * y for x, y in zip(r[row], r[col], strict=True)]
+    d = np.array([[float(v) for v in row] for row in r])  # (nb, nb), correctly rounded
+    # the features must reproduce the bases exactly (on points the solve did not see, too)
+    u = np.linspace(-1.0, 1.0, 97)
+    z = u[:, None] - np.array([float(c) for c in kappa])[None, :]
+    p = (np.abs(z) if use_abs else np.maximum(z, 0.0)) ** k
+    ref = cardinal_bspline(
+        torch.from_numpy((u[:, None] - np.array([float(t) for t in knots])[None, :]) / float(h)), k
+    ).numpy()
+    err = float(np.abs(p @ d - ref).max())
+    if not err < 1e-9:
         raise RuntimeError(f"KAN change of basis is inexact (residual {err:.2e})")
-    return kappa, d.numpy(), use_abs
+    kappa_f = np.array([float(c) for c in kappa])
+    kappa_f.setflags(write=False)  # shared by every layer through the cache
+    d.setflags(write=False)
+    return kappa_f, d, use_abs
 
 
 # ------------------------------------------------------------------------------------------------
 # Regularization (eq. 8) and sharing (eq. 9)
 
 
+def _ranks(x: Tensor, dim: int) -> Tensor:
+    """Position of every element in the ascending order of its row along ``dim`` (no grad).
+
+    numpy's argsort: an order of magnitude faster than ``torch.sort`` on many short rows.
+    """
+    a = np.moveaxis(x.detach().cpu().numpy(), dim, -1)
+    n = a.shape[-1]
+    order = np.argsort(a, axis=-1).reshape(-1, n)  # (rows, n)
+    rows = order.shape[0]
+    ranks = np.empty(rows * n, dtype=np.float32)
+    ranks[(order + n * np.arange(rows)[:, None]).ravel()] = np.tile(
+        np.arange(n, dtype=np.float32), rows
+    )
+    ranks = np.moveaxis(ranks.reshape(a.shape), -1, dim)
+    return torch.from_numpy(np.ascontiguousarray(ranks)).to(device=x.device, dtype=x.dtype)
+
+
 def pairwise_abs_diff_sum(x: Tensor, dim: int = -1) -> Tensor:
     """sum over the other dims of sum_i sum_{j != i} |x_i - x_j| along ``dim``, in O(n log n).
 
     For sorted values s_0 <= ... <= s_{n-1}, each pair counts twice and
-    sum_{i<j} (s_j - s_i) = sum_k (2k - n + 1) s_k, so the double sum is 2 sum_k (2k - n + 1) s_k.
+    sum_{i<j} (s_j - s_i) = sum_k (2k - n + 1) s_k; with r_i the rank of x_i that is
+    2 sum_i (2 r_i - n + 1) x_i, whose gradient 2 (2 r_i - n + 1) autograd gets for free.
     """
     n = x.shape[dim]
-    s = torch.sort(x, dim=dim).values
-    w = 2.0 * torch.arange(n, dtype=x.dtype, device=x.device) - (n - 1)  # (n,)
-    shape = [1] * x.dim()
-    shape[dim] = n
-    return 2.0 * (s * w.view(shape)).sum()
+    weight = 2.0 * (2.0 * _ranks(x, dim) - (n - 1))  # same shape as x, constant
+    return (x * weight).sum()
 
 
 def spline_regularization(theta: Tensor, lambda1: float, lambda2: float, dim: int = -1) -> Tensor:

@@ -8,7 +8,8 @@ layer widths. The update is the TD target of eq. (2),
 
 with theta' the target network (a hard copy of the Q-network every C environment steps), and
 the squared loss of eq. (3) (or its Huber variant) plus, for the KAN, R(theta) of eq. (8).
-Exploration is epsilon-greedy with epsilon decaying linearly from 0.9 to 0.1.
+Exploration is epsilon-greedy, epsilon decaying linearly from 0.9 to 0.1 (Sec. III-A; presets may
+change the floor).
 
 Works with any gymnasium environment with a Box observation and a Discrete action space. All
 randomness goes through one seeded ``numpy.random.Generator`` (exploration, replay sampling) and
@@ -305,6 +306,7 @@ class GreedyPolicy:
         self.q_net = q_net.eval()
         self.n_actions = int(n_actions)
         self.info: dict[str, Any] = dict(info or {})  # algo, env id, ... of its checkpoint
+        self.algo: str = str(self.info.get("algo", "checkpoint"))
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():

@@ -7,9 +7,10 @@ Writes into ``--out DIR``:
 * ``checkpoint.pt`` -- networks, optimizer, replay memory, epsilon/step counters, RNG states and
   the CSV rows so far; written atomically every ``--checkpoint-every`` episodes and at the end.
 
-``--resume`` continues from ``checkpoint.pt``: episode ``e`` is always seeded from (seed, e) and
-the learner state is restored exactly, so an interrupted-and-resumed run writes the same CSV
-rows as an uninterrupted one. Ctrl-C lets the current episode finish, saves a checkpoint and
+``--resume`` continues from ``checkpoint.pt`` with the checkpoint's learner config (``--episodes``
+may raise the total): episode ``e`` is always seeded from (seed, e) and the learner state is
+restored exactly, so an interrupted-and-resumed run writes the same CSV rows as an
+uninterrupted one. Ctrl-C lets the current episode finish, saves a checkpoint and
 exits with status 130 (a second Ctrl-C aborts at once; the last checkpoint stays valid).
 
 Without ``--env`` the environment is ``kdqn_sumo/Roundabout-v0`` (``--mode``, ``--horizon``,
@@ -279,14 +280,14 @@ def _graceful_interrupt() -> Iterator[list[bool]]:
         )
 
     try:
-        old = signal.signal(signal.SIGINT, handler)
+        old, installed = signal.signal(signal.SIGINT, handler), True
     except ValueError:  # not the main thread: keep the default behaviour
-        yield flag
-        return
+        old, installed = None, False
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, old)
+        if installed:
+            signal.signal(signal.SIGINT, old)
 
 
 def _rolling(rows: list[dict[str, Any]], key: str, n: int = 100) -> float:
@@ -301,6 +302,10 @@ def main(args: argparse.Namespace) -> int:
 
     rows: list[dict[str, Any]] = []
     agent_state: dict[str, Any] | None = None
+    if args.resume and (args.config is not None or args.preset != "auto"):
+        raise UserError(
+            "--resume continues with the checkpoint's learner config; drop --config/--preset"
+        )
     if args.resume:
         ckpt = load_checkpoint(ckpt_path)
         _check_resumable(ckpt, run, ckpt_path)
@@ -390,8 +395,9 @@ def _train(
     n = len(csv.rows)
     summary = (
         f"{run.algo} on {run.mode}: {n}/{run.episodes} episodes, {agent.env_steps} steps "
-        f"({agent.env_steps - steps0} in {wall:.1f} s); last 100 episodes: reward "
-        f"{_rolling(csv.rows, 'reward'):.2f}, collision rate {100 * _rolling(csv.rows, 'collision'):.1f} %, "
+        f"({agent.env_steps - steps0} in {wall:.1f} s); last 100 episodes: "
+        f"reward {_rolling(csv.rows, 'reward'):.2f}, "
+        f"collision rate {100 * _rolling(csv.rows, 'collision'):.1f} %, "
         f"avg speed {_rolling(csv.rows, 'avg_speed_mps'):.2f} m/s"
     )
     print(summary)

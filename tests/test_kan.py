@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -14,6 +16,7 @@ from kdqn_sumo.kan import (
     KAN,
     KanConfig,
     KANLinear,
+    _change_of_basis,
     cox_de_boor,
     pairwise_abs_diff_sum,
     share_groups,
@@ -71,7 +74,8 @@ def test_inputs_never_leave_the_grid() -> None:
 
 
 def test_layer_is_eq6_summed_over_inputs() -> None:
-    """y_j = bias_j + sum_i alpha_ij spline(x_i; theta_ij) + beta_ij SiLU(x_i), Cox-de Boor bases."""
+    """y_j = bias_j + sum_i alpha_ij spline(x_i; theta_ij) + beta_ij SiLU(x_i), with the
+    reference Cox-de Boor bases."""
     torch.manual_seed(0)
     layer = KANLinear(3, 4, KanConfig(spline_init_scale=1.0)).double()
     with torch.no_grad():
@@ -229,6 +233,23 @@ def test_config_validation_and_unknown_keys() -> None:
     with pytest.raises(UserError, match="unknown key"):
         config_from_dict(KanConfig, {"grid_sise": 5})
     assert config_from_dict(KanConfig, {"grid_range": [-2, 2]}).grid_range == (-2, 2)
+
+
+def test_change_of_basis_is_bit_identical_whatever_the_memory_holds() -> None:
+    """The constants of the fast bases must not depend on the process state. LAPACK's lstsq,
+    used at first, returned a different last bit depending on what the heap held (18 distinct
+    results in 200 calls here), which made training runs, and resumed runs, diverge."""
+    solve = _change_of_basis.__wrapped__  # bypass the per-process cache
+    ref = solve(5, 3)[1].tobytes()
+    gen = torch.Generator().manual_seed(0)
+    junk: list[torch.Tensor] = []
+    for _ in range(20):
+        junk.append(torch.randn(int(torch.randint(1, 100_000, (1,), generator=gen)), generator=gen))
+        del junk[: max(0, len(junk) - 5)]
+        assert solve(5, 3)[1].tobytes() == ref
+    code = "from kdqn_sumo.kan import _change_of_basis as c; print(c(5, 3)[1].tobytes().hex())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert bytes.fromhex(out.stdout.strip()) == ref
 
 
 def test_double_keeps_the_exact_change_of_basis() -> None:

@@ -20,6 +20,7 @@ from kdqn_sumo.metrics import CSV_COLUMNS
 FAST = {
     "learning_starts": 30,
     "train_freq": 1,
+    "gradient_steps": 1,
     "target_update_interval": 20,
     "buffer_size": 400,
     "eps_decay_steps": 300,
@@ -75,9 +76,11 @@ def _train(
     episodes: int = 8,
     env: str = "CartPole-v1",
 ):
+    """``train`` on CartPole with the overrides ``cfg`` (a resumed run keeps its own config)."""
+    config = () if "--resume" in extra else ("--config", cfg)
     return cli(
         "train", "--algo", algo, "--env", env, "--episodes", str(episodes), "--out", out,
-        "--config", cfg, "--checkpoint-every", "3", *extra,
+        *config, "--checkpoint-every", "3", *extra,
     )  # fmt: skip
 
 
@@ -110,26 +113,16 @@ def test_train_writes_config_csv_checkpoint_and_summary(
     assert "5/5 episodes" in stdout
 
 
-@pytest.mark.parametrize(
-    "algo",
-    [
-        pytest.param(
-            "kdqn",
-            marks=pytest.mark.xfail(
-                reason="known bug, issue 3 open: a resumed K-DQN run diverges from the "
-                "uninterrupted one (the MLP's does not); under investigation",
-                strict=False,
-            ),
-        ),
-        "dqn",
-    ],
-)
-def test_resumed_run_writes_the_same_rows(
-    cli, tmp_path: Path, fast_config: Path, algo: str
-) -> None:
-    assert _train(cli, tmp_path / "a", fast_config, algo=algo, episodes=8)[0] == 0
-    assert _train(cli, tmp_path / "b", fast_config, algo=algo, episodes=4)[0] == 0
-    code, _, stderr = _train(cli, tmp_path / "b", fast_config, "--resume", algo=algo, episodes=8)
+@pytest.mark.parametrize("algo", ["kdqn", "dqn"])
+def test_resumed_run_writes_the_same_rows(cli, tmp_path: Path, algo: str) -> None:
+    """Bit-identical continuation: same CSV rows and the same final Q-network. 8 gradient steps
+    per transition (~1500 in all), so that any hidden state (e.g. a constant that differs in
+    its last bit between processes) would show up."""
+    cfg = tmp_path / "heavy.json"
+    cfg.write_text(json.dumps({**FAST, "gradient_steps": 8}), encoding="utf-8")
+    assert _train(cli, tmp_path / "a", cfg, algo=algo, episodes=8)[0] == 0
+    assert _train(cli, tmp_path / "b", cfg, algo=algo, episodes=4)[0] == 0
+    code, _, stderr = _train(cli, tmp_path / "b", cfg, "--resume", algo=algo, episodes=8)
     assert code == 0, stderr
     a, b = (tmp_path / d / "episodes.csv" for d in "ab")
     assert a.read_text() == b.read_text()
@@ -223,6 +216,9 @@ def test_unwritable_out_existing_run_and_bad_config(cli, tmp_path: Path, fast_co
     assert _train(cli, out, fast_config, episodes=1)[0] == 0
     code, _, stderr = _train(cli, out, fast_config, episodes=1)
     assert code == 2 and "already holds a run" in stderr
+    argv = ("train", "--algo", "dqn", "--env", "CartPole-v1", "--out", out, "--resume")
+    code, _, stderr = cli(*argv, "--config", fast_config)
+    assert code == 2 and "checkpoint's learner config" in stderr
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"learning_rate": 1.0}))
     code, _, stderr = _train(cli, tmp_path / "other", bad, episodes=1)
