@@ -2,24 +2,14 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
+from scenes import on_ring
 
 from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.idm import IdmConfig, desired_gap, idm_acceleration
-from kdqn_sumo.records import Road, VehicleState
 
 GEO = RoundaboutGeometry()
-
-
-def on_ring(vid: str, angle_deg: float, lane: int, speed: float) -> VehicleState:
-    r = GEO.lane_radius(lane)
-    a = math.radians(angle_deg)
-    return VehicleState(
-        vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane
-    )
 
 
 def test_idm_free_road_and_following():

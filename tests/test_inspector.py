@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.geometry import RoundaboutGeometry
@@ -29,29 +30,12 @@ from kdqn_sumo.inspector import (
     target_speed_after,
     time_to_collision,
 )
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.records import VehicleState
 
 G = RoundaboutGeometry()
 CFG = InspectorConfig()
 NET = Path(__file__).resolve().parents[1] / "sumo_net" / "roundabout.net.xml"
 LL, IDLE, LR, FASTER, SLOWER = (int(a) for a in Action)
-
-
-def on_ring(vid: str, angle_deg: float, lane: int, speed: float, **kw) -> VehicleState:
-    r = G.lane_radius(lane)
-    a = math.radians(angle_deg)
-    return VehicleState(
-        vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane, **kw
-    )
-
-
-def on_approach(vid: str, arm: int, lane: int, dist: float, speed: float, **kw) -> VehicleState:
-    """On an entrance, ``dist`` metres from the centre along the arm's axis."""
-    ax = G.arm_angle(arm)
-    off = port_lane_offset(G, lane)
-    x = dist * math.cos(ax) - off * math.sin(ax)
-    y = dist * math.sin(ax) + off * math.cos(ax)
-    return VehicleState(vid, x, y, speed, ax + math.pi, Road.APPROACH, None, lane, arm, **kw)
 
 
 def decide(ego: VehicleState, nbs: list[VehicleState], action: int, target: float, **kw):

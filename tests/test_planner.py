@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
@@ -43,23 +44,6 @@ from kdqn_sumo.records import Road, VehicleState
 G = RoundaboutGeometry()
 MERGE0 = math.degrees(G.merge_angle(0))  # where arm 0's entrance joins the ring [deg]
 NET = Path(__file__).resolve().parents[1] / "sumo_net" / "roundabout.net.xml"
-
-
-def on_ring(vid: str, angle_deg: float, lane: int, speed: float, **kw) -> VehicleState:
-    r = G.lane_radius(lane)
-    a = math.radians(angle_deg)
-    return VehicleState(
-        vid, r * math.cos(a), r * math.sin(a), speed, a + math.pi / 2, Road.RING, lane, lane, **kw
-    )
-
-
-def on_approach(vid: str, arm: int, lane: int, dist: float, speed: float, **kw) -> VehicleState:
-    """On an entrance, ``dist`` metres from the centre; lane 0 is 6 m, lane 1 2 m off the axis."""
-    ax = G.arm_angle(arm)
-    off = 6.0 if lane == 0 else 2.0
-    x = dist * math.cos(ax) - off * math.sin(ax)
-    y = dist * math.sin(ax) + off * math.cos(ax)
-    return VehicleState(vid, x, y, speed, ax + math.pi, Road.APPROACH, None, lane, arm, **kw)
 
 
 def ego_at_entrance(speed: float = 12.0) -> VehicleState:
