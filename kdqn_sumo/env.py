@@ -139,7 +139,9 @@ class EnvConfig:
     mpc: bool = True
     mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
     horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
-    follow_period: int = 3  # [steps] the IDM following of Alg. 2 re-evaluated every 0.3 s (as the MPC)
+    follow_period: int = (
+        3  # [steps] the IDM following of Alg. 2 re-evaluated every 0.3 s (as the MPC)
+    )
     inspector_config: InspectorConfig = field(default_factory=InspectorConfig)
     planner_config: PlannerConfig = field(default_factory=PlannerConfig)
     # Outputs
@@ -300,7 +302,9 @@ class RoundaboutEnv(gym.Env):
         if self._mpc is not None:
             self._mpc.reset()
         raw = self.adapter.ego_raw()
-        self._ego = self.adapter.ego_state(raw)
+        self._pending_raw = None
+        self._mpc_held_path = None
+        self._ego = self.adapter.ego_state(raw, exit_arm=exit_)
         self._ego_lane = raw[_LANE] if raw else ""
         # The ego's speed over the ground is the controller's own state: SUMO's speed differs
         # from it by the lane's length factor (see sumo_adapter.lane_table), and reading it back
@@ -382,11 +386,13 @@ class RoundaboutEnv(gym.Env):
                 if ego_raw is None:
                     end_reason = "collision" if collision else "ego_removed"
                     break
-                self._ego = self.adapter.ego_state(ego_raw)
                 self._ego_lane = ego_raw[_LANE]
-                if agent:
-                    self._ego = replace(self._ego, speed=self._v_ground)
-                speeds.append(self._ego.speed)
+                if agent:  # its state is built when something needs it (see _fresh_ego)
+                    self._pending_raw = ego_raw
+                    speeds.append(self._v_ground)
+                else:
+                    self._ego = self.adapter.ego_state(ego_raw, exit_arm=self.exit_arm)
+                    speeds.append(self._ego.speed)
                 if collision:
                     end_reason = "collision"
                     break
@@ -405,6 +411,7 @@ class RoundaboutEnv(gym.Env):
                 end_reason = "ego_removed"
             ego_raw = None
 
+        self._fresh_ego()
         if ego_raw is not None and not end_reason.startswith("sumo_error"):
             self._neigh = self.adapter.neighbours()
         leader_gap, _ = self._leader()
@@ -544,9 +551,19 @@ class RoundaboutEnv(gym.Env):
             return None
         return self._inspector(action)
 
+    def _fresh_ego(self) -> VehicleState:
+        """The ego's state after the last SUMO step. Within a decision the agent-driven ego's
+        state is only built when the controller needs it: its speed is ``_v_ground``, its
+        position comes from the last step's subscription (``_pending_raw``)."""
+        raw = self._pending_raw
+        if raw is not None:
+            self._pending_raw = None
+            self._ego = self.adapter.ego_state(raw, speed=self._v_ground, exit_arm=self.exit_arm)
+        return self._ego
+
     def _ego_record(self) -> VehicleState:
-        """The ego as the decision logic sees it: with its target outlet."""
-        return replace(self._ego, exit_arm=self.exit_arm)
+        """The ego as the decision logic sees it: with its target outlet (set by the adapter)."""
+        return self._ego
 
     def _inspect_with_layer(self, action: int):
         from kdqn_sumo.inspector import inspect
@@ -607,7 +624,6 @@ class RoundaboutEnv(gym.Env):
         """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back
         (once per solve)."""
         cfg = self.cfg
-        ego = self._ego
         fell_back = 0
         if follow_idm:  # the inspector's IDM following mode (Alg. 2)
             from kdqn_sumo.inspector import idm_follow_command
@@ -615,18 +631,20 @@ class RoundaboutEnv(gym.Env):
             if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
                 self._neigh = self.adapter.neighbours()
                 self._follow_acc = idm_follow_command(
-                    self._ego_record(), self._neigh, self.geo, self.inspector_config
+                    self._fresh_ego(), self._neigh, self.geo, self.inspector_config
                 )
             a = self._follow_acc
         elif self._mpc is not None:
             if self._mpc.will_solve(v_target):
                 self._neigh = self.adapter.neighbours()
-            res = self._mpc.control(ego, v_target, self._neigh, self._mpc_path(ego))
+                ego = self._fresh_ego()
+                self._mpc_held_path = self._mpc_path(ego)
+            res = self._mpc.control(self._ego, v_target, self._neigh, self._mpc_held_path)
             a = res.u
             fell_back = int(res.fallback and not res.held)
             self._mpc_solves += int(not res.held)
         else:
-            a = (v_target - ego.speed) / self.dt
+            a = (v_target - self._v_ground) / self.dt  # the ego's speed is _v_ground
         return min(cfg.ego_accel_max, max(-cfg.ego_decel_max, float(a))), fell_back
 
     def _mpc_path(self, ego: VehicleState):

@@ -515,6 +515,8 @@ def _path(
 
 
 _COL = {name: i for i, name in enumerate(_PATH_FIELDS)}
+_CPLX_X = [_COL[n] for n in ("ax", "aux", "cx", "cux", "dx", "dux")]
+_CPLX_Y = [_COL[n] for n in ("ay", "auy", "cy", "cuy", "dy", "duy")]
 
 
 @dataclass(frozen=True, slots=True)
@@ -541,15 +543,15 @@ def _evaluate(paths: _Paths, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     def col(name: str) -> np.ndarray:
         return p[:, _COL[name], None]  # (R, 1)
 
-    def cplx(x: str, y: str) -> np.ndarray:
-        return col(x) + 1j * col(y)
-
+    # The six complex columns (A, C, D start points and directions) in two numpy calls.
+    xy = p[:, _CPLX_X] + 1j * p[:, _CPLX_Y]  # (R, 6)
+    za, ua, zc, uc, zd, ud = (xy[:, i, None] for i in range(6))
     a_len, b_len, c_len = col("aL"), col("bL"), col("cL")
     r0, r1, s_tr, lt = col("r0"), col("r1"), col("s_tr"), col("b_lt")
     in_a = s < a_len
     rem = s - a_len  # -inf where A is unbounded
     in_b = (rem < b_len) & ~in_a
-    sb = np.clip(rem, 0.0, b_len)
+    sb = np.minimum(np.maximum(rem, 0.0), b_len)  # np.clip, without its Python wrapper
     in_tr = sb < s_tr
     frac = np.minimum(sb / s_tr, 1.0)
     dr = r1 - r0
@@ -563,17 +565,16 @@ def _evaluate(paths: _Paths, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     u_b = 1j * e * np.where(in_tr, tilt, 1.0)
     rem2 = rem - b_len
     in_c = (rem2 < c_len) & ~in_a & ~in_b
-    ua, uc, ud = cplx("aux", "auy"), cplx("cux", "cuy"), cplx("dux", "duy")
     z = np.where(
         in_a,
-        cplx("ax", "ay") + ua * np.minimum(s, a_len),
+        za + ua * np.minimum(s, a_len),
         np.where(
             in_b,
             z_b,
             np.where(
                 in_c,
-                cplx("cx", "cy") + uc * np.clip(rem2, 0.0, c_len),
-                cplx("dx", "dy") + ud * np.maximum(rem2 - c_len, 0.0),
+                zc + uc * np.minimum(np.maximum(rem2, 0.0), c_len),
+                zd + ud * np.maximum(rem2 - c_len, 0.0),
             ),
         ),
     )
@@ -1237,12 +1238,24 @@ def time_to_collision(
     nbs = _near(ego, neighbours, cfg.d_safe)
     if not nbs:
         return math.inf
-    scene = _predict(
-        ego, [_ego_row(ego, int(Action.IDLE), geometry, cfg)], [max(ego.speed, 0.0)],
-        [(n, 0.0, max(n.speed, 0.0)) for n in nbs], geometry, cfg,
-        _sample_times(cfg, with_ttc=True), _ego_half(ego, cfg), core_from=0,
-    )  # fmt: skip
-    return _first_contact(scene, 0, len(nbs))
+    # The constant-speed case of _predict, without its speed profiles, tail check and expanded
+    # boundary: s = v t exactly as _speed_profile gives it, so the number is the same.
+    t = _sample_times(cfg, with_ttc=True)
+    paths = _Paths.of(
+        [
+            _ego_row(ego, int(Action.IDLE), geometry, cfg),
+            *(_path(n, geometry, cfg, exit_arm=n.exit_arm) for n in nbs),
+        ]
+    )
+    v = np.array([max(ego.speed, 0.0), *(max(n.speed, 0.0) for n in nbs)], dtype=float)
+    z, u, _ = _evaluate(paths, v[:, None] * t[None, :])
+    n_half = (
+        np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
+        np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
+    )
+    touch = _overlaps(z[:1], u[:1], (0.5 * ego.length, 0.5 * ego.width), z[1:], u[1:], n_half)[0]
+    hit = touch[0].any(axis=0)
+    return float(t[np.argmax(hit)]) if hit.any() else math.inf
 
 
 __all__ = [

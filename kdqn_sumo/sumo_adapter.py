@@ -368,11 +368,19 @@ class SumoAdapter:
         res = libsumo.vehicle.getSubscriptionResults(EGO_ID)
         return res or None
 
-    def ego_state(self, raw: dict[int, object] | None = None) -> VehicleState | None:
+    def ego_state(
+        self,
+        raw: dict[int, object] | None = None,
+        *,
+        speed: float | None = None,
+        exit_arm: int | None = None,
+    ) -> VehicleState | None:
+        """The ego's state from its subscribed variables; ``speed`` [m/s] replaces SUMO's (the
+        controller's own ground speed), ``exit_arm`` is its target outlet."""
         raw = raw if raw is not None else self.ego_raw()
         if raw is None:
             return None
-        return self._state(EGO_ID, raw)
+        return self._state(EGO_ID, raw, speed, exit_arm)
 
     def neighbours(self) -> list[VehicleState]:
         """All other vehicles within ``context_range`` of the ego."""
@@ -432,7 +440,13 @@ class SumoAdapter:
             }
         return self._ring_factors[lane]
 
-    def _state(self, vid: str, raw: dict[int, object]) -> VehicleState:
+    def _state(
+        self,
+        vid: str,
+        raw: dict[int, object],
+        speed: float | None = None,
+        exit_arm: int | None = None,
+    ) -> VehicleState:
         """A vehicle's state, its speed over the ground. For other vehicles on the ring the
         factor of a whole lap is used, not the current lane's: their speed is kept over the
         predictions' horizon, across ring edges (factor 1.22 / 0.78) and junctions (1.0)."""
@@ -450,13 +464,14 @@ class SumoAdapter:
             id=vid,
             x=x,
             y=y,
-            speed=raw[libsumo.VAR_SPEED] * factor,
+            speed=raw[libsumo.VAR_SPEED] * factor if speed is None else speed,
             heading=_heading(raw[libsumo.VAR_ANGLE]),
             road=info.road if info else Road.RING,
             ring_lane=info.ring_lane if info else None,
             lane_index=info.lane_index if info else int(raw[libsumo.VAR_LANE_INDEX]),
             arm=info.arm if info else None,
             accel=raw[libsumo.VAR_ACCELERATION],
+            exit_arm=exit_arm,
         )
 
 

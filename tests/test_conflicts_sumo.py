@@ -162,7 +162,8 @@ def _sync(env: RoundaboutEnv, speed: float) -> None:
     assert raw is not None
     env._ego_lane = raw[libsumo.VAR_LANE_ID]
     env._v_ground = speed
-    env._ego = replace(env.adapter.ego_state(raw), speed=speed)
+    env._ego = env.adapter.ego_state(raw, speed=speed, exit_arm=env.exit_arm)
+    env._pending_raw = None
     env._neigh = env.adapter.neighbours()
     grid = env.cfg.target_speeds
     env._target_idx = min(range(len(grid)), key=lambda i: abs(grid[i] - speed))
