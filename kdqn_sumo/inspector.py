@@ -596,7 +596,11 @@ def _speed_profile(
     (scalar or (R,)) and move towards ``v_target`` (R,) with acceleration ``accel`` or braking
     ``decel`` (R,), > 0, then hold it. Shapes (R, K)."""
     vt = v_target[:, None]
-    v0 = np.broadcast_to(np.asarray(v0, dtype=float), v_target.shape)[:, None]
+    v0 = (
+        np.asarray(v0, dtype=float)
+        if isinstance(v0, np.ndarray)
+        else np.full(v_target.shape, v0, dtype=float)  # (np.broadcast_to costs 5-10x more)
+    )[:, None]
     up = vt >= v0
     rate = np.where(up, accel[:, None], decel[:, None])
     a = np.where(up, rate, -rate)

@@ -162,6 +162,8 @@ class SumoAdapter:
         self._ego_subscribed = False
         self._ring_factors: dict[int, float] | None = None
         self.time = 0.0
+        self._steps = 0  # SUMO steps since the last load: subscription results change with it
+        self._neigh_cache: tuple[int, list[VehicleState]] | None = None
 
     # --- life cycle ------------------------------------------------------------------------
 
@@ -225,6 +227,7 @@ class SumoAdapter:
             raise UserError(f"SUMO could not load {route_file.name}: {msg}") from None
         self._ego_subscribed = False
         self.time = 0.0
+        self._neigh_cache = None
 
     def close(self) -> None:
         """Close the simulation; safe to call twice."""
@@ -252,6 +255,7 @@ class SumoAdapter:
         except libsumo.TraCIException as exc:
             raise SimulationError(str(exc)) from None
         self.time += self.step_length
+        self._steps += 1
 
     def colliding_pairs(self) -> list[tuple[str, str]]:
         """(collider, victim) of every collision SUMO detected in the last step."""
@@ -362,6 +366,7 @@ class SumoAdapter:
             EGO_ID, libsumo.CMD_GET_VEHICLE_VARIABLE, self.context_range, _CTX_VARS
         )
         self._ego_subscribed = True
+        self._neigh_cache = None
 
     def ego_raw(self) -> dict[int, object] | None:
         """The ego's subscribed variables after the last step, or None when it is gone."""
@@ -383,9 +388,15 @@ class SumoAdapter:
         return self._state(EGO_ID, raw, speed, exit_arm)
 
     def neighbours(self) -> list[VehicleState]:
-        """All other vehicles within ``context_range`` of the ego."""
+        """All other vehicles within ``context_range`` of the ego after the last step. Built
+        once per step (the list is shared: do not modify it)."""
+        cache = self._neigh_cache
+        if cache is not None and cache[0] == self._steps:
+            return cache[1]
         ctx = libsumo.vehicle.getContextSubscriptionResults(EGO_ID)
-        return [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
+        out = [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
+        self._neigh_cache = (self._steps, out)
+        return out
 
     def set_ego_speed(self, speed: float, lane_id: str = "") -> None:
         """Command the ego's ground speed for the next step [m/s] (converted to SUMO's speed on
