@@ -62,7 +62,10 @@ from kdqn_sumo.scenario import (
     sample_circulating,
     scenario_for,
 )
-from kdqn_sumo.sumo_adapter import EGO_ID, SumoAdapter
+from kdqn_sumo.sumo_adapter import EGO_ID, CommandError, SumoAdapter
+from kdqn_sumo.sumo_adapter import VAR_LANE as _LANE
+from kdqn_sumo.sumo_adapter import VAR_ROAD as _ROAD
+from kdqn_sumo.sumo_adapter import VAR_SPEED as _SPEED
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
@@ -403,7 +406,7 @@ class RoundaboutEnv(gym.Env):
         except SimulationError as exc:
             self._needs_restart = True
             end_reason = f"sumo_error: {exc}"
-        except _ls.TraCIException as exc:  # a command to a vehicle that SUMO no longer has
+        except CommandError as exc:  # a command to a vehicle that SUMO no longer has
             if EGO_ID in self.adapter.vehicle_ids():
                 self._needs_restart = True
                 end_reason = f"sumo_error: {' '.join(str(exc).split())}"
@@ -729,12 +732,5 @@ def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float
     lane_id, length = segment[-1]
     return lane_id, max(0.0, length - 0.1)
 
-
-# Subscription keys used on the hot path.
-import libsumo as _ls  # noqa: E402
-
-_ROAD = _ls.VAR_ROAD_ID
-_LANE = _ls.VAR_LANE_ID
-_SPEED = _ls.VAR_SPEED
 
 __all__ = ["ACTION_NAMES", "EnvConfig", "RewardConfig", "RoundaboutEnv", "VehicleState", "Road"]

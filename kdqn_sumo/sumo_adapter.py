@@ -52,6 +52,13 @@ _CTX_VARS = (
     libsumo.VAR_ACCELERATION,
 )
 
+# Keys of the ego's subscription results (:meth:`SumoAdapter.ego_raw`) and libsumo's error for a
+# command to a vehicle SUMO no longer has: the names the environment needs without libsumo.
+VAR_ROAD = libsumo.VAR_ROAD_ID
+VAR_LANE = libsumo.VAR_LANE_ID
+VAR_SPEED = libsumo.VAR_SPEED
+CommandError = libsumo.TraCIException
+
 _ACTIVE: SumoAdapter | None = None  # the one live simulation of this process
 
 
