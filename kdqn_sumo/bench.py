@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import time
 from pathlib import Path
@@ -51,45 +52,55 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def bench_env_mode(mode: str, sim_seconds: float, seed: int, **env_kw: Any) -> dict[str, float]:
-    """Environment vs bare libsumo on the same episodes (seeds ``seed``, ``seed + 1``, ...)."""
+def bench_env_mode(
+    mode: str, sim_seconds: float, seed: int, repeats: int = 3, **env_kw: Any
+) -> dict[str, float]:
+    """Environment vs bare libsumo on the same episodes (seeds ``seed``, ``seed + 1``, ...).
+
+    The two are timed alternately ``repeats`` times and each keeps its fastest round (as
+    ``timeit`` does: the least disturbed by the rest of the machine); the episodes are the same
+    in every round (same seeds, same random actions).
+    """
     import libsumo
 
     from kdqn_sumo.env import RoundaboutEnv
 
-    rng = np.random.default_rng(seed)
     env = RoundaboutEnv(mode=mode, **env_kw)
+    bare = None
+    steps_per_episode: list[int] = []
+    wall_env = wall_bare = math.inf
     try:
-        env.reset(seed=seed)  # warm-up: the first start of SUMO is not part of the figure
-        steps_per_episode: list[int] = []
-        sim_total = 0.0
-        ep = 0
-        t0 = time.perf_counter()
-        while sim_total < sim_seconds:
-            env.reset(seed=seed + ep)
-            done = False
-            while not done:
-                _, _, term, trunc, info = env.step(int(rng.integers(5)))
-                done = term or trunc
-            steps = round(info["sim_time_s"] / env.dt)
-            steps_per_episode.append(steps)
-            sim_total += steps * env.dt
-            ep += 1
-        wall_env = time.perf_counter() - t0
+        for _ in range(repeats):
+            env.reset(seed=seed)  # (re)start SUMO here: a start is not part of the figure
+            rng = np.random.default_rng(seed)
+            steps_per_episode = []
+            sim_total = 0.0
+            t0 = time.perf_counter()
+            while sim_total < sim_seconds:
+                env.reset(seed=seed + len(steps_per_episode))
+                done = False
+                while not done:
+                    _, _, term, trunc, info = env.step(int(rng.integers(5)))
+                    done = term or trunc
+                steps = round(info["sim_time_s"] / env.dt)
+                steps_per_episode.append(steps)
+                sim_total += steps * env.dt
+            wall_env = min(wall_env, time.perf_counter() - t0)
+
+            # The same scenario with no controller: SUMO drives the ego (libsumo holds one
+            # simulation per process, so the two take turns).
+            bare = bare or RoundaboutEnv(mode=mode, ego_driver="sumo")
+            bare.reset(seed=seed)  # as above
+            t0 = time.perf_counter()
+            for i, steps in enumerate(steps_per_episode):
+                bare.reset(seed=seed + i)
+                for _ in range(steps):
+                    libsumo.simulationStep()
+            wall_bare = min(wall_bare, time.perf_counter() - t0)
     finally:
         env.close()
-
-    bare = RoundaboutEnv(mode=mode, ego_driver="sumo")
-    try:
-        bare.reset(seed=seed)
-        t0 = time.perf_counter()
-        for i, steps in enumerate(steps_per_episode):
-            bare.reset(seed=seed + i)
-            for _ in range(steps):
-                libsumo.simulationStep()
-        wall_bare = time.perf_counter() - t0
-    finally:
-        bare.close()
+        if bare is not None:
+            bare.close()
     env_rate = sim_total / wall_env
     bare_rate = sim_total / wall_bare
     return {
@@ -141,9 +152,10 @@ def bench_env(sim_seconds: float, seed: int) -> dict[str, float]:
     if hw:
         ref = hw["env.highway_env_roundabout.sim_seconds_per_second"]
         for mode in ("normal", "hard"):
-            out[f"env.{mode}.speedup_vs_highway_env"] = (
-                out[f"env.{mode}.sim_seconds_per_second"] / ref
-            )
+            for kind in ("", "core_"):
+                out[f"env.{mode}.{kind}speedup_vs_highway_env"] = (
+                    out[f"env.{mode}.{kind}sim_seconds_per_second"] / ref
+                )
     return out
 
 

@@ -1,0 +1,47 @@
+"""`kdqn-sumo bench env`: the keys INTERFACE.md promises, measured, and bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+def test_bench_env_writes_the_interface_keys(cli, tmp_path):
+    out = tmp_path / "bench.json"
+    code, stdout, _ = cli("bench", "env", "--sim-seconds", "3", "--json", out)
+    assert code == 0 and f"wrote {out}" in stdout
+    data = json.loads(out.read_text())
+    for mode in ("normal", "hard"):
+        full = data[f"env.{mode}.sim_seconds_per_second"]
+        bare = data[f"env.{mode}.bare_libsumo_sim_seconds_per_second"]
+        core = data[f"env.{mode}.core_sim_seconds_per_second"]
+        assert full > 0 and bare > 0 and core > 0
+        assert data[f"env.{mode}.ratio_to_bare"] == pytest.approx(full / bare)
+        # whole episodes: at least the asked-for simulated time
+        assert data[f"env.{mode}.sim_seconds"] >= 3.0 and data[f"env.{mode}.episodes"] >= 1
+        # the safety layer and the MPC cost something on top of the bare environment
+        assert core > full
+    hw = data.get("env.highway_env_roundabout.sim_seconds_per_second")
+    if hw is not None:
+        assert data["env.normal.speedup_vs_highway_env"] == pytest.approx(
+            data["env.normal.sim_seconds_per_second"] / hw
+        )
+        assert data["env.hard.core_speedup_vs_highway_env"] == pytest.approx(
+            data["env.hard.core_sim_seconds_per_second"] / hw
+        )
+    assert data["machine"]["cpus"] >= 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--sim-seconds", "0"), "--sim-seconds must be positive"),
+        (("--record-scenes", "-1"), "--record-scenes must be >= 0"),
+    ],
+)
+def test_bench_bad_input_one_line_exit_2(cli, tmp_path, args, message):
+    out = tmp_path / "bench.json"
+    code, _, err = cli("bench", "env", *args, "--json", out)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
