@@ -2,9 +2,11 @@
 
 Every per-episode CSV under the given folders (``kdqn-sumo run``/``train``/``eval`` outputs) is
 one row of the summary: episodes, collision and arrival rates, average speed and its per-episode
-standard deviation, reward, inspector overrides per episode and the MPC's fallback rate. Runs
-with ``phase == train`` also get a plot of their training curves (rolling over 100 episodes,
-the paper's "collisions per 100 episodes").
+standard deviation, reward, inspector overrides per episode and the MPC's fallback rate; training
+runs also the same figures over their last 100 episodes (``last100_*``, the end of the training
+curve). Runs with ``phase == train`` get a plot of their training curves (rolling over 100
+episodes, the paper's "collisions per 100 episodes"), and when several training runs share a
+mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 11 and 13).
 """
 
 from __future__ import annotations
@@ -73,6 +75,11 @@ def summarise(name: str, df: pd.DataFrame) -> dict:
     }
     if "travel_time_s" in df:
         row["mean_travel_time_s"] = pd.to_numeric(df["travel_time_s"], errors="coerce").mean()
+    train = df[df["phase"] == "train"].sort_values("episode").tail(ROLLING)
+    if len(train):
+        row["last100_reward"] = train["reward"].mean()
+        row["last100_collision_rate_pct"] = 100.0 * train["collision"].mean()
+        row["last100_avg_speed_mps"] = train["avg_speed_mps"].mean()
     return row
 
 
@@ -85,32 +92,56 @@ def markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_training(name: str, df: pd.DataFrame, out: Path) -> Path:
+CURVES = (
+    ("reward", "reward"),
+    ("collision", f"collisions per episode (rolling {ROLLING})"),
+    ("avg_speed_mps", "avg speed [m/s]"),
+)
+
+
+def _curves(runs: dict[str, pd.DataFrame], title: str, path: Path) -> Path:
+    """One figure of the rolling training curves of ``runs`` (one line each), saved to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    df = df.sort_values("episode")
-    roll = df[["reward", "collision", "avg_speed_mps"]].rolling(ROLLING, min_periods=1).mean()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    for ax, col, label in zip(
-        axes,
-        ("reward", "collision", "avg_speed_mps"),
-        ("reward", f"collisions per episode (rolling {ROLLING})", "avg speed [m/s]"),
-        strict=True,
-    ):
-        ax.plot(df["episode"], roll[col])
+    for label, df in runs.items():
+        df = df[df["phase"] == "train"].sort_values("episode")
+        roll = df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean()
+        for ax, (col, _) in zip(axes, CURVES, strict=True):
+            ax.plot(df["episode"], roll[col], label=label, linewidth=1.2)
+    for ax, (_, name) in zip(axes, CURVES, strict=True):
         ax.set_xlabel("episode")
-        ax.set_title(label, fontsize=9)
+        ax.set_title(name, fontsize=9)
         ax.grid(alpha=0.3)
-    fig.suptitle(name, fontsize=10)
+    if len(runs) > 1:
+        axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    path = out / (name.replace("/", "__") + ".png")
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_training(name: str, df: pd.DataFrame, out: Path) -> Path:
+    return _curves({name: df}, name, out / (name.replace("/", "__") + ".png"))
+
+
+def plot_comparisons(runs: dict[str, pd.DataFrame], out: Path) -> list[Path]:
+    """Per mode with two or more training runs: their curves overlaid, labelled by run."""
+    by_mode: dict[str, dict[str, pd.DataFrame]] = {}
+    for name, df in runs.items():
+        train = df[df["phase"] == "train"]
+        for mode in sorted(map(str, train["mode"].unique())):
+            by_mode.setdefault(mode, {})[name] = train[train["mode"] == mode]
+    return [
+        _curves(group, f"training, {mode} mode", out / f"compare_{mode.replace('/', '_')}.png")
+        for mode, group in sorted(by_mode.items())
+        if len(group) > 1
+    ]
 
 
 def main(args: argparse.Namespace) -> int:
@@ -121,6 +152,7 @@ def main(args: argparse.Namespace) -> int:
         table.to_csv(fh, index=False, float_format="%.4f")
     atomic_write_text(out / "summary.md", markdown(table))
     plots = [plot_training(n, df, out) for n, df in runs.items() if (df["phase"] == "train").any()]
+    plots += plot_comparisons(runs, out)
     print(markdown(table), end="")
     print(f"wrote {out / 'summary.csv'}, {out / 'summary.md'} and {len(plots)} plot(s)")
     return 0

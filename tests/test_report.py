@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import pandas as pd
+import pytest
 
 from kdqn_sumo.metrics import CSV_COLUMNS, EpisodeCsv
 
 
-def write_run(path, phase, collisions, speeds):
+def write_run(path, phase, collisions, speeds, algo="kdqn", mode="normal"):
     out = EpisodeCsv(path)
     for i, (c, v) in enumerate(zip(collisions, speeds, strict=True)):
         out.append(
             {
-                "algo": "kdqn",
-                "mode": "normal",
+                "algo": algo,
+                "mode": mode,
                 "seed": 0,
                 "episode": i,
                 "phase": phase,
@@ -49,6 +50,35 @@ def test_summary_and_plots(cli, tmp_path):
     pngs = list(out.glob("*.png"))
     assert len(pngs) == 1 and pngs[0].read_bytes()[:4] == b"\x89PNG"
     assert list(pd.read_csv(run / "episodes.csv").columns) == list(CSV_COLUMNS)
+    assert table.loc["episodes", "last100_collision_rate_pct"] == 50.0
+    assert pd.isna(table.loc["eval", "last100_reward"])  # not a training run
+
+
+def test_last_100_episodes_and_comparison_plot(cli, tmp_path):
+    """The end of a training curve is its last 100 episodes; runs of one mode are overlaid."""
+    n = 150
+    for algo, first in (("kdqn", 0), ("ppo", 1)):
+        d = tmp_path / algo
+        d.mkdir()
+        # collisions in the first 50 episodes only (kdqn) or everywhere (ppo)
+        coll = [first or int(i < 50) for i in range(n)]
+        write_run(d / "episodes.csv", "train", coll, [5.0 + (i >= 50) for i in range(n)], algo)
+    hard = tmp_path / "hard_dqn"
+    hard.mkdir()
+    write_run(hard / "episodes.csv", "train", [0] * 10, [1.0] * 10, "dqn", "hard")
+    out = tmp_path / "report"
+    code, _, _ = cli(
+        "report", tmp_path / "kdqn", tmp_path / "ppo", tmp_path / "hard_dqn", "--out", out
+    )
+    assert code == 0
+    table = pd.read_csv(out / "summary.csv").set_index("algo")
+    assert table.loc["kdqn", "last100_collision_rate_pct"] == 0.0
+    assert table.loc["kdqn", "collision_rate_pct"] == pytest.approx(100 * 50 / n, abs=1e-3)
+    assert table.loc["ppo", "last100_collision_rate_pct"] == 100.0
+    assert table.loc["kdqn", "last100_avg_speed_mps"] == 6.0
+    # one comparison plot, for the mode with two training runs
+    assert sorted(p.name for p in out.glob("compare_*.png")) == ["compare_normal.png"]
+    assert len(list(out.glob("*.png"))) == 4  # three runs + one comparison
 
 
 def test_bad_input(cli, tmp_path):
