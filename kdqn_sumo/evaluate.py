@@ -1,6 +1,7 @@
 """``kdqn-sumo eval``: greedy evaluation of a training checkpoint on held-out seeds.
 
-The policy is ``argmax_a Q(s, a)`` of the checkpoint's Q-network (no exploration, no learning).
+The policy is ``argmax_a Q(s, a)`` of the checkpoint's Q-network (kdqn, dqn) or the deterministic
+action ``argmax_a pi(a|s)`` of its actor-critic (ppo, a2c, acktr); no exploration, no learning.
 Evaluation episode ``i`` of ``--seed S`` is seeded with ``episode_seed(S, i, held_out=True)``,
 which lies in [2^30, 2^31) while every training episode seed lies in [0, 2^30): evaluation never
 replays a traffic scene used for training, whatever the seeds of the two runs. Rows have
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from kdqn_sumo import ENV_ID
+from kdqn_sumo import ENV_ID, baselines
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file
@@ -34,12 +35,13 @@ from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
 from kdqn_sumo.train import MODES, _non_negative_int, make_env, space_dims
 
 
-def load_policy(path: Path) -> GreedyPolicy:
+def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
     """The greedy policy of a checkpoint written by ``kdqn-sumo train``.
 
     The returned object has ``act(obs) -> int``, ``q_values(obs) -> np.ndarray`` (shape
-    ``(n_actions,)``) and ``select_action(q) -> int``; ``policy.info`` holds ``algo``,
-    ``env_id``, ``mode``, ``env_kwargs``, ``obs_dim`` and ``n_actions`` of the training run.
+    ``(n_actions,)``: the Q-values, or for ppo/a2c/acktr the action probabilities) and
+    ``select_action(q) -> int``; ``policy.info`` holds ``algo``, ``env_id``, ``mode``,
+    ``env_kwargs``, ``obs_dim`` and ``n_actions`` of the training run.
 
     Raises:
         UserError: missing, truncated or corrupt checkpoint, or one of another kind.
@@ -48,12 +50,17 @@ def load_policy(path: Path) -> GreedyPolicy:
     try:
         run = ckpt["run"]
         algo = run["algo"]
-        if algo not in ALGOS:
-            raise ValueError(f"unknown algo {algo!r}")
-        cfg = config_from_dict(LearnerConfig, ckpt["learner"])
         obs_dim, n_actions = int(ckpt["obs_dim"]), int(ckpt["n_actions"])
-        net = make_q_network(algo, obs_dim, n_actions, cfg)
-        net.load_state_dict(ckpt["agent"]["q_net"])
+        if algo in baselines.ALGOS:
+            cfg = config_from_dict(baselines.config_class(algo), ckpt["learner"])
+            net = baselines.make_policy_network(obs_dim, n_actions, cfg)
+            net.load_state_dict(ckpt["agent"]["policy"])
+        elif algo in ALGOS:
+            cfg = config_from_dict(LearnerConfig, ckpt["learner"])
+            net = make_q_network(algo, obs_dim, n_actions, cfg)
+            net.load_state_dict(ckpt["agent"]["q_net"])
+        else:
+            raise ValueError(f"unknown algo {algo!r}")
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise UserError(f"{path} is not a usable kdqn_sumo checkpoint ({exc})") from None
     env_kwargs = {
@@ -67,6 +74,8 @@ def load_policy(path: Path) -> GreedyPolicy:
         "obs_dim": obs_dim,
         "n_actions": n_actions,
     }
+    if algo in baselines.ALGOS:
+        return baselines.GreedyActorCritic(net, n_actions, info)
     return GreedyPolicy(net, n_actions, info)
 
 
@@ -81,7 +90,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def evaluate(
-    policy: GreedyPolicy, *, mode: str | None, episodes: int, seed: int
+    policy: GreedyPolicy | baselines.GreedyActorCritic,
+    *,
+    mode: str | None,
+    episodes: int,
+    seed: int,
 ) -> list[dict[str, Any]]:
     """Greedy episodes of ``policy`` on held-out seeds; one CSV row each."""
     info = policy.info

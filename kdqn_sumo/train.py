@@ -1,16 +1,21 @@
-"""``kdqn-sumo train``: train K-DQN (``--algo kdqn``) or the MLP DQN baseline (``--algo dqn``).
+"""``kdqn-sumo train``: train K-DQN (``--algo kdqn``), the MLP DQN baseline (``--algo dqn``) or
+the paper's other benchmarks PPO, A2C and ACKTR (``--algo ppo|a2c|acktr``,
+:mod:`kdqn_sumo.baselines`).
 
 Writes into ``--out DIR``:
 
-* ``config.json`` -- the resolved configs (``run``, ``learner`` with its nested ``kan``);
+* ``config.json`` -- the resolved configs (``run``, ``learner``: the DQN learner with its nested
+  ``kan``, or the PPO/A2C/ACKTR config);
 * ``episodes.csv`` -- one row per training episode (:mod:`kdqn_sumo.metrics`, phase ``train``);
-* ``checkpoint.pt`` -- networks, optimizer, replay memory, epsilon/step counters, RNG states and
-  the CSV rows so far; written atomically every ``--checkpoint-every`` episodes and at the end.
+* ``checkpoint.pt`` -- networks, optimizer, replay memory (DQN) or the partly filled rollout
+  buffer (PPO/A2C/ACKTR), step counters, RNG states and the CSV rows so far; written atomically
+  every ``--checkpoint-every`` episodes and at the end.
 
 ``--resume`` continues from ``checkpoint.pt`` with the checkpoint's learner config (``--episodes``
 may raise the total): episode ``e`` is always seeded from (seed, e) and the learner state is
 restored exactly, so an interrupted-and-resumed run writes the same CSV rows as an
-uninterrupted one. Ctrl-C lets the current episode finish, saves a checkpoint and
+uninterrupted one; this holds for every algorithm (PPO/A2C/ACKTR checkpoint their partly
+filled rollout buffer). Ctrl-C lets the current episode finish, saves a checkpoint and
 exits with status 130 (a second Ctrl-C aborts at once; the last checkpoint stays valid).
 
 Without ``--env`` the environment is ``kdqn_sumo/Roundabout-v0`` (``--mode``, ``--horizon``,
@@ -39,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from kdqn_sumo import ENV_ID
+from kdqn_sumo import ENV_ID, baselines
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import ensure_writable_dir
@@ -47,7 +52,6 @@ from kdqn_sumo.learner import (
     ALGOS,
     PRESETS,
     DQNAgent,
-    LearnerConfig,
     load_checkpoint,
     save_checkpoint,
     train_episodes,
@@ -56,6 +60,8 @@ from kdqn_sumo.learner import preset as learner_preset
 from kdqn_sumo.metrics import EpisodeCsv
 
 MODES: tuple[str, ...] = ("normal", "hard")
+ALL_ALGOS: tuple[str, ...] = (*ALGOS, *baselines.ALGOS)  # kdqn dqn ppo a2c acktr (INTERFACE.md)
+PRESET_NAMES: tuple[str, ...] = tuple(sorted(set(PRESETS) | set(baselines.PRESETS)))
 DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action inspector
 CONFIG_NAME = "config.json"
 CSV_NAME = "episodes.csv"
@@ -66,7 +72,7 @@ CHECKPOINT_NAME = "checkpoint.pt"
 class RunConfig:
     """What a training run is: algorithm, environment, seed and bookkeeping."""
 
-    algo: str  # kdqn | dqn
+    algo: str  # kdqn | dqn | ppo | a2c | acktr
     env_id: str  # gymnasium id
     mode: str  # normal | hard for the roundabout; the env id for --env runs
     seed: int  # seeds the learner (numpy Generator, torch) and, with the episode index, the env
@@ -150,7 +156,12 @@ def _positive_int(text: str) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", choices=ALGOS, required=True, help="kdqn (KAN) or dqn (MLP)")
+    parser.add_argument(
+        "--algo",
+        choices=ALL_ALGOS,
+        required=True,
+        help="kdqn (KAN), dqn (MLP), or the on-policy benchmarks ppo, a2c, acktr",
+    )
     parser.add_argument("--mode", choices=MODES, help="roundabout traffic mode (default normal)")
     parser.add_argument("--seed", type=_non_negative_int, default=0, help="run seed (default 0)")
     parser.add_argument(
@@ -179,7 +190,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--preset",
-        choices=("auto", *PRESETS),
+        choices=("auto", *PRESET_NAMES),
         default="auto",
         help="learner hyper-parameters (auto: cartpole for CartPole-*, else paper)",
     )
@@ -187,14 +198,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--config",
         type=Path,
         metavar="JSON",
-        help='overrides of the learner config, e.g. {"lr": 1e-3, "kan": {"grid_size": 8}}',
+        help='overrides of the learner config, e.g. {"lr": 1e-3, "kan": {"grid_size": 8}} '
+        '(ppo/a2c/acktr: the fields of their config, e.g. {"n_steps": 64})',
     )
     parser.add_argument(
         "--threads", type=_positive_int, default=1, help="torch threads (default 1)"
     )
 
 
-def _resolve(args: argparse.Namespace) -> tuple[RunConfig, LearnerConfig]:
+def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
     """The run and learner configs of a new run, from the command line."""
     if args.env:
         given = [
@@ -219,7 +231,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, LearnerConfig]:
     preset = args.preset
     if preset == "auto":
         preset = "cartpole" if env_id.startswith("CartPole") else "paper"
-    learner = learner_preset(preset, args.algo)
+    learner = algo_preset(preset, args.algo)
     if args.config is not None:
         learner = _apply_overrides(learner, args.config)
     run = RunConfig(
@@ -236,7 +248,15 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, LearnerConfig]:
     return run, learner
 
 
-def _apply_overrides(base: LearnerConfig, path: Path) -> LearnerConfig:
+def algo_preset(name: str, algo: str) -> Any:
+    """The hyper-parameters of preset ``name`` for ``algo``: a :class:`LearnerConfig` for
+    kdqn/dqn, a :mod:`kdqn_sumo.baselines` config for ppo/a2c/acktr."""
+    if algo in baselines.ALGOS:
+        return baselines.preset(name, algo)
+    return learner_preset(name, algo)
+
+
+def _apply_overrides(base: Any, path: Path) -> Any:
     try:
         overrides = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
@@ -247,11 +267,11 @@ def _apply_overrides(base: LearnerConfig, path: Path) -> LearnerConfig:
         raise UserError(f"{path}: expected a JSON object")
     merged = config_to_dict(base)
     for key, value in overrides.items():
-        if key == "kan" and isinstance(value, dict) and isinstance(merged.get("kan"), dict):
-            merged["kan"] = {**merged["kan"], **value}
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):  # e.g. "kan"
+            merged[key] = {**merged[key], **value}
         else:
             merged[key] = value
-    return config_from_dict(LearnerConfig, merged)
+    return config_from_dict(type(base), merged)
 
 
 def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
@@ -310,7 +330,7 @@ def main(args: argparse.Namespace) -> int:
         ckpt = load_checkpoint(ckpt_path)
         _check_resumable(ckpt, run, ckpt_path)
         try:
-            learner_cfg = config_from_dict(LearnerConfig, ckpt["learner"])
+            learner_cfg = config_from_dict(type(learner_cfg), ckpt["learner"])
             run = dataclasses.replace(run, preset=ckpt["run"]["preset"])
             rows = [dict(r) for r in ckpt["rows"]]
             agent_state = ckpt["agent"]
@@ -324,7 +344,11 @@ def main(args: argparse.Namespace) -> int:
     env = make_env(run.env_id, run.seed, **run.env_kwargs())
     try:
         obs_dim, n_actions = space_dims(env)
-        agent = DQNAgent(obs_dim, n_actions, run.algo, learner_cfg, seed=run.seed)
+        agent: DQNAgent | baselines.OnPolicyAgent
+        if run.algo in baselines.ALGOS:
+            agent = baselines.OnPolicyAgent(obs_dim, n_actions, run.algo, learner_cfg, run.seed)
+        else:
+            agent = DQNAgent(obs_dim, n_actions, run.algo, learner_cfg, seed=run.seed)
         if agent_state is not None:
             try:
                 agent.load_state_dict(agent_state)
@@ -340,9 +364,9 @@ def main(args: argparse.Namespace) -> int:
 
 def _train(
     env: gym.Env,
-    agent: DQNAgent,
+    agent: DQNAgent | baselines.OnPolicyAgent,
     run: RunConfig,
-    learner_cfg: LearnerConfig,
+    learner_cfg: Any,
     csv: EpisodeCsv,
     ckpt_path: Path,
     obs_dim: int,
@@ -370,18 +394,24 @@ def _train(
     bar = tqdm(
         total=run.episodes, initial=start, desc=f"{run.algo} {run.mode}", unit="ep", disable=None
     )
+    episodes = train_episodes if isinstance(agent, DQNAgent) else baselines.train_episodes
     with bar, _graceful_interrupt() as stop:
-        for row in train_episodes(
+        for row in episodes(
             env, agent, episodes=run.episodes, run_seed=run.seed, mode=run.mode, start_episode=start
         ):
             csv.append(row)
             collisions.append(int(row["collision"]))
             bar.update(1)
+            explore = (
+                {"eps": f"{agent.epsilon:.2f}"}
+                if isinstance(agent, DQNAgent)
+                else {"updates": str(agent.updates)}
+            )
             bar.set_postfix(
                 R=f"{float(row['reward']):.1f}",
                 coll=f"{100.0 * sum(collisions) / len(collisions):.0f}%",
                 v=f"{float(row['avg_speed_mps']):.1f}",
-                eps=f"{agent.epsilon:.2f}",
+                **explore,
                 refresh=False,
             )
             done = row["episode"] + 1
