@@ -189,7 +189,7 @@ def test_corrupt_checkpoint_is_one_line_error(cli, tmp_path: Path, fast_config: 
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (("--algo", "ppo", "--env", "CartPole-v1"), "invalid choice"),
+        (("--algo", "sac", "--env", "CartPole-v1"), "invalid choice"),
         (("--algo", "dqn", "--env", "CartPole-v1", "--episodes", "-1"), "must be >= 0"),
         (("--algo", "dqn", "--env", "CartPole-v1", "--resume"), "no checkpoint"),
         (("--algo", "dqn", "--env", "CartPole-v1", "--mode", "hard"), "only for the roundabout"),
