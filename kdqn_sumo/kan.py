@@ -21,19 +21,45 @@ outside). The SiLU branch sees the raw ``x``, so no information is lost by the s
 
 **Speed.** On a uniform grid the spline space is also spanned by ``nb = G + k`` truncated powers
 ``|u - kappa_l|^k`` (odd k; ``relu(u - kappa_l)^k`` for even k) at fixed points ``kappa_l``, so
-``B(u) = P(u) @ D`` with a constant ``(nb, nb)`` matrix ``D`` (solved once, in float64, against
-the closed-form cardinal B-spline). A layer thus needs three branch-free elementwise ops on a
+``B(u) = P(u) @ D`` with a constant ``(nb, nb)`` matrix ``D`` (solved once against the
+closed-form cardinal B-spline). A layer thus needs three branch-free elementwise ops on a
 ``(batch, nb, in)`` tensor (subtract, abs/relu, power) instead of the Cox-de Boor recursion, and
-the change of basis moves to the weights, ``W = D @ (alpha * theta)``, where it costs one small
-matmul per step (and nothing at inference: the fused weight is cached until alpha or theta
-change). The spline branch is then one matmul against ``W``, the SiLU branch one ``addmm``.
-(The local closed form of the k + 1 non-zero bases per input would need an interval index and
-a gather or scatter per input; the dense form keeps every step a contiguous elementwise op or a
-matmul, which is what is cheap on a CPU at these sizes.) In float64 the bases equal Cox-de Boor
-to ~1e-13; in float32 to ~1e-5 (the truncated powers cancel), far below what Q-learning can
-resolve. The parameters stay the B-spline coefficients ``theta``, so the optimisation, the
-regularizer and the sharing are the ones the paper defines. ``D`` is solved exactly, in rational
-arithmetic, so that it is bit-identical in every process (runs and resumed runs reproduce).
+the change of basis moves to the weights, ``W = D @ (alpha * theta)``: one small matmul per step.
+The spline branch is then one matmul against ``W``, the SiLU branch one more. (The local closed
+form of the k + 1 non-zero bases per input would need an interval index and a gather or scatter
+per input; the dense form keeps every step a contiguous elementwise op or a matmul, which is
+what is cheap on a CPU at these sizes.) In float64 the bases equal Cox-de Boor to ~1e-13; in
+float32 to ~1e-5 (the truncated powers cancel), far below what Q-learning can resolve. The
+parameters stay the B-spline coefficients ``theta``, so the optimisation, the regularizer and
+the sharing are the ones the paper defines. ``D`` is solved exactly, in rational arithmetic, so
+that it is bit-identical in every process (runs and resumed runs reproduce).
+
+At the Q-network's size (batch 64, 35 -> 64 -> 5) a training step costs far more in the number
+of torch calls (each a few microseconds of Python, dispatch and cold caches) and in autograd
+bookkeeping than in arithmetic, so the code is organised to issue few of them:
+
+* Training: the whole stack is *one* autograd node (:class:`_KANFunction`) whose backward is
+  written by hand and does only what the gradients need: ``dW = P^T g``, ``dC = D^T dW``,
+  ``dtheta = dC * alpha``, ``dalpha = sum_l dC * theta``, ``dbeta = SiLU(x)^T g``, ``dbias =
+  sum g``, and for layers after the first ``dx = SiLU'(x) (g beta^T) + k (1 - u^2)/r sum_l (g
+  W^T) Q`` with ``Q = P'/k = z |z|^(k-2)`` kept from the forward (``P = Q z``: no ``pow`` in
+  either direction; generic autograd spent most of the step in ``pow``/``abs``/``sgn``
+  backward). The first layer's input needs no gradient, so none of that is computed there.
+  The node is once differentiable; :meth:`KAN.forward_autograd` is the same function from
+  plain differentiable ops (the tests' reference, gradchecked against the node). Sharing
+  (eq. 9) runs inside the node (the group mean is its own adjoint); the regularizer (eq. 8)
+  is ordinary autograd on ``theta``.
+* Parameters: each layer's ``theta, beta, alpha, bias`` are views of *one* packed parameter
+  ``flat``, so Adam, gradient clipping, ``zero_grad`` and gradient accumulation handle two
+  tensors for the Q-network instead of eight (fewer Python iterations and kernel launches;
+  the gradient of a layer is written straight into one tensor). The state dict still holds
+  the four parameters under their own names.
+* Inference (acting, and the target network in every update): the fused weight ``[W; beta]``
+  is cached until the layer's parameters change, and the features ``[P | SiLU(x)]`` are built
+  in a reused buffer, so a layer is one ``addmm``. The cache is keyed on the parameter's
+  version counter and on a per-parameter count of optimizer steps (fused Adam updates in place
+  without bumping version counters); the target network, which no optimizer steps, keeps its
+  cache from one hard update to the next.
 """
 
 from __future__ import annotations
@@ -49,6 +75,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 from torch.optim.optimizer import register_optimizer_step_post_hook
 
 
@@ -274,16 +301,85 @@ def share_groups(theta: Tensor, group_size: int) -> Tensor:
 
 
 # ------------------------------------------------------------------------------------------------
+# The training pass: one autograd node for a stack of layers, with a hand-written backward
+
+_tanh_backward = torch.ops.aten.tanh_backward.default  # g * (1 - u^2), one kernel
+_silu_backward = torch.ops.aten.silu_backward.default  # g * SiLU'(x), one kernel
+_silu_out = torch._C._nn.silu  # F.silu with out=
+_PARAM_NAMES = ("theta", "alpha", "beta", "bias")  # the paper's symbols, in the packed order
+
+
+def _power_features(z: Tensor, k: int, use_abs: bool, slope: bool) -> tuple[Tensor, Tensor | None]:
+    """Truncated powers ``P = |z|^k`` (odd k) or ``relu(z)^k`` (even k) of ``z = u - kappa``
+    and, if ``slope``, ``Q = P'(z) / k`` (``z |z|^(k-2)``, resp. ``relu(z)^(k-1)``), so that
+    ``P = Q z``. ``z`` must be a fresh temporary: it is overwritten."""
+    if not slope:
+        z = z.abs_() if use_abs else z.relu_()
+        return (z.pow_(k) if k > 1 else z), None
+    if use_abs:
+        a = z.abs()
+        if k == 1:
+            return a, z.sign_()
+        q = a.pow_(k - 2).mul_(z) if k > 3 else a.mul_(z)  # z |z|^(k-2)
+        return z.mul_(q), q  # z^2 |z|^(k-2) = |z|^k
+    r = z.relu_()
+    if k == 1:
+        return r, (r > 0).to(r.dtype)
+    q = r.pow(k - 1) if k > 2 else r  # relu(z)^(k-1)
+    return torch.mul(q, r), q
+
+
+class _KANFunction(torch.autograd.Function):
+    """``x -> layers[-1](... layers[0](x))`` for a stack of :class:`KANLinear` layers, each taking
+    its packed parameter vector ``flat`` (the inputs after ``layers``). The forward is the
+    layers' :meth:`KANLinear.forward_autograd`; the backward does only the work the gradients
+    need (see "Speed" in the module docstring) and writes each layer's gradient straight into
+    one packed tensor."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, x: Tensor, layers: tuple[KANLinear, ...], *flats: Tensor
+    ) -> Tensor:
+        ctx.layers = layers
+        ctx.save_for_backward(*flats)  # (version check: no in-place edit before backward)
+        saved = []
+        slope = x.requires_grad  # layer 0 needs dL/dx only for an input that wants it
+        for layer, flat in zip(layers, flats, strict=True):
+            x, s = layer._train_forward(x, flat, slope)
+            saved.append(s)
+            slope = True
+        ctx.saved = saved
+        return x
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
+        flats = ctx.saved_tensors
+        need = ctx.needs_input_grad  # (x, layers, *flats)
+        grads: list[Tensor | None] = [None] * len(flats)
+        for i in range(len(flats) - 1, -1, -1):
+            gflat = torch.empty_like(flats[i]) if need[2 + i] else None
+            g = ctx.layers[i]._train_backward(ctx.saved[i], g, gflat, i > 0 or need[0])
+            grads[i] = gflat
+        return (g if need[0] else None, None, *grads)
+
+
+# ------------------------------------------------------------------------------------------------
 # The layer
 
-# Optimizer steps since import. The inference cache of a layer is keyed on it as well as on the
-# parameters' version counters, because fused optimizers (``Adam(fused=True)``) update the
-# parameters in place *without* bumping their version counters.
-_optimizer_steps = [0]
+# The inference cache of a layer is keyed on its parameters' version counter and on how many
+# optimizer steps have updated them, because fused optimizers (``Adam(fused=True)``) update the
+# parameters in place *without* bumping their version counters. The count is kept per parameter
+# (in its ``__dict__``), so that a network that no optimizer steps (the target network) keeps its
+# cache until its parameters are written to (``copy_``, ``load_state_dict``).
+_STEPS = "_kan_optimizer_steps"
 
 
 def _count_optimizer_step(optimizer: torch.optim.Optimizer, args: Any, kwargs: Any) -> None:
-    _optimizer_steps[0] += 1
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            d = p.__dict__
+            d[_STEPS] = d.get(_STEPS, 0) + 1
 
 
 register_optimizer_step_post_hook(_count_optimizer_step)
@@ -293,7 +389,9 @@ class KANLinear(nn.Module):
     """One KAN layer, ``in_features -> out_features`` (eqs. 6 and 12).
 
     Parameters (the paper's symbols): ``theta (nb, in, out)`` spline coefficients, ``alpha
-    (in, out)`` spline scales, ``beta (in, out)`` SiLU weights, ``bias (out,)``.
+    (in, out)`` spline scales, ``beta (in, out)`` SiLU weights, ``bias (out,)``. They are views
+    of one packed parameter vector ``flat`` (what the optimizer sees: one tensor per layer, see
+    "Speed"); the state dict holds them under their own names.
     """
 
     def __init__(
@@ -318,6 +416,7 @@ class KANLinear(nn.Module):
                 f"share_group_size {self.group_size} does not divide layer width {out_features}"
             )
         nb = cfg.n_bases
+        self.n_bases = nb
         kappa, d, self._abs = _change_of_basis(cfg.grid_size, cfg.spline_order)
         self._kappa64, self._d64 = kappa.reshape(nb, 1), d  # exact values, for any dtype
         self.register_buffer(
@@ -331,24 +430,110 @@ class KANLinear(nn.Module):
         self._inv_half_width = 2.0 / (hi - lo)
         self._affine = (lo, hi) != (-1.0, 1.0)
         self._k = cfg.spline_order
+        # dL/dx of the spline branch: k (du/dx) / (1 - u^2) = k / half-width
+        self._slope_scale = self._k * (self._inv_half_width if self._affine else 1.0)
 
-        self.theta = nn.Parameter(torch.empty(nb, in_features, out_features))
-        self.alpha = nn.Parameter(torch.empty(in_features, out_features))
-        self.beta = nn.Parameter(torch.empty(in_features, out_features))
-        self.bias = nn.Parameter(torch.empty(out_features))
+        # packed rows of ``flat`` (R, out): theta (nb*in rows), beta (in), alpha (in), bias (1);
+        # theta and beta adjacent, so that the inference weight [W; beta] and the gradient rows
+        # [dW; dbeta] line up with the features [P | SiLU(x)]
+        i, o = in_features, out_features
+        self._rows = (nb * i, i, i, 1)
+        self.flat = nn.Parameter(torch.empty(sum(self._rows), o))
         self._cache: tuple[tuple[int, ...], tuple[Tensor, ...]] | None = None
+        self._views: tuple[tuple[int, ...], tuple[Tensor, ...]] | None = None
+        self._features: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
         self.reset_parameters(generator)
+
+    # -- parameters -----------------------------------------------------------------------------
+
+    def unpack(self, flat: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Views ``(theta (nb, in, out), alpha (in, out), beta (in, out), bias (out,))`` of a
+        packed tensor shaped like ``flat`` (the parameters, their gradient ``flat.grad``, an
+        optimizer state, ...)."""
+        theta, beta, alpha, bias = torch.split(flat, self._rows)
+        nb, o = self.n_bases, self.out_features
+        return theta.view(nb, self.in_features, o), alpha, beta, bias.view(o)
+
+    def _param_views(self, flat: Tensor) -> tuple[Tensor, ...]:
+        """Autograd-free views of a packed ``flat`` (normally the parameter), cached for its
+        storage: (theta (nb, in, out), alpha, beta, bias (1, out), beta^T)."""
+        key = (flat.data_ptr(), flat.dtype, flat.shape)
+        views = self._views
+        if views is None or views[0] != key:
+            theta, alpha, beta, bias = self.unpack(flat.detach())
+            views = (key, (theta, alpha, beta, bias.view(1, -1), beta.t()))
+            self._views = views
+        return views[1]
+
+    @property
+    def theta(self) -> Tensor:
+        """Spline coefficients ``(nb, in, out)`` (a view of ``flat``)."""
+        return self.unpack(self._parameters["flat"])[0]
+
+    @property
+    def alpha(self) -> Tensor:
+        """Spline scales ``(in, out)`` (a view of ``flat``)."""
+        return self.unpack(self._parameters["flat"])[1]
+
+    @property
+    def beta(self) -> Tensor:
+        """SiLU weights ``(in, out)`` (a view of ``flat``)."""
+        return self.unpack(self._parameters["flat"])[2]
+
+    @property
+    def bias(self) -> Tensor:
+        """Output biases ``(out,)`` (a view of ``flat``)."""
+        return self.unpack(self._parameters["flat"])[3]
 
     @torch.no_grad()
     def reset_parameters(self, generator: torch.Generator | None = None) -> None:
         """beta and bias as ``nn.Linear`` (uniform +-1/sqrt(in)), alpha = 1, theta ~ small noise."""
+        theta, alpha, beta, bias = self.unpack(self.flat)
         bound = 1.0 / math.sqrt(self.in_features)
-        self.beta.uniform_(-bound, bound, generator=generator)
-        self.bias.uniform_(-bound, bound, generator=generator)
-        self.alpha.fill_(1.0)
-        self.theta.normal_(0.0, self.cfg.spline_init_scale * bound, generator=generator)
-        self.theta.copy_(share_groups(self.theta, self.group_size))
+        beta.uniform_(-bound, bound, generator=generator)
+        bias.uniform_(-bound, bound, generator=generator)
+        alpha.fill_(1.0)
+        theta.normal_(0.0, self.cfg.spline_init_scale * bound, generator=generator)
+        theta.copy_(share_groups(theta, self.group_size))
         self._cache = None
+
+    def _save_to_state_dict(
+        self, destination: dict[str, Any], prefix: str, keep_vars: bool
+    ) -> None:
+        # the paper's parameters under their own names (as before the packing), views of flat
+        flat = self.flat if keep_vars else self.flat.detach()
+        for name, value in zip(_PARAM_NAMES, self.unpack(flat), strict=True):
+            destination[prefix + name] = value
+
+    def _load_from_state_dict(
+        self,
+        state_dict: dict[str, Any],
+        prefix: str,
+        local_metadata: dict[str, Any],
+        strict: bool,
+        missing_keys: list[str],
+        unexpected_keys: list[str],
+        error_msgs: list[str],
+    ) -> None:
+        with torch.no_grad():
+            for name, view in zip(_PARAM_NAMES, self.unpack(self.flat), strict=True):
+                key = prefix + name
+                if key not in state_dict:
+                    missing_keys.append(key)
+                    continue
+                value = state_dict[key]
+                if not isinstance(value, Tensor) or value.shape != view.shape:
+                    shape = tuple(value.shape) if isinstance(value, Tensor) else type(value)
+                    error_msgs.append(
+                        f"size mismatch for {key}: copying a param with shape {shape} from "
+                        f"checkpoint, the shape in current model is {tuple(view.shape)}."
+                    )
+                    continue
+                view.copy_(value)
+        if strict:
+            for key in state_dict:
+                if key.startswith(prefix) and key[len(prefix) :] not in _PARAM_NAMES:
+                    unexpected_keys.append(key)
 
     def _apply(self, fn: Callable[[Tensor], Tensor], recurse: bool = True) -> KANLinear:
         # .double() etc.: rebuild the constant buffers from float64 rather than cast rounded ones.
@@ -356,7 +541,8 @@ class KANLinear(nn.Module):
         k, d = self.kappa, self.basis_change
         self.kappa = torch.tensor(self._kappa64, dtype=k.dtype, device=k.device)
         self.basis_change = torch.tensor(self._d64, dtype=d.dtype, device=d.device)
-        self._cache = None
+        self._cache = self._views = None
+        self._features = {}
         return self
 
     def extra_repr(self) -> str:
@@ -380,7 +566,7 @@ class KANLinear(nn.Module):
 
     def weight(self) -> Tensor:
         """Spline weight in the truncated-power basis, ``W = D @ (alpha * theta)``: (nb*in, out)."""
-        nb, i, o = self.theta.shape
+        nb, i, o = self.n_bases, self.in_features, self.out_features
         c = (self.effective_theta() * self.alpha).view(nb, i * o)  # (nb, in*out)
         return torch.mm(self.basis_change, c).view(nb * i, o)  # (nb*in, out)
 
@@ -404,13 +590,65 @@ class KANLinear(nn.Module):
     # -- forward --------------------------------------------------------------------------------
 
     def forward(self, x: Tensor) -> Tensor:
-        """``(B, in) -> (B, out)``; under ``torch.no_grad`` the fused weight is cached."""
+        """``(B, in) -> (B, out)``; under ``torch.no_grad`` the fused weight is cached. With
+        autograd, one node with a hand-written backward (once differentiable; see
+        :meth:`forward_autograd` for a twice differentiable version)."""
         if not torch.is_grad_enabled():
             return self._infer(x)
+        return _KANFunction.apply(x, (self,), self._parameters["flat"])
+
+    def forward_autograd(self, x: Tensor) -> Tensor:
+        """The same function as ``forward``, built from plain differentiable ops: the reference
+        for the hand-written backward (tests), and twice differentiable."""
         b = x.shape[0]
         p = self._powers(self.squash(x), inplace=False)  # (B, nb, in)
         y = torch.addmm(self.bias, F.silu(x), self.beta)  # (B, out): bias + SiLU branch
         return torch.addmm(y, p.view(b, -1), self.weight())  # (B, out): + spline branch
+
+    def _train_forward(self, x: Tensor, flat: Tensor, slope: bool) -> tuple[Tensor, tuple]:
+        """``forward`` (inside :class:`_KANFunction`, no autograd) and what the backward needs;
+        ``slope``: keep what dL/dx needs."""
+        theta, alpha, beta, bias, beta_t = self._param_views(flat)
+        if self.group_size > 1:
+            theta = share_groups(theta, self.group_size)
+        nb, n_in, n_out = theta.shape
+        b = x.shape[0]
+        u = torch.tanh((x - self._centre) * self._inv_half_width if self._affine else x)
+        buffers = self._buffers
+        p, q = _power_features(
+            torch.sub(u.unsqueeze(1), buffers["kappa"]), self._k, self._abs, slope
+        )
+        p = p.view(b, nb * n_in)  # (B, nb*in)
+        sx = F.silu(x)  # (B, in)
+        d = buffers["basis_change"]
+        w = torch.mm(d, (theta * alpha).view(nb, n_in * n_out)).view(nb * n_in, n_out)
+        y = torch.addmm(bias, sx, beta).addmm_(p, w)  # (B, out)
+        return y, (x, u, p, q, sx, w, theta, alpha, beta_t, d)
+
+    def _train_backward(
+        self, saved: tuple, g: Tensor, gflat: Tensor | None, need_x: bool
+    ) -> Tensor | None:
+        """Write dL/dflat into ``gflat`` (if given); return dL/dx if ``need_x``."""
+        x, u, p, q, sx, w, theta, alpha, beta_t, d = saved
+        nb, n_in, n_out = theta.shape
+        if gflat is not None:
+            gtheta, gbeta, galpha, gbias = torch.split(gflat, self._rows)
+            gw = torch.mm(p.t(), g)  # dL/dW: (nb*in, out)
+            gc = torch.mm(d.t(), gw.view(nb, n_in * n_out)).view(nb, n_in, n_out)  # dL/dC
+            gtheta = gtheta.view(nb, n_in, n_out)
+            if self.group_size == 1:
+                torch.mul(gc, alpha, out=gtheta)
+            else:  # the group mean is its own adjoint
+                gtheta.copy_(share_groups(gc * alpha, self.group_size))
+            torch.sum(gc.mul_(theta), 0, out=galpha)
+            torch.mm(sx.t(), g, out=gbeta)
+            torch.sum(g, 0, keepdim=True, out=gbias)
+        if not need_x:
+            return None
+        gp = torch.mm(g, w.t()).view(x.shape[0], nb, n_in)  # dL/dP
+        gu = gp.mul_(q).sum(1)  # dL/du / k
+        gx = _silu_backward(torch.mm(g, beta_t), x)  # SiLU branch
+        return gx.add_(_tanh_backward(gu, u), alpha=self._slope_scale)  # + spline branch
 
     def invalidate_cache(self) -> None:
         """Drop the cached fused weight. Needed only after editing parameters through ``.data``
@@ -418,32 +656,47 @@ class KANLinear(nn.Module):
         detected."""
         self._cache = None
 
-    def _fast_state(self) -> tuple[Tensor, ...]:
-        """(fused weight, kappa, beta, bias), rebuilt when alpha or theta may have changed: after
-        any optimizer step, an in-place edit (version counter) or a new storage."""
-        params = self._parameters  # dict access: cheaper than Module.__getattr__
-        a, t = params["alpha"], params["theta"]
-        key = (_optimizer_steps[0], a._version, t._version, a.data_ptr(), t.data_ptr())
+    def _fast_state(self) -> tuple[Tensor, Tensor, Tensor]:
+        """(``[W; beta]`` (nb*in + in, out), kappa, bias), rebuilt when the parameters may have
+        changed: after an optimizer step on them, an in-place edit (version counter) or a new
+        storage."""
+        flat = self._parameters["flat"]  # dict access: cheaper than Module.__getattr__
+        key = (flat.__dict__.get(_STEPS, 0), flat._version, flat.data_ptr())
         cache = self._cache
         if cache is None or cache[0] != key:
             with torch.no_grad():
-                w = self.weight()
-            cache = (key, (w, self._buffers["kappa"], params["beta"], params["bias"]))
+                _, _, beta, bias, _ = self._param_views(flat)
+                w = torch.cat([self.weight(), beta])
+            cache = (key, (w, self._buffers["kappa"], bias))
             self._cache = cache
         return cache[1]
 
+    def _feature_buffer(self, b: int, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Inference workspace for batch size b: features ``[P | SiLU(x)]`` (b, nb*in + in) and
+        views of its two parts; reused from call to call (the output never aliases it)."""
+        buf = self._features.get(b)
+        if buf is None or buf[0].dtype != x.dtype:
+            nb, n_in = self.n_bases, self.in_features
+            feats = x.new_empty(b, (nb + 1) * n_in)
+            p = feats[:, : nb * n_in]
+            p = p.view(nb, n_in) if b == 1 else p.view(b, nb, n_in)
+            buf = (feats, p, feats[:, nb * n_in :])
+            self._features[b] = buf
+        return buf
+
     def _infer(self, x: Tensor) -> Tensor:
         """Forward without autograd, with the cached fused weight (as ``forward`` under no_grad)."""
-        w, kappa, beta, bias = self._fast_state()
+        w, kappa, bias = self._fast_state()
         b = x.shape[0]
+        feats, p, sx = self._feature_buffer(b, x)
         u = torch.tanh((x - self._centre) * self._inv_half_width if self._affine else x)
-        # (B, nb, in); one state: (in,) - (nb, 1) -> (nb, in), the same memory layout
-        z = torch.sub(u, kappa) if b == 1 else torch.sub(u.unsqueeze(1), kappa)
-        z = z.abs_() if self._abs else z.relu_()
+        # P: (B, nb, in); one state: (1, in) - (nb, 1) -> (nb, in), the same memory layout
+        torch.sub(u if b == 1 else u.unsqueeze(1), kappa, out=p)
+        p = p.abs_() if self._abs else p.relu_()
         if self._k > 1:
-            z = z.pow_(self._k)
-        y = torch.addmm(bias, F.silu(x), beta)  # (B, out)
-        return y.addmm_(z.view(b, -1), w)  # (B, out)
+            p.pow_(self._k)
+        _silu_out(x, out=sx)
+        return torch.addmm(bias, feats, w)  # (B, out) = bias + [P | SiLU(x)] @ [W; beta]
 
     def regularization(self) -> Tensor:
         """R(theta) of eq. (8) for this layer, the neurons being its outputs."""
@@ -474,15 +727,22 @@ class KAN(nn.Module):
             for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True))
         )
         self.has_regularization = cfg.lambda1 > 0 or cfg.lambda2 > 0
-        self._layer_list: list[KANLinear] = list(self.layers)  # plain list: no __getattr__ cost
+        self._layer_tuple: tuple[KANLinear, ...] = tuple(self.layers)  # no __getattr__ cost
 
     def forward(self, x: Tensor) -> Tensor:
+        """``(B, in) -> (B, out)``. With autograd, the whole stack is one node of the graph with
+        a hand-written backward; under ``torch.no_grad``, the layers' cached inference path."""
+        layers = self._layer_tuple
         if torch.is_grad_enabled():
-            for layer in self.layers:
-                x = layer(x)
-        else:  # inference: no module-call overhead, cached fused weights
-            for layer in self._layer_list:
-                x = layer._infer(x)
+            return _KANFunction.apply(x, layers, *[layer._parameters["flat"] for layer in layers])
+        for layer in layers:  # inference: no module-call overhead, cached fused weights
+            x = layer._infer(x)
+        return x
+
+    def forward_autograd(self, x: Tensor) -> Tensor:
+        """``forward`` from plain differentiable ops (reference for tests; twice differentiable)."""
+        for layer in self._layer_tuple:
+            x = layer.forward_autograd(x)
         return x
 
     def regularization(self) -> Tensor:

@@ -17,6 +17,7 @@ from kdqn_sumo.kan import (
     KanConfig,
     KANLinear,
     _change_of_basis,
+    _KANFunction,
     cox_de_boor,
     pairwise_abs_diff_sum,
     share_groups,
@@ -70,7 +71,8 @@ def test_inputs_never_leave_the_grid() -> None:
     assert ((u >= -1.0) & (u <= 1.0)).all()
     assert torch.allclose(layer.bases(x).sum(-1), torch.ones(4, 1, dtype=torch.float64))
     layer(x).sum().backward()
-    assert layer.theta.grad.abs().sum().item() > 0
+    theta_grad = layer.unpack(layer.flat.grad)[0]
+    assert theta_grad.abs().sum().item() > 0
 
 
 def test_layer_is_eq6_summed_over_inputs() -> None:
@@ -93,9 +95,84 @@ def test_gradient_reaches_alpha_beta_theta_and_bias() -> None:
     x = torch.randn(16, 3)
     net(x).pow(2).sum().backward()
     for layer in net.layers:
-        for name in ("alpha", "beta", "theta", "bias"):
-            grad = getattr(layer, name).grad
-            assert grad is not None and grad.abs().sum().item() > 0, name
+        names = ("theta", "alpha", "beta", "bias")
+        grads = dict(zip(names, layer.unpack(layer.flat.grad), strict=True))
+        for name, grad in grads.items():
+            assert grad.shape == getattr(layer, name).shape
+            assert grad.abs().sum().item() > 0, name
+
+
+def _rich(layer: KANLinear) -> KANLinear:
+    """Parameters away from their initial values (alpha = 1 would hide alpha/theta mix-ups)."""
+    g = torch.Generator().manual_seed(11)
+    with torch.no_grad():
+        layer.flat.copy_(torch.randn(layer.flat.shape, generator=g, dtype=layer.flat.dtype))
+    return layer
+
+
+GRAD_CONFIGS = [
+    KanConfig(),
+    KanConfig(grid_range=(-2.0, 3.0)),  # affine squashing
+    KanConfig(spline_order=1, grid_size=4),
+    KanConfig(spline_order=2),
+    KanConfig(spline_order=4, grid_size=3),
+    KanConfig(spline_order=5, grid_size=3),
+]
+
+
+@pytest.mark.parametrize("cfg", GRAD_CONFIGS, ids=lambda c: f"k{c.spline_order}G{c.grid_size}")
+@pytest.mark.parametrize("x_grad", [True, False], ids=["input-grad", "no-input-grad"])
+def test_hand_written_backward_passes_gradcheck(cfg: KanConfig, x_grad: bool) -> None:
+    """float64 gradcheck of the custom autograd node w.r.t. the packed parameters and, as for a
+    hidden layer (layer 2 of the Q-network), the input; without input grad as for layer 1."""
+    layer = _rich(KANLinear(3, 4, cfg).double())
+    x = torch.randn(6, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(12))
+    x.requires_grad_(x_grad)
+    flat = layer.flat.detach().clone().requires_grad_(True)
+
+    def f(x: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+        return _KANFunction.apply(x, (layer,), flat)
+
+    assert torch.autograd.gradcheck(f, (x, flat))
+
+
+def test_hand_written_backward_passes_gradcheck_for_a_shared_stack() -> None:
+    """A two-layer stack (one node) with parameter sharing (eq. 9) in the hidden layer."""
+    net = KAN([3, 4, 2], KanConfig(share_group_size=2)).double()
+    for layer in net.layers:
+        _rich(layer)
+    x = torch.randn(5, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(13))
+    x.requires_grad_(True)
+    flats = [layer.flat.detach().clone().requires_grad_(True) for layer in net.layers]
+
+    def f(x: torch.Tensor, *flats: torch.Tensor) -> torch.Tensor:
+        return _KANFunction.apply(x, tuple(net.layers), *flats)
+
+    assert torch.autograd.gradcheck(f, (x, *flats))
+
+
+@pytest.mark.parametrize("share", [1, 4])
+def test_fast_path_matches_plain_autograd_in_float32(share: int) -> None:
+    """The training path (one node, hand-written backward) against the same function built from
+    differentiable torch ops: outputs and gradients agree to float32 rounding, with eq. (8)."""
+    cfg = KanConfig(share_group_size=share, lambda1=1e-3, lambda2=1e-4)
+    net = KAN([35, 64, 5], cfg, generator=torch.Generator().manual_seed(14))
+    for layer in net.layers:
+        with torch.no_grad():
+            layer.alpha.uniform_(0.5, 1.5)
+    x = torch.randn(64, 35, generator=torch.Generator().manual_seed(15))
+    target = torch.randn(64, 5, generator=torch.Generator().manual_seed(16))
+    grads = []
+    for fn in (net.forward, net.forward_autograd):
+        net.zero_grad(set_to_none=True)
+        y = fn(x)
+        loss = F.mse_loss(y, target) + net.regularization()
+        loss.backward()
+        grads.append((y.detach(), [layer.flat.grad.clone() for layer in net.layers]))
+    (y_fast, g_fast), (y_ref, g_ref) = grads
+    assert (y_fast - y_ref).abs().max().item() < 1e-5
+    for a, b in zip(g_fast, g_ref, strict=True):
+        assert (a - b).abs().max().item() < 1e-5 * max(1.0, b.abs().max().item())
 
 
 def test_gradients_are_correct() -> None:
@@ -103,6 +180,7 @@ def test_gradients_are_correct() -> None:
     layer = KANLinear(2, 3, KanConfig(spline_init_scale=1.0)).double()
     x = torch.randn(5, 2, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(layer, (x,))
+    assert torch.autograd.gradgradcheck(layer.forward_autograd, (x,))
 
 
 @pytest.mark.parametrize("fused", [False, True])
@@ -117,7 +195,8 @@ def test_inference_path_equals_training_path_and_follows_updates(fused: bool) ->
         with torch.no_grad():
             fast = net(x)
         slow = net(x)
-        assert torch.equal(fast, slow)
+        # one matmul over [P | SiLU(x)] vs. two: equal up to float32 rounding
+        assert (fast - slow).abs().max().item() < 1e-6
         with torch.no_grad():  # the single-state path (no unsqueeze) agrees as well
             assert (net(x[:1]) - slow[:1]).abs().max().item() < 1e-6
         slow.pow(2).mean().backward()
@@ -267,3 +346,51 @@ def test_initialisation_is_seeded() -> None:
     sa, sb, sc = a.state_dict(), b.state_dict(), c.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
     assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+
+
+def test_target_network_cache_survives_steps_of_another_network() -> None:
+    """The cached fused weight of a network that no optimizer steps (the target network) is
+    kept across the online network's (fused) optimizer steps and rebuilt after a hard update
+    (``copy_``) or a ``load_state_dict``."""
+    online = KAN([4, 6, 3], generator=torch.Generator().manual_seed(17))
+    target = KAN([4, 6, 3], generator=torch.Generator().manual_seed(18))
+    opt = torch.optim.Adam(online.parameters(), lr=1e-2, fused=True)
+    x = torch.randn(5, 4, generator=torch.Generator().manual_seed(19))
+    with torch.no_grad():
+        target(x)
+    cached = [layer._cache for layer in target.layers]
+    for _ in range(2):
+        online(x).pow(2).mean().backward()
+        opt.step()
+        opt.zero_grad()
+        with torch.no_grad():
+            target(x)
+        assert all(layer._cache is c for layer, c in zip(target.layers, cached, strict=True))
+    with torch.no_grad():
+        for t, s in zip(target.state_dict().values(), online.state_dict().values(), strict=True):
+            t.copy_(s)  # learner.hard_update
+        assert (target(x) - online.forward_autograd(x)).abs().max().item() < 1e-6
+        target.load_state_dict(KAN([4, 6, 3]).state_dict())
+        assert (target(x) - online(x)).abs().max().item() > 1e-4
+
+
+def test_state_dict_keeps_the_papers_parameters() -> None:
+    """The packed storage is an implementation detail: the state dict holds theta, alpha, beta,
+    bias per layer (as before the packing), and round-trips."""
+    net = KAN([3, 4, 2], generator=torch.Generator().manual_seed(20))
+    state = net.state_dict()
+    assert list(state) == [
+        f"layers.{i}.{name}" for i in (0, 1) for name in ("theta", "alpha", "beta", "bias")
+    ]
+    assert state["layers.0.theta"].shape == (8, 3, 4)
+    assert state["layers.1.bias"].shape == (2,)
+    other = KAN([3, 4, 2], generator=torch.Generator().manual_seed(21))
+    other.load_state_dict(state)
+    pairs = zip(other.state_dict().values(), state.values(), strict=True)
+    assert all(torch.equal(a, b) for a, b in pairs)
+    with pytest.raises(RuntimeError, match="Missing key"):
+        other.load_state_dict({k: v for k, v in state.items() if not k.endswith("alpha")})
+    with pytest.raises(RuntimeError, match="Unexpected key"):
+        other.load_state_dict({**state, "layers.0.gamma": torch.zeros(1)})
+    with pytest.raises(RuntimeError, match="size mismatch"):
+        other.load_state_dict({**state, "layers.0.beta": torch.zeros(2, 2)})
