@@ -306,7 +306,8 @@ def share_groups(theta: Tensor, group_size: int) -> Tensor:
 _tanh_backward = torch.ops.aten.tanh_backward.default  # g * (1 - u^2), one kernel
 _silu_backward = torch.ops.aten.silu_backward.default  # g * SiLU'(x), one kernel
 _silu_out = torch._C._nn.silu  # F.silu with out=
-_PARAM_NAMES = ("theta", "alpha", "beta", "bias")  # the paper's symbols, in the packed order
+_PARAM_NAMES = ("theta", "alpha", "beta", "bias")  # the paper's symbols (state dict order)
+_N_SAVED = 10  # tensors a layer keeps for the backward (KANLinear._train_forward)
 
 
 def _power_features(z: Tensor, k: int, use_abs: bool, slope: bool) -> tuple[Tensor, Tensor | None]:
@@ -341,25 +342,28 @@ class _KANFunction(torch.autograd.Function):
         ctx: Any, x: Tensor, layers: tuple[KANLinear, ...], *flats: Tensor
     ) -> Tensor:
         ctx.layers = layers
-        ctx.save_for_backward(*flats)  # (version check: no in-place edit before backward)
-        saved = []
+        saved: list[Tensor | None] = list(flats)
         slope = x.requires_grad  # layer 0 needs dL/dx only for an input that wants it
         for layer, flat in zip(layers, flats, strict=True):
             x, s = layer._train_forward(x, flat, slope)
-            saved.append(s)
+            saved.extend(s)
             slope = True
-        ctx.saved = saved
+        # everything through save_for_backward (intermediates too): freed as soon as the
+        # backward has run, unless the graph is retained; the parameters' version is checked
+        ctx.save_for_backward(*saved)
         return x
 
     @staticmethod
     @once_differentiable
     def backward(ctx: Any, g: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        flats = ctx.saved_tensors
+        saved = ctx.saved_tensors
+        n = len(ctx.layers)
         need = ctx.needs_input_grad  # (x, layers, *flats)
-        grads: list[Tensor | None] = [None] * len(flats)
-        for i in range(len(flats) - 1, -1, -1):
-            gflat = torch.empty_like(flats[i]) if need[2 + i] else None
-            g = ctx.layers[i]._train_backward(ctx.saved[i], g, gflat, i > 0 or need[0])
+        grads: list[Tensor | None] = [None] * n
+        for i in range(n - 1, -1, -1):
+            gflat = torch.empty_like(saved[i]) if need[2 + i] else None
+            s = saved[n + _N_SAVED * i : n + _N_SAVED * (i + 1)]
+            g = ctx.layers[i]._train_backward(s, g, gflat, i > 0 or need[0])
             grads[i] = gflat
         return (g if need[0] else None, None, *grads)
 
@@ -676,6 +680,8 @@ class KANLinear(nn.Module):
         views of its two parts; reused from call to call (the output never aliases it)."""
         buf = self._features.get(b)
         if buf is None or buf[0].dtype != x.dtype:
+            if len(self._features) >= 4:  # a few batch sizes in use (acting, the replay batch)
+                self._features.clear()
             nb, n_in = self.n_bases, self.in_features
             feats = x.new_empty(b, (nb + 1) * n_in)
             p = feats[:, : nb * n_in]

@@ -616,6 +616,9 @@ def bench_networks(
             out[f"{key}.inference_us"] = _median_us(infer, 5 * repeats, warm)
             out[f"{key}.params"] = float(sum(p.numel() for p in net.parameters()))
         out["kan_over_mlp.train_step"] = out["kan.train_step_ms"] / out["mlp.train_step_ms"]
+        out["kan_over_mlp.train_step_cold"] = (
+            out["kan.train_step_ms_cold"] / out["mlp.train_step_ms_cold"]
+        )
         out["kan_over_mlp.inference"] = out["kan.inference_us"] / out["mlp.inference_us"]
         return out
     finally:
