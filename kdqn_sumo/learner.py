@@ -577,7 +577,8 @@ def bench_networks(
     A *train step* is exactly :meth:`DQNAgent.gradient_step` on a fixed batch of ``batch``
     transitions: target-network forward, TD target, forward, loss (+ R(theta) if configured),
     backward, gradient clipping, Adam step. *Inference* is one state through the Q-network
-    under ``torch.no_grad``. Medians over ``repeats`` calls after a warm-up, with
+    under ``torch.no_grad``. Medians over ``repeats`` calls after a warm-up, the two networks
+    alternating in 5 rounds (ratios: median of the per-round ratios), with
     ``torch.set_num_threads(threads)`` (restored afterwards). ``*_cold`` figures evict the
     CPU caches (an 8 MB write) before each call, as the simulator does in a real run.
     """
@@ -597,29 +598,44 @@ def bench_networks(
         state = torch.randn(1, obs_dim, generator=gen)
         flush = np.zeros(2 * 1024 * 1024, dtype=np.float32)  # 8 MB
         out: dict[str, float] = {"torch_threads": float(torch.get_num_threads())}
-        for algo, key in (("kdqn", "kan"), ("dqn", "mlp")):
-            agent = DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
-            net = agent.q_net
+        agents = {
+            key: DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
+            for algo, key in (("kdqn", "kan"), ("dqn", "mlp"))
+        }
+        figures = ("train_step_ms", "train_step_ms_cold", "inference_us")
+        # The two networks are timed alternately, in rounds, so that a change of machine load
+        # (other processes) hits both: a figure is the median over the rounds, a ratio the
+        # median of the per-round ratios.
+        rounds = 5
+        per_round = max(1, repeats // rounds)
+        samples: dict[str, list[float]] = {f"{key}.{fig}": [] for key in agents for fig in figures}
+        for r in range(rounds):
+            for key, agent in agents.items():
 
-            def infer(net: nn.Module = net) -> None:
-                with torch.no_grad():
-                    net(state)
+                def infer(net: nn.Module = agent.q_net) -> None:
+                    with torch.no_grad():
+                        net(state)
 
-            def step(agent: DQNAgent = agent) -> None:
-                agent.gradient_step(fixed)
+                def step(agent: DQNAgent = agent) -> None:
+                    agent.gradient_step(fixed)
 
-            warm = max(20, repeats // 10)
-            out[f"{key}.train_step_ms"] = _median_us(step, repeats, warm) / 1e3
-            out[f"{key}.train_step_ms_cold"] = (
-                _median_us(step, max(50, repeats // 5), warm, flush) / 1e3
-            )
-            out[f"{key}.inference_us"] = _median_us(infer, 5 * repeats, warm)
-            out[f"{key}.params"] = float(sum(p.numel() for p in net.parameters()))
-        out["kan_over_mlp.train_step"] = out["kan.train_step_ms"] / out["mlp.train_step_ms"]
-        out["kan_over_mlp.train_step_cold"] = (
-            out["kan.train_step_ms_cold"] / out["mlp.train_step_ms_cold"]
-        )
-        out["kan_over_mlp.inference"] = out["kan.inference_us"] / out["mlp.inference_us"]
+                warm = max(20, repeats // 10) if r == 0 else max(20, per_round // 10)
+                samples[f"{key}.train_step_ms"].append(_median_us(step, per_round, warm) / 1e3)
+                samples[f"{key}.train_step_ms_cold"].append(
+                    _median_us(step, max(10, per_round // 5), warm, flush) / 1e3
+                )
+                samples[f"{key}.inference_us"].append(_median_us(infer, 5 * per_round, warm))
+        for key, agent in agents.items():
+            for fig in figures:
+                out[f"{key}.{fig}"] = statistics.median(samples[f"{key}.{fig}"])
+            out[f"{key}.params"] = float(sum(p.numel() for p in agent.q_net.parameters()))
+        for fig, name in (
+            ("train_step_ms", "train_step"),
+            ("train_step_ms_cold", "train_step_cold"),
+            ("inference_us", "inference"),
+        ):
+            ratios = zip(samples[f"kan.{fig}"], samples[f"mlp.{fig}"], strict=True)
+            out[f"kan_over_mlp.{name}"] = statistics.median(a / b for a, b in ratios)
         return out
     finally:
         torch.set_num_threads(old_threads)
