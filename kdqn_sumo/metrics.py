@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,15 +152,27 @@ class EpisodeRecorder:
 
 
 class EpisodeCsv:
-    """The per-episode CSV. Every :meth:`append` rewrites the file atomically."""
+    """The per-episode CSV, always rewritten whole and atomically (never a half-written file).
 
-    def __init__(self, path: Path, rows: Iterable[Mapping[str, Any]] = ()) -> None:
+    :meth:`append` rewrites it at once, or with ``min_interval_s > 0`` at most that often (a
+    long training run would otherwise spend O(episodes^2) in rewriting); :meth:`flush` writes it
+    now (training flushes at every checkpoint and at the end).
+    """
+
+    def __init__(
+        self, path: Path, rows: Iterable[Mapping[str, Any]] = (), min_interval_s: float = 0.0
+    ) -> None:
         self.path = check_writable_file(Path(path))
         self.rows: list[dict[str, Any]] = [dict(r) for r in rows]
+        self.min_interval_s = float(min_interval_s)  # [s] wall time between two rewrites
+        self._written_at = -math.inf
+        self.pending = 0  # rows appended since the last write
 
     def append(self, row: Mapping[str, Any]) -> None:
         self.rows.append(dict(row))
-        self.flush()
+        self.pending += 1
+        if time.monotonic() - self._written_at >= self.min_interval_s:
+            self.flush()
 
     def flush(self) -> None:
         buf = io.StringIO()
@@ -169,3 +182,5 @@ class EpisodeCsv:
         writer.writeheader()
         writer.writerows(self.rows)
         atomic_write_text(self.path, buf.getvalue())
+        self._written_at = time.monotonic()
+        self.pending = 0

@@ -66,6 +66,7 @@ DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action in
 CONFIG_NAME = "config.json"
 CSV_NAME = "episodes.csv"
 CHECKPOINT_NAME = "checkpoint.pt"
+CSV_INTERVAL_S = 5.0  # [s] the training CSV is rewritten at most this often (and at checkpoints)
 
 
 @dataclass(frozen=True)
@@ -355,7 +356,7 @@ def main(args: argparse.Namespace) -> int:
             except (KeyError, ValueError, RuntimeError) as exc:
                 raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
         write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
-        csv = EpisodeCsv(csv_path, rows)
+        csv = EpisodeCsv(csv_path, rows, min_interval_s=CSV_INTERVAL_S)
         csv.flush()
         return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions)
     finally:
@@ -375,6 +376,7 @@ def _train(
     from tqdm import tqdm
 
     def checkpoint() -> None:
+        csv.flush()  # the CSV on disk has the rows the checkpoint has
         save_checkpoint(
             ckpt_path,
             {

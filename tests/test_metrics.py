@@ -70,3 +70,15 @@ def test_csv_is_rewritten_whole_and_atomically(tmp_path):
     assert [r["episode"] for r in rows] == ["0", "1"]
     assert list(rows[0].keys()) == list(CSV_COLUMNS)
     assert [p.name for p in tmp_path.iterdir()] == ["e.csv"]  # no temporary file left behind
+
+
+def test_throttled_csv_defers_rewrites_until_flush(tmp_path):
+    path = tmp_path / "e.csv"
+    out = EpisodeCsv(path, min_interval_s=3600.0)
+    out.append({"algo": "a", "episode": 0})  # the first row is written at once
+    out.append({"algo": "a", "episode": 1})
+    out.append({"algo": "a", "episode": 2})
+    assert [r["episode"] for r in csv.DictReader(path.open())] == ["0"] and out.pending == 2
+    out.flush()
+    assert [r["episode"] for r in csv.DictReader(path.open())] == ["0", "1", "2"]
+    assert out.pending == 0
