@@ -6,7 +6,9 @@ standard deviation, reward, inspector overrides per episode and the MPC's fallba
 runs also the same figures over their last 100 episodes (``last100_*``, the end of the training
 curve). Runs with ``phase == train`` get a plot of their training curves (rolling over 100
 episodes, the paper's "collisions per 100 episodes"), and when several training runs share a
-mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 11 and 13).
+mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 11 and 13). With
+evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mode>/eval.csv``),
+``eval_table.{csv,md}`` puts them side by side per mode: the paper's Table IV.
 """
 
 from __future__ import annotations
@@ -83,6 +85,34 @@ def summarise(name: str, df: pd.DataFrame) -> dict:
     return row
 
 
+def eval_table(table: pd.DataFrame) -> pd.DataFrame | None:
+    """The paper's Table IV from the evaluation runs: one row per run label (its folder, e.g.
+    ``ppo`` or ``ppo-plain``), per mode the collision rate [%], arrival rate [%] and average
+    speed [m/s]; None unless there are evaluation runs of at least two labels."""
+    ev = table[table["phase"] == "eval"].copy()
+    if ev.empty:
+        return None
+    # "<label>/<mode>/eval" (report over a comparison folder) or "<label>/eval": the label is
+    # the run's folder, so settings of one algorithm (e.g. with and without the safety layer)
+    # stay apart.
+    ev["label"] = [
+        name.split("/")[-3] if name.count("/") >= 2 else name.split("/")[0] for name in ev["run"]
+    ]
+    if ev["label"].nunique() < 2:
+        return None
+    wide = ev.pivot_table(
+        index="label",
+        columns="mode",
+        values=["collision_rate_pct", "arrival_rate_pct", "avg_speed_mps"],
+        aggfunc="mean",
+    )
+    metrics = ("collision_rate_pct", "arrival_rate_pct", "avg_speed_mps")
+    modes = sorted(wide.columns.get_level_values(1).unique())
+    wide = wide[[(m, mode) for mode in modes for m in metrics]]
+    wide.columns = [f"{mode} {metric}" for metric, mode in wide.columns]
+    return wide.reset_index()
+
+
 def markdown(table: pd.DataFrame) -> str:
     cols = list(table.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -153,6 +183,11 @@ def main(args: argparse.Namespace) -> int:
     atomic_write_text(out / "summary.md", markdown(table))
     plots = [plot_training(n, df, out) for n, df in runs.items() if (df["phase"] == "train").any()]
     plots += plot_comparisons(runs, out)
+    compared = eval_table(table)
+    if compared is not None:
+        with atomic_open(out / "eval_table.csv", "w", encoding="utf-8", newline="") as fh:
+            compared.to_csv(fh, index=False, float_format="%.4f")
+        atomic_write_text(out / "eval_table.md", markdown(compared))
     print(markdown(table), end="")
     print(f"wrote {out / 'summary.csv'}, {out / 'summary.md'} and {len(plots)} plot(s)")
     return 0

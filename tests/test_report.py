@@ -92,3 +92,27 @@ def test_bad_input(cli, tmp_path):
     bad.write_bytes(b"\xff\xfe\x00garbage")
     code, _, err = cli("report", empty, "--out", tmp_path / "r")
     assert code == 2
+
+
+def test_eval_table_has_one_row_per_run_label(cli, tmp_path):
+    """Table IV: evaluation runs of a comparison folder, per label (algo and setting) and mode."""
+    comp = tmp_path / "comparison"
+    for label, algo, coll in (("kdqn", "kdqn", 0), ("ppo", "ppo", 1), ("ppo-plain", "ppo", 1)):
+        for mode, speed in (("normal", 12.0), ("hard", 8.0)):
+            d = comp / label / mode
+            d.mkdir(parents=True)
+            write_run(d / "episodes.csv", "train", [coll] * 5, [speed] * 5, algo, mode)
+            write_run(d / "eval.csv", "eval", [coll, 0], [speed, speed + 2], algo, mode)
+    out = tmp_path / "report"
+    code, _, _ = cli("report", comp, "--out", out)
+    assert code == 0
+    table = pd.read_csv(out / "eval_table.csv").set_index("label")
+    assert list(table.index) == ["kdqn", "ppo", "ppo-plain"]
+    assert list(table.columns) == [
+        f"{mode} {m}"
+        for mode in ("hard", "normal")
+        for m in ("collision_rate_pct", "arrival_rate_pct", "avg_speed_mps")
+    ]
+    assert table.loc["ppo", "normal collision_rate_pct"] == 50.0
+    assert table.loc["kdqn", "hard avg_speed_mps"] == 9.0
+    assert (out / "eval_table.md").read_text().startswith("| label |")
