@@ -85,6 +85,11 @@ def summarise(name: str, df: pd.DataFrame) -> dict:
     return row
 
 
+def _label(run: str, mode: str) -> str:
+    parts = run.split("/")
+    return "/".join(parts[:-2]) if len(parts) >= 3 and parts[-2] == mode else run
+
+
 def eval_table(table: pd.DataFrame) -> pd.DataFrame | None:
     """The paper's Table IV from the evaluation runs: one row per run label (its folder, e.g.
     ``ppo`` or ``ppo-plain``), per mode the collision rate [%], arrival rate [%] and average
@@ -92,12 +97,10 @@ def eval_table(table: pd.DataFrame) -> pd.DataFrame | None:
     ev = table[table["phase"] == "eval"].copy()
     if ev.empty:
         return None
-    # "<label>/<mode>/eval" (report over a comparison folder) or "<label>/eval": the label is
-    # the run's folder, so settings of one algorithm (e.g. with and without the safety layer)
-    # stay apart.
-    ev["label"] = [
-        name.split("/")[-3] if name.count("/") >= 2 else name.split("/")[0] for name in ev["run"]
-    ]
+    # "<label>/<mode>/<csv>" (a comparison folder): the modes of one label share a row; any
+    # other run is a row of its own. Settings of one algorithm (e.g. with and without the
+    # safety layer) are different labels and stay apart.
+    ev["label"] = [_label(name, mode) for name, mode in zip(ev["run"], ev["mode"], strict=True)]
     if ev["label"].nunique() < 2:
         return None
     wide = ev.pivot_table(
