@@ -250,10 +250,10 @@ class _SpacesOnly(gym.Env):
         self.action_space = action_space
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        raise NotImplementedError("_SpacesOnly is never stepped")
+        raise RuntimeError("_SpacesOnly only carries spaces: it is never reset or stepped")
 
     def step(self, action: Any):
-        raise NotImplementedError("_SpacesOnly is never stepped")
+        raise RuntimeError("_SpacesOnly only carries spaces: it is never reset or stepped")
 
 
 def _policy_kwargs(cfg: BaselineConfig) -> dict[str, Any]:
