@@ -459,6 +459,7 @@ class RoundaboutEnv(gym.Env):
             "arrived": arrived,
             "speed": v,
             "speed_samples": speeds,
+            "distance_m": float(sum(speeds)) * self.dt,  # [m] over the ground, this step
             "inspector_override": overridden,
             "mpc_fallback": mpc_fallbacks > 0,
             "mpc_fallbacks_step": mpc_fallbacks,

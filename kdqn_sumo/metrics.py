@@ -41,6 +41,8 @@ CSV_COLUMNS: tuple[str, ...] = (
     "end_reason",
     "entry_arm",
     "exit_arm",
+    "distance_m",
+    "episode_seed",
 )
 
 
@@ -71,6 +73,8 @@ class EpisodeRecorder:
     end_reason: str = ""
     entry_arm: int | str = ""
     exit_arm: int | str = ""
+    distance_m: float = 0.0  # [m] the ego's ground distance (sum of info["distance_m"])
+    episode_seed: int | str = ""  # the seed SUMO and the scene were reset with
     _speed_sum: float = 0.0
     _speed_sq_sum: float = 0.0
     _speed_n: int = 0
@@ -80,6 +84,7 @@ class EpisodeRecorder:
         """Record what ``reset`` returned."""
         self.entry_arm = info.get("entry_arm", "")
         self.exit_arm = info.get("exit_arm", "")
+        self.episode_seed = info.get("episode_seed", "")
 
     def step(
         self, reward: float, terminated: bool, truncated: bool, info: Mapping[str, Any]
@@ -93,6 +98,7 @@ class EpisodeRecorder:
         self.inspector_overrides += int(bool(info.get("inspector_override", False)))
         self.mpc_fallbacks += int(info.get("mpc_fallbacks_step", info.get("mpc_fallback", 0)))
         self.mpc_solves += int(info.get("mpc_solves_step", 0))
+        self.distance_m += float(info.get("distance_m", 0.0))
         ttc = info.get("min_ttc_s")
         if ttc is not None:
             self.min_ttc_s = min(self.min_ttc_s, float(ttc))
@@ -148,6 +154,8 @@ class EpisodeRecorder:
             "end_reason": self.end_reason,
             "entry_arm": self.entry_arm,
             "exit_arm": self.exit_arm,
+            "distance_m": round(self.distance_m, 3),
+            "episode_seed": self.episode_seed,
         }
 
 

@@ -1,11 +1,15 @@
 """``kdqn-sumo run``: headless episodes with a fixed policy, one CSV row per episode.
 
 Policies: ``idm`` (SUMO drives the ego with its IDM and right-of-way rules: a sane reference),
-``random`` (uniform actions from a seeded generator, through the safety layer and controller),
-or the path of a checkpoint written by ``kdqn-sumo train`` (its greedy policy).
+``random`` (uniform actions from a seeded generator), the constant floors ``faster`` (always
+FASTER) and ``idle`` (always IDLE: the ego keeps its initial target speed), or the path of a
+checkpoint written by ``kdqn-sumo train`` (its greedy policy). Every policy but ``idm`` goes
+through the safety layer and the controller like a learned one.
 
-Episode ``i`` is reset with seed ``seed + i``, so a run is reproducible and two runs with the
-same seed see the same traffic.
+Episode ``i`` of ``--seed S`` is reset with ``episode_seed(S, i, held_out=True)``, the seeds that
+``kdqn-sumo eval`` uses: a run is reproducible, runs with different seeds see disjoint sets of
+episodes (not S + i, which made seeds 0, 1 and 2 share almost all their episodes), and a fixed
+policy run with seed S meets exactly the traffic that ``eval --seed S`` shows a trained policy.
 """
 
 from __future__ import annotations
@@ -18,8 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from kdqn_sumo.env import FASTER, IDLE
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
+from kdqn_sumo.learner import episode_seed
 from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
 from kdqn_sumo.scenario import MODES
 
@@ -71,10 +77,17 @@ def env_kwargs(args: argparse.Namespace) -> dict:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_env_arguments(p)
     p.add_argument(
-        "--policy", default="idm", help="idm, random, or a checkpoint path (default idm)"
+        "--policy",
+        default="idm",
+        help="idm, random, faster, idle, or a checkpoint path (default idm)",
     )
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
-    p.add_argument("--seed", type=int, default=0, help="episode i uses seed + i (default 0)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="run seed: episode i is reset with episode_seed(seed, i) (default 0)",
+    )
     p.add_argument("--csv", type=Path, required=True, help="per-episode CSV to write")
     p.add_argument(
         "--sumo-output",
@@ -112,16 +125,31 @@ class Summary:
         )
 
 
+# The fixed policies by name (a checkpoint path is the other kind of policy).
+CONSTANT_POLICIES: dict[str, int] = {"faster": FASTER, "idle": IDLE}
+NAMED_POLICIES: tuple[str, ...] = ("idm", "random", *CONSTANT_POLICIES)
+
+
+def check_policy(name: str) -> None:
+    """Raise a one-line UserError unless ``name`` is a named policy or an existing path."""
+    if name not in NAMED_POLICIES and not Path(name).exists():
+        raise UserError(
+            f"unknown policy {name!r}: expected {', '.join(NAMED_POLICIES)} or a checkpoint path"
+        )
+
+
 def make_policy(name: str, seed: int, n_actions: int = 5) -> tuple[str, Callable | None, dict]:
     """(label, act(obs, env) -> action or None, extra env kwargs) for a policy name or checkpoint."""
+    check_policy(name)
     if name == "idm":
         return "idm", None, {"ego_driver": "sumo"}
     if name == "random":
         rng = np.random.default_rng(seed)
         return "random", lambda obs, env: int(rng.integers(n_actions)), {}
+    if name in CONSTANT_POLICIES:
+        action = CONSTANT_POLICIES[name]
+        return name, lambda obs, env: action, {}
     path = Path(name)
-    if not path.exists():
-        raise UserError(f"unknown policy {name!r}: expected idm, random or a checkpoint path")
     from kdqn_sumo.evaluate import load_policy
 
     policy = load_policy(path)
@@ -166,7 +194,7 @@ def run_episodes(
         bar = tqdm(total=episodes, desc=f"{label} {env_kw['mode']}", unit="ep", dynamic_ncols=True)
     try:
         for i in range(episodes):
-            obs, info = env.reset(seed=seed + i)
+            obs, info = env.reset(seed=episode_seed(seed, i, held_out=True))
             rec = EpisodeRecorder(label, env_kw["mode"], seed, i, phase)
             rec.start(info)
             done = False
