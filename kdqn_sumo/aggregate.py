@@ -1,0 +1,394 @@
+"""A study's results: per-cell metrics, their mean and 95 % interval over seeds, tables, plots.
+
+Per cell (one seed), from its per-episode CSVs (``run.csv``; or ``eval.csv`` and the training
+``episodes.csv``):
+
+* the held-out greedy evaluation, the figure that counts (for a run cell: the run's episodes):
+  ``eval_collision_rate`` and ``eval_arrival_rate`` [% of episodes], ``eval_speed_mps`` (pooled:
+  total ground distance over total time on the road, sum ``distance_m`` / sum ``sim_time_s``),
+  ``eval_mean_speed_mps`` (the mean of the per-episode average speeds, which favours short fast
+  episodes that end in a crash), ``eval_travel_time_s`` (mean over arrived episodes),
+  ``eval_overrides_per_episode``, ``eval_mpc_fallback_rate`` [% of MPC solves], ``eval_reward``;
+* the paper's reading, during training: ``train_collisions_per_100`` (over all of training) and
+  ``train_last100_collisions_per_100``, ``train_last100_speed_mps`` (pooled),
+  ``train_last100_reward``.
+
+Per group (every flag but the seed, and the variant): the mean over its seeds, a Student-t 95 %
+confidence interval (empty with one seed) and the number of seeds. ``summary.csv`` is the long
+form of INTERFACE.md, ``summary.md`` a table per mode, ``metrics_<mode>.png`` the metrics as bars
+with their intervals, ``training_<mode>.png`` the training curves (mean over seeds, the seeds'
+range shaded).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.io import atomic_open, atomic_write_text
+
+# metric -> (table heading, unit); the order of the tables.
+METRICS: dict[str, tuple[str, str]] = {
+    "eval_collision_rate": ("collisions", "%"),
+    "eval_arrival_rate": ("arrivals", "%"),
+    "eval_speed_mps": ("speed (pooled)", "m/s"),
+    "eval_mean_speed_mps": ("speed (episode mean)", "m/s"),
+    "eval_travel_time_s": ("travel time", "s"),
+    "eval_overrides_per_episode": ("overrides / episode", ""),
+    "eval_mpc_fallback_rate": ("MPC fallbacks", "% of solves"),
+    "eval_reward": ("reward", ""),
+    "train_collisions_per_100": ("train collisions / 100", ""),
+    "train_last100_collisions_per_100": ("last-100 train collisions / 100", ""),
+    "train_last100_speed_mps": ("last-100 train speed (pooled)", "m/s"),
+    "train_last100_reward": ("last-100 train reward", ""),
+}
+BAR_METRICS = ("eval_collision_rate", "eval_arrival_rate", "eval_speed_mps", "eval_travel_time_s")
+LAST = 100  # [episodes] the end of a training curve
+ROLLING = 100  # [episodes] window of the training curves
+
+
+def _pooled_speed(df: pd.DataFrame) -> float:
+    time_s = df["sim_time_s"].astype(float).sum()
+    if "distance_m" not in df or time_s <= 0:
+        return math.nan
+    return float(df["distance_m"].astype(float).sum() / time_s)
+
+
+def episode_metrics(df: pd.DataFrame) -> dict[str, float]:
+    """The ``eval_*`` metrics of a per-episode frame."""
+    if df.empty:
+        return {k: math.nan for k in METRICS if k.startswith("eval_")}
+    travel = pd.to_numeric(df["travel_time_s"], errors="coerce")
+    solves = float(df["mpc_solves"].sum()) if "mpc_solves" in df else 0.0
+    return {
+        "eval_collision_rate": 100.0 * float(df["collision"].mean()),
+        "eval_arrival_rate": 100.0 * float(df["arrived"].mean()),
+        "eval_speed_mps": _pooled_speed(df),
+        "eval_mean_speed_mps": float(df["avg_speed_mps"].mean()),
+        "eval_travel_time_s": float(travel[df["arrived"] == 1].mean()),
+        "eval_overrides_per_episode": float(df["inspector_overrides"].mean()),
+        "eval_mpc_fallback_rate": 100.0 * float(df["mpc_fallbacks"].sum()) / solves
+        if solves
+        else math.nan,
+        "eval_reward": float(df["reward"].mean()),
+    }
+
+
+def train_metrics(df: pd.DataFrame) -> dict[str, float]:
+    """The ``train_*`` metrics of a training run's per-episode frame."""
+    df = df.sort_values("episode")
+    tail = df.tail(LAST)
+    return {
+        "train_collisions_per_100": 100.0 * float(df["collision"].mean()),
+        "train_last100_collisions_per_100": 100.0 * float(tail["collision"].mean()),
+        "train_last100_speed_mps": _pooled_speed(tail),
+        "train_last100_reward": float(tail["reward"].mean()),
+    }
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise UserError(f"cannot read {path}: {str(exc).splitlines()[0]}") from None
+
+
+def cell_metrics(folder: Path, kind: str) -> dict[str, float]:
+    """Every metric of one finished cell."""
+    if kind == "run":
+        return episode_metrics(_read_csv(folder / "run.csv"))
+    return {
+        **episode_metrics(_read_csv(folder / "eval.csv")),
+        **train_metrics(_read_csv(folder / "episodes.csv")),
+    }
+
+
+def mean_ci95(values: Iterable[float]) -> tuple[float, float, float, int]:
+    """(mean, low, high, n) of the finite ``values``: Student's t interval at 95 %; the interval
+    is NaN with fewer than two values."""
+    from scipy import stats
+
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    n = len(x)
+    if n == 0:
+        return math.nan, math.nan, math.nan, 0
+    mean = float(x.mean())
+    if n < 2:
+        return mean, math.nan, math.nan, 1
+    half = float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    return mean, mean - half, mean + half, n
+
+
+# ------------------------------------------------------------------------------------------------
+# A study folder
+
+
+def load_study(out: Path) -> dict[str, Any]:
+    path = Path(out) / "study.json"
+    try:
+        study = json.loads(path.read_text(encoding="utf-8"))
+        study["spec"], study["cells"]  # noqa: B018  (both must be there)
+    except OSError as exc:
+        raise UserError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (ValueError, KeyError, TypeError):
+        raise UserError(f"{path} is not a study record") from None
+    return study
+
+
+def group_keys(spec: dict[str, Any]) -> list[str]:
+    """Every grid key but the seed, and the variant's name (which stands for its flags)."""
+    keys = [k for k in spec["grid"] if k != "seed"]
+    return keys + (["variant"] if spec.get("variant") else [])
+
+
+def cell_table(out: Path) -> tuple[pd.DataFrame, list[str], dict[str, Any]]:
+    """One row per finished cell: its group keys, seed and metrics."""
+    study = load_study(out)
+    spec = study["spec"]
+    keys = group_keys(spec)
+    rows = []
+    for rec in study["cells"]:
+        if rec["status"] != "done":
+            continue
+        flags = rec["flags"]
+        row = {k: flags.get(k, False if k != "variant" else "") for k in keys}
+        row["seed"] = int(flags.get("seed", 0))
+        row["cell"] = rec["id"]
+        row.update(cell_metrics(Path(out) / "cells" / rec["id"], spec["kind"]))
+        rows.append(row)
+    return pd.DataFrame(rows), keys, study
+
+
+def summary_long(cells: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """INTERFACE.md's long form: one row per group and metric."""
+    rows = []
+    metrics = [m for m in METRICS if m in cells and cells[m].notna().any()]
+    for group, frame in cells.groupby(keys, sort=False, dropna=False) if keys else [((), cells)]:
+        group = group if isinstance(group, tuple) else (group,)
+        for metric in metrics:
+            mean, low, high, n = mean_ci95(frame[metric])
+            rows.append({**dict(zip(keys, group, strict=True)), "metric": metric, "mean": mean,
+                         "ci95_low": low, "ci95_high": high, "n_seeds": n})  # fmt: skip
+    return pd.DataFrame(rows, columns=[*keys, "metric", "mean", "ci95_low", "ci95_high", "n_seeds"])
+
+
+def _fmt(mean: float, low: float, high: float) -> str:
+    if not math.isfinite(mean):
+        return "-"
+    if not math.isfinite(low):
+        return f"{mean:.2f}"
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def summary_markdown(
+    long: pd.DataFrame, keys: list[str], study: dict[str, Any], warnings: list[str] = ()
+) -> str:
+    cells = study["cells"]
+    done = sum(c["status"] == "done" for c in cells)
+    lines = [
+        f"# Study summary ({study['spec']['kind']} cells: {done} of {len(cells)} finished)",
+        "",
+        "Each entry: the mean over seeds [Student-t 95 % interval] (n = seeds). `speed (pooled)`",
+        "is total distance over total time; `speed (episode mean)` the mean of per-episode",
+        "averages. Evaluation metrics are over held-out episodes (a run cell: its own episodes).",
+        "",
+        *(f"**Warning:** {w}." for w in warnings),
+        *([""] if warnings else []),
+    ]
+    by_mode = "mode" in keys
+    row_keys = [k for k in keys if k != "mode"]
+    metrics = [m for m in METRICS if m in set(long["metric"])]
+    for mode, frame in long.groupby("mode", sort=False) if by_mode else [("", long)]:
+        if by_mode:
+            lines += [f"## {mode} mode", ""]
+        heads = [*row_keys, *(f"{METRICS[m][0]}" + (f" [{METRICS[m][1]}]" if METRICS[m][1] else "")
+                              for m in metrics), "n"]  # fmt: skip
+        lines += ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+        groups = frame.groupby(row_keys, sort=False, dropna=False) if row_keys else [((), frame)]
+        for group, g in groups:
+            group = group if isinstance(group, tuple) else (group,)
+            by_metric = g.set_index("metric")
+            cells_ = [str(v) for v in group]
+            for m in metrics:
+                r = by_metric.loc[m] if m in by_metric.index else None
+                cells_.append("-" if r is None else _fmt(r["mean"], r["ci95_low"], r["ci95_high"]))
+            cells_.append(str(int(by_metric["n_seeds"].max())))
+            lines.append("| " + " | ".join(cells_) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _label(row: pd.Series | dict, keys: list[str]) -> str:
+    parts = []
+    for k in keys:
+        v = row[k]
+        if isinstance(v, bool | np.bool_):
+            if v:
+                parts.append(k)
+        elif k in ("policy", "algo", "variant"):
+            parts.append(str(v))
+        else:
+            parts.append(f"{k}={v}")
+    return " ".join(parts) or "all"
+
+
+def plot_metrics(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
+    """Per mode: each of the main metrics as bars per group, with the 95 % intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    row_keys = [k for k in keys if k != "mode"]
+    modes = long.groupby("mode", sort=False) if "mode" in keys else [("all", long)]
+    for mode, frame in modes:
+        metrics = [m for m in BAR_METRICS if m in set(frame["metric"])]
+        if not metrics:
+            continue
+        fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.6), squeeze=False)
+        for ax, metric in zip(axes[0], metrics, strict=True):
+            f = frame[frame["metric"] == metric].reset_index(drop=True)
+            labels = [_label(r, row_keys) for _, r in f.iterrows()]
+            low = (f["mean"] - f["ci95_low"]).fillna(0.0).clip(lower=0.0)
+            high = (f["ci95_high"] - f["mean"]).fillna(0.0).clip(lower=0.0)
+            ax.bar(range(len(f)), f["mean"], yerr=[low, high], capsize=3, color="#4c72b0")
+            ax.set_xticks(range(len(f)), labels, rotation=60, ha="right", fontsize=7)
+            name, unit = METRICS[metric]
+            ax.set_title(f"{name}" + (f" [{unit}]" if unit else ""), fontsize=9)
+            ax.grid(axis="y", alpha=0.3)
+        fig.suptitle(f"{mode} mode: mean over seeds, 95 % interval", fontsize=10)
+        fig.tight_layout()
+        path = out / f"metrics_{mode}.png"
+        with atomic_open(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+CURVES = (
+    ("reward", "reward"),
+    ("collision", f"collisions per episode (rolling {ROLLING})"),
+    ("avg_speed_mps", "avg speed [m/s]"),
+)
+
+
+def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) -> list[Path]:
+    """Per mode: the training curves of each group, mean over seeds, the seeds' range shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    row_keys = [k for k in keys if k != "mode"]
+    modes = cells.groupby("mode", sort=False) if "mode" in keys else [("all", cells)]
+    for mode, frame in modes:
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+        groups = frame.groupby(row_keys, sort=False) if row_keys else [((), frame)]
+        for _, g in groups:
+            curves = []
+            for _, cell in g.iterrows():
+                df = _read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
+                    "episode"
+                )
+                curves.append(df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean())
+            n = min(len(c) for c in curves)
+            label = _label(g.iloc[0], row_keys)
+            for ax, (col, _) in zip(axes, CURVES, strict=True):
+                stack = np.stack([c[col].to_numpy()[:n] for c in curves])
+                x = np.arange(n)
+                (line,) = ax.plot(x, stack.mean(axis=0), linewidth=1.2, label=label)
+                if len(curves) > 1:
+                    ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), alpha=0.2,
+                                    color=line.get_color(), linewidth=0)  # fmt: skip
+        for ax, (_, name) in zip(axes, CURVES, strict=True):
+            ax.set_xlabel("episode")
+            ax.set_title(name, fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"training, {mode} mode: mean over seeds, range shaded", fontsize=10)
+        fig.tight_layout()
+        path = out / f"training_{mode}.png"
+        with atomic_open(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def stale_warnings(study: dict[str, Any]) -> list[str]:
+    """One line per commit whose code differs from the checkout's (results that may be stale)."""
+    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, code_version
+
+    here = code_version()
+    commits: dict[str, int] = {}
+    for rec in study["cells"]:
+        if rec["status"] == "done" and rec.get("commit"):
+            commits[rec["commit"]] = commits.get(rec["commit"], 0) + 1
+    out = []
+    for commit, n in sorted(commits.items()):
+        if commit.endswith("+dirty"):
+            out.append(f"{n} cell(s) were made by uncommitted code (on {commit[:12]}+dirty)")
+            continue
+        if commit == here:
+            continue
+        try:
+            same = (
+                subprocess.run(
+                    [
+                        "git",
+                        "-C",
+                        str(REPO_ROOT),
+                        "diff",
+                        "--quiet",
+                        commit,
+                        "HEAD",
+                        "--",
+                        *CODE_PATHS,
+                    ],
+                    capture_output=True,
+                    timeout=10,
+                ).returncode  # fmt: skip
+                == 0
+            )
+        except (OSError, subprocess.SubprocessError):
+            same = False
+        if not same:
+            out.append(
+                f"{n} cell(s) were made by older code ({commit[:12]}; the checkout is "
+                f"{here[:12]}): the results may be stale"
+            )
+    return out
+
+
+def aggregate_study(out: Path, dest: Path | None = None) -> list[Path]:
+    """Write ``summary.csv``, ``summary.md`` and the plots of the study in ``out`` into ``dest``
+    (default ``out``); returns the paths written."""
+    out = Path(out)
+    dest = Path(dest) if dest is not None else out
+    cells, keys, study = cell_table(out)
+    if cells.empty:
+        raise UserError(f"{out}: no finished cell to aggregate")
+    long = summary_long(cells, keys)
+    paths = [dest / "summary.csv", dest / "summary.md"]
+    with atomic_open(paths[0], "w", encoding="utf-8", newline="") as fh:
+        long.to_csv(fh, index=False, float_format="%.6g")
+    warnings = stale_warnings(study)
+    for w in warnings:
+        print(f"warning: {out}: {w}", file=sys.stderr)
+    atomic_write_text(paths[1], summary_markdown(long, keys, study, warnings))
+    paths += plot_metrics(long, keys, dest)
+    if study["spec"]["kind"] == "train":
+        paths += plot_training(cells, keys, out, dest)
+    return paths
