@@ -14,7 +14,9 @@ Per cell (one seed), from its per-episode CSVs (``run.csv``; or ``eval.csv`` and
   ``train_last100_reward``.
 
 Per group (every flag but the seed, and the variant): the mean over its seeds, a Student-t 95 %
-confidence interval (empty with one seed) and the number of seeds. ``summary.csv`` is the long
+confidence interval (empty with one seed; clipped to the metric's range, e.g. 0-100 % for a
+rate, since with three seeds the t interval of a rare event reaches below zero) and the number
+of seeds. ``summary.csv`` is the long
 form of INTERFACE.md, ``summary.md`` a table per mode, ``metrics_<mode>.png`` the metrics as bars
 with their intervals, ``training_<mode>.png`` the training curves (mean over seeds, the seeds'
 range shaded).
@@ -50,6 +52,21 @@ METRICS: dict[str, tuple[str, str]] = {
     "train_last100_collisions_per_100": ("last-100 train collisions / 100", ""),
     "train_last100_speed_mps": ("last-100 train speed (pooled)", "m/s"),
     "train_last100_reward": ("last-100 train reward", ""),
+}
+_PERCENT = (0.0, 100.0)
+_NON_NEGATIVE = (0.0, math.inf)
+# metric -> the range its interval is clipped to (rewards are unbounded)
+RANGES: dict[str, tuple[float, float]] = {
+    "eval_collision_rate": _PERCENT,
+    "eval_arrival_rate": _PERCENT,
+    "eval_speed_mps": _NON_NEGATIVE,
+    "eval_mean_speed_mps": _NON_NEGATIVE,
+    "eval_travel_time_s": _NON_NEGATIVE,
+    "eval_overrides_per_episode": _NON_NEGATIVE,
+    "eval_mpc_fallback_rate": _PERCENT,
+    "train_collisions_per_100": _PERCENT,
+    "train_last100_collisions_per_100": _PERCENT,
+    "train_last100_speed_mps": _NON_NEGATIVE,
 }
 BAR_METRICS = ("eval_collision_rate", "eval_arrival_rate", "eval_speed_mps", "eval_travel_time_s")
 LAST = 100  # [episodes] the end of a training curve
@@ -176,6 +193,9 @@ def summary_long(cells: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
         group = group if isinstance(group, tuple) else (group,)
         for metric in metrics:
             mean, low, high, n = mean_ci95(frame[metric])
+            lo_bound, hi_bound = RANGES.get(metric, (-math.inf, math.inf))
+            if n > 1:
+                low, high = max(low, lo_bound), min(high, hi_bound)
             rows.append({**dict(zip(keys, group, strict=True)), "metric": metric, "mean": mean,
                          "ci95_low": low, "ci95_high": high, "n_seeds": n})  # fmt: skip
     return pd.DataFrame(rows, columns=[*keys, "metric", "mean", "ci95_low", "ci95_high", "n_seeds"])
