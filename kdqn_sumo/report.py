@@ -9,6 +9,11 @@ episodes, the paper's "collisions per 100 episodes"), and when several training 
 mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 11 and 13). With
 evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mode>/eval.csv``),
 ``eval_table.{csv,md}`` puts them side by side per mode: the paper's Table IV.
+
+A folder written by ``kdqn-sumo study`` (it holds ``study.json``) is aggregated over its seeds
+instead (:mod:`kdqn_sumo.aggregate`: ``summary.csv`` in long form with 95 % intervals,
+``summary.md``, plots), into ``--out`` or, without it, into the study's folder; a warning names
+cells made by older code than the checkout's.
 """
 
 from __future__ import annotations
@@ -29,7 +34,10 @@ ROLLING = 100  # [episodes] window of the training curves
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dirs", nargs="+", type=Path, help="run folders (searched for per-episode CSVs)")
     p.add_argument(
-        "--out", type=Path, required=True, help="folder for summary.csv, summary.md, *.png"
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for summary.csv, summary.md, *.png (a study: default its own folder)",
     )
 
 
@@ -178,7 +186,13 @@ def plot_comparisons(runs: dict[str, pd.DataFrame], out: Path) -> list[Path]:
 
 
 def main(args: argparse.Namespace) -> int:
-    runs = find_runs(list(args.dirs))
+    dirs = list(args.dirs)
+    studies = [d for d in dirs if (d / "study.json").is_file()]
+    if studies:
+        return _report_studies(dirs, studies, args.out)
+    if args.out is None:
+        raise UserError("--out is required unless every folder is a study")
+    runs = find_runs(dirs)
     out = ensure_writable_dir(args.out)
     table = pd.DataFrame([summarise(n, df) for n, df in runs.items()])
     with atomic_open(out / "summary.csv", "w", encoding="utf-8", newline="") as fh:
@@ -193,6 +207,22 @@ def main(args: argparse.Namespace) -> int:
         atomic_write_text(out / "eval_table.md", markdown(compared))
     print(markdown(table), end="")
     print(f"wrote {out / 'summary.csv'}, {out / 'summary.md'} and {len(plots)} plot(s)")
+    return 0
+
+
+def _report_studies(dirs: list[Path], studies: list[Path], out: Path | None) -> int:
+    from kdqn_sumo.aggregate import aggregate_study
+
+    if len(studies) != len(dirs):
+        others = ", ".join(str(d) for d in dirs if d not in studies)
+        raise UserError(f"study folders cannot be mixed with run folders ({others})")
+    if out is not None and len(studies) > 1:
+        raise UserError("--out takes one study; without it each study is reported in its folder")
+    for study in studies:
+        dest = ensure_writable_dir(out) if out is not None else study
+        paths = aggregate_study(study, dest)
+        print((dest / "summary.md").read_text(encoding="utf-8"), end="")
+        print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 
