@@ -9,6 +9,9 @@ Every number is measured in the run that prints it; nothing is cached or typed i
   installed, its ``roundabout-v0`` with a random policy. Resets are timed in all of ours.
 * ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP.
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
+* ``study``: cells per minute of one 8-cell run-only study (:data:`STUDY_BENCH_SPEC`) with one
+  local worker, with two, and on a local Ray instance with two CPUs (Ray's start-up, about 3 s,
+  is not counted; its workers' start is). Each study starts from an empty folder.
 """
 
 from __future__ import annotations
@@ -26,7 +29,15 @@ import numpy as np
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
-PARTS = ("env", "kan", "mpc")
+PARTS = ("env", "kan", "mpc", "study")
+# The study of `bench study`: 8 cells of 10 random-policy episodes with the full stack.
+STUDY_BENCH_SPEC = """kind = "run"
+episodes = 10
+[grid]
+policy = ["random"]
+mode = ["normal"]
+seed = [0, 1, 2, 3, 4, 5, 6, 7]
+"""
 MPC_SCENES = Path(__file__).resolve().parent / "data" / "mpc_scenes.json"
 
 
@@ -225,6 +236,47 @@ def bench_mpc(seed: int) -> dict[str, float]:
     return out
 
 
+def bench_study() -> dict[str, float]:
+    """Cells per minute of :data:`STUDY_BENCH_SPEC` on 1 and 2 local workers and on Ray with 2."""
+    import contextlib
+    import io
+    import tempfile
+
+    from kdqn_sumo.study import run_study
+
+    def timed(tmp: Path, name: str, **kw: Any) -> float:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            t0 = time.perf_counter()
+            code = run_study(tmp / "spec.toml", tmp / name, progress=False, **kw)
+            wall = time.perf_counter() - t0
+        if code != 0:
+            raise RuntimeError(f"bench study {name}: exit status {code}")
+        return 8 * 60.0 / wall
+
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="kdqn_bench_study_") as d:
+        tmp = Path(d)
+        (tmp / "spec.toml").write_text(STUDY_BENCH_SPEC, encoding="utf-8")
+        out["study.local1.cells_per_minute"] = timed(tmp, "local1", workers=1)
+        out["study.local2.cells_per_minute"] = timed(tmp, "local2", workers=2)
+        out["study.local2_over_local1"] = (
+            out["study.local2.cells_per_minute"] / out["study.local1.cells_per_minute"]
+        )
+        try:
+            import ray
+        except ImportError:
+            return out
+        ray.init(num_cpus=2, log_to_driver=False, include_dashboard=False)
+        try:
+            out["study.ray2.cells_per_minute"] = timed(tmp, "ray2", workers=2, backend="ray")
+        finally:
+            ray.shutdown()
+        out["study.ray2_over_local2"] = (
+            out["study.ray2.cells_per_minute"] / out["study.local2.cells_per_minute"]
+        )
+    return out
+
+
 def main(args: argparse.Namespace) -> int:
     if args.sim_seconds <= 0:
         raise UserError(f"--sim-seconds must be positive, got {args.sim_seconds}")
@@ -245,6 +297,8 @@ def main(args: argparse.Namespace) -> int:
             results.update(bench_kan())
         elif part == "mpc":
             results.update(bench_mpc(args.seed))
+        elif part == "study":
+            results.update(bench_study())
     width = max(len(k) for k in results) if results else 0
     for key, value in results.items():
         print(
