@@ -141,3 +141,45 @@ def test_existing_csv_is_not_clobbered_by_a_failing_run(cli, tmp_path):
     csv.write_text("precious\n")
     code, _, _ = cli("run", "--mode", "extreme", "--csv", csv, "--episodes", "1", "--no-progress")
     assert code == 2 and csv.read_text() == "precious\n"
+
+
+def test_run_seeds_give_disjoint_episodes_the_ones_eval_uses(cli, tmp_path):
+    from kdqn_sumo.learner import episode_seed
+
+    seen = {}
+    for seed in (0, 1):
+        csv = tmp_path / f"s{seed}.csv"
+        code, _, _ = cli(
+            "run", "--policy", "idle", "--episodes", "3", "--seed", seed, "--csv", csv,
+            "--no-progress", "--no-inspector", "--no-mpc",
+        )  # fmt: skip
+        assert code == 0
+        seen[seed] = list(pd.read_csv(csv).episode_seed)
+        assert seen[seed] == [episode_seed(seed, i, held_out=True) for i in range(3)]
+    assert not set(seen[0]) & set(seen[1])
+
+
+def test_the_constant_floors_and_the_distance_driven(cli, tmp_path):
+    rows = {}
+    for policy in ("idle", "faster"):
+        csv = tmp_path / f"{policy}.csv"
+        code, out, _ = cli(
+            "run", "--policy", policy, "--mode", "normal", "--episodes", "4", "--seed", "2",
+            "--csv", csv, "--no-progress", "--no-inspector", "--no-mpc",
+        )  # fmt: skip
+        assert code == 0 and out.startswith(f"{policy} normal:")
+        rows[policy] = df = pd.read_csv(csv)
+        assert set(df.algo) == {policy}
+        # distance is the ground speed integrated over the episode's time
+        assert df.distance_m.to_numpy() == pytest.approx(
+            (df.avg_speed_mps * df.sim_time_s).to_numpy(), rel=1e-3, abs=0.05
+        )
+    idle, faster = rows["idle"], rows["faster"]
+    # IDLE keeps the initial 10 m/s target, which the direct tracking holds from the start
+    assert idle.distance_m.sum() / idle.sim_time_s.sum() == pytest.approx(10.0, abs=0.05)
+    assert faster.distance_m.sum() / faster.sim_time_s.sum() > 12.0
+
+
+def test_an_unknown_policy_names_the_choices(cli, tmp_path):
+    code, _, err = cli("run", "--policy", "fastest", "--csv", tmp_path / "x.csv")
+    assert code == 2 and "faster, idle" in err and not (tmp_path / "x.csv").exists()

@@ -1,0 +1,376 @@
+"""`kdqn-sumo study`: specs, cells, both backends, resume, failures, aggregation, provenance."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from kdqn_sumo.aggregate import aggregate_study, mean_ci95, stale_warnings
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.study import code_version, load_spec, spec_from_dict
+
+# Two fixed-policy cells of two short episodes each, without the safety layer (fast).
+TINY = """kind = "run"
+episodes = 2
+[grid]
+policy = ["faster", "idle"]
+mode = ["normal"]
+seed = [3]
+[[variant]]
+name = "plain"
+no-inspector = true
+no-mpc = true
+"""
+
+# Training cells on CartPole: a few seconds each, checkpointed, resumable.
+TRAIN = """kind = "train"
+episodes = 120
+eval_episodes = 3
+[grid]
+algo = ["dqn"]
+env = ["CartPole-v1"]
+seed = [0, 1, 2]
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _csvs(folder: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted((folder / "cells").rglob("*.csv"))
+    }
+
+
+def _study(*args: str | Path, check: bool = False) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "kdqn_sumo.cli", "study", *map(str, args), "--no-progress"],
+        capture_output=True,
+        text=True,
+        check=check,
+        timeout=600,
+    )
+
+
+# --- the spec ------------------------------------------------------------------------------------
+
+
+def test_a_grid_crossed_with_variants_gives_one_cell_per_combination(tmp_path):
+    spec = load_spec(_write(tmp_path, TINY + '[[variant]]\nname = "layer"\n'))
+    cells = spec.cells()
+    assert len(cells) == 2 * 1 * 1 * 2
+    assert len({c.id for c in cells}) == 4
+    plain = [c for c in cells if c.variant == "plain"]
+    assert all(c.flags["no-inspector"] is True and c.flags["no-mpc"] is True for c in plain)
+    assert all("no-inspector" not in c.flags for c in cells if c.variant == "layer")
+    argv = plain[0].commands()[0]
+    assert argv[:1] == ["run"] and "--no-inspector" in argv and "--csv" in argv
+    assert argv[argv.index("--seed") + 1] == "3" and argv[argv.index("--episodes") + 1] == "2"
+
+
+def test_a_train_cell_is_a_training_then_a_greedy_evaluation_on_its_seed(tmp_path):
+    cell = load_spec(_write(tmp_path, TRAIN)).cells()[1]
+    train, evaluate = cell.commands()
+    assert train[0] == "train" and train[train.index("--episodes") + 1] == "120"
+    assert evaluate[0] == "eval" and evaluate[evaluate.index("--seed") + 1] == "1"
+    assert evaluate[evaluate.index("--episodes") + 1] == "3"
+    assert cell.commands(resume=True)[0][-1] == "--resume"
+
+
+@pytest.mark.parametrize(
+    ("text", "names"),
+    [
+        ('kind = "run"\nepisodes = 2\ncolour = 1\n[grid]\nseed = [0]\n', "colour"),
+        ('kind = "walk"\nepisodes = 2\n[grid]\nseed = [0]\n', "kind"),
+        ('kind = "run"\nepisodes = 0\n[grid]\nseed = [0]\n', "episodes"),
+        ('kind = "run"\n[grid]\nseed = [0]\n', "episodes"),
+        ('kind = "run"\nepisodes = 2\n[grid]\n', "grid"),
+        ('kind = "run"\nepisodes = 2\n', "grid"),
+        ('kind = "run"\nepisodes = 2\n[grid]\nseed = []\n', "grid.seed"),
+        ('kind = "run"\nepisodes = 2\n[grid]\nspeed = [1]\n', "grid.speed"),
+        ('kind = "run"\nepisodes = 2\n[grid]\ncsv = ["x.csv"]\n', "grid.csv"),
+        ('kind = "run"\nepisodes = 2\n[grid]\nmode = ["normal", "jammed"]\n', "mode"),
+        ('kind = "run"\nepisodes = 2\n[grid]\npolicy = ["fastest"]\n', "policy"),
+        ('kind = "run"\nepisodes = 2\n[grid]\nhorizon = ["eight"]\n', "--horizon"),
+        ('kind = "run"\nepisodes = 2\n[grid]\nno-mpc = [1]\n', "grid.no-mpc"),
+        ('kind = "run"\nepisodes = 2\neval_episodes = 5\n[grid]\nseed = [0]\n', "eval_episodes"),
+        ('kind = "train"\nepisodes = 2\n[grid]\nseed = [0]\n', "grid.algo"),
+        ('kind = "train"\nepisodes = 2\n[grid]\nalgo = ["sac"]\n', "--algo"),
+        (
+            'kind = "run"\nepisodes = 2\n[grid]\nseed = [0]\n[[variant]]\nname = "a"\n'
+            '[[variant]]\nname = "a"\n',
+            "variant[1].name",
+        ),
+        (
+            'kind = "run"\nepisodes = 2\n[grid]\nseed = [0]\n[[variant]]\nname = "a"\nseed = 1\n',
+            "variant[0].seed",
+        ),
+        ('kind = "run"\nepisodes = 2\n[grid]\nseed = [0]\n[[variant]]\nno-mpc = true\n', "name"),
+        ('kind = "run"\nepisodes = [2\n', "not valid TOML"),
+    ],
+)
+def test_a_bad_spec_is_one_line_naming_the_key_exit_2_and_nothing_written(
+    tmp_path, cli, text, names
+):
+    spec = _write(tmp_path, text)
+    with pytest.raises(UserError) as info:
+        load_spec(spec)
+    assert names in str(info.value)
+    out = tmp_path / "study"
+    code, stdout, stderr = cli("study", spec, "--out", out)
+    assert code == 2 and stdout == ""
+    assert stderr.startswith("kdqn-sumo study: error:") and len(stderr.strip().splitlines()) == 1
+    assert names in stderr and "Traceback" not in stderr
+    assert not out.exists()
+
+
+def test_bad_command_line_options_are_refused_before_anything_is_written(tmp_path, cli):
+    spec = _write(tmp_path, TINY)
+    for extra in (("--workers", "0"), ("--ray-address", "127.0.0.1:1")):
+        code, _, stderr = cli("study", spec, "--out", tmp_path / "s", *extra)
+        assert code == 2 and extra[0] in stderr
+    code, _, stderr = cli("study", tmp_path / "missing.toml", "--out", tmp_path / "s")
+    assert code == 2 and "missing.toml" in stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_path_flags_are_made_absolute_so_that_cells_can_run_in_their_own_folder(tmp_path):
+    (tmp_path / "overrides.json").write_text('{"lr": 0.001}')
+    text = TRAIN.replace("seed = [0, 1, 2]", 'seed = [0]\nconfig = ["overrides.json"]')
+    cell = spec_from_dict(__import__("tomllib").loads(text), "spec", cwd=tmp_path).cells()[0]
+    assert cell.flags["config"] == str(tmp_path / "overrides.json")
+    assert "--config" not in cell.commands(resume=True)[0]  # the checkpoint has the config
+
+
+# --- running ---------------------------------------------------------------------------------
+
+
+def test_a_local_study_runs_every_cell_records_it_and_aggregates(tmp_path, cli):
+    spec = _write(tmp_path, TINY)
+    out = tmp_path / "study"
+    code, stdout, stderr = cli("study", spec, "--out", out, "--workers", "2", "--no-progress")
+    assert code == 0, stderr
+    record = json.loads((out / "study.json").read_text())
+    assert (out / "study.toml").read_text() == TINY
+    assert [c["status"] for c in record["cells"]] == ["done", "done"]
+    for cell in record["cells"]:
+        assert cell["seconds"] > 0 and cell["commit"] == code_version() and cell["error"] == ""
+        assert cell["flags"]["mode"] == "normal" and cell["flags"]["variant"] == "plain"
+        df = pd.read_csv(out / "cells" / cell["id"] / "run.csv")
+        assert len(df) == 2 and set(df.algo) == {cell["flags"]["policy"]}
+        assert set(df.seed) == {3}
+    assert stdout.count("done ") == 2 and "summary.csv" in stdout
+    summary = pd.read_csv(out / "summary.csv")
+    assert list(summary.columns) == [
+        "policy", "mode", "variant", "metric", "mean", "ci95_low", "ci95_high", "n_seeds",
+    ]  # fmt: skip
+    assert {"eval_collision_rate", "eval_arrival_rate", "eval_speed_mps"} <= set(summary.metric)
+    assert (summary.n_seeds == 1).all() and summary.ci95_low.isna().all()  # one seed: no interval
+    assert "## normal mode" in (out / "summary.md").read_text()
+    assert (out / "metrics_normal.png").stat().st_size > 0
+
+    # The same command again finds every cell finished and runs none.
+    code, stdout, _ = cli("study", spec, "--out", out, "--no-progress")
+    assert code == 0 and "2 finished, 0 to run" in stdout and "done " not in stdout
+
+
+def test_a_different_spec_into_a_study_folder_is_refused(tmp_path, cli):
+    out = tmp_path / "study"
+    assert cli("study", _write(tmp_path, TINY), "--out", out, "--no-progress")[0] == 0
+    before = (out / "study.json").read_bytes()
+    other = _write(tmp_path, TINY.replace("seed = [3]", "seed = [4]"), "other.toml")
+    code, _, stderr = cli("study", other, "--out", out)
+    assert code == 2 and "holds another study" in stderr
+    assert (out / "study.json").read_bytes() == before
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "a.txt").write_text("mine")
+    code, _, stderr = cli("study", other, "--out", tmp_path / "notes")
+    assert code == 2 and "holds no study.json" in stderr
+
+
+def test_a_failing_cell_is_recorded_and_the_others_go_on(tmp_path, cli):
+    bad = tmp_path / "broken.pt"
+    bad.write_bytes(b"not a checkpoint")
+    text = TINY.replace('policy = ["faster", "idle"]', f'policy = ["faster", "{bad}"]')
+    out = tmp_path / "study"
+    code, _, stderr = cli("study", _write(tmp_path, text), "--out", out, "--no-progress")
+    assert code == 1
+    cells = {c["flags"]["policy"]: c for c in json.loads((out / "study.json").read_text())["cells"]}
+    assert cells["faster"]["status"] == "done"
+    failed = cells[str(bad)]
+    assert failed["status"] == "failed" and "broken.pt" in failed["error"]
+    assert "1 cell(s) failed" in stderr and failed["id"] in stderr
+    assert (out / "summary.csv").is_file()  # the finished cells are still aggregated
+
+
+def test_ray_and_local_backends_write_the_same_cells_byte_for_byte(tmp_path):
+    if not os.environ.get("CI"):
+        pytest.importorskip("ray")
+    spec = _write(tmp_path, TINY)
+    local = _study(spec, "--out", tmp_path / "local", "--workers", "2", check=True)
+    ray_run = _study(spec, "--out", tmp_path / "ray", "--workers", "2", "--backend", "ray")
+    assert ray_run.returncode == 0, ray_run.stderr
+    assert "ray, 2 workers" in ray_run.stdout and "local, 2 workers" in local.stdout
+    assert _csvs(tmp_path / "local") == _csvs(tmp_path / "ray") and _csvs(tmp_path / "ray")
+    for name in ("run.config.json",):
+        for cell in (tmp_path / "local" / "cells").iterdir():
+            assert (cell / name).read_bytes() == (
+                tmp_path / "ray" / "cells" / cell.name / name
+            ).read_bytes()
+
+
+@pytest.mark.slow
+def test_an_interrupted_study_resumes_to_the_same_csvs_as_an_uninterrupted_one(tmp_path):
+    spec = _write(tmp_path, TRAIN)
+    whole = tmp_path / "whole"
+    _study(spec, "--out", whole, "--workers", "1", check=True)
+
+    out = tmp_path / "parts"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kdqn_sumo.cli", "study", str(spec), "--out", str(out),
+         "--workers", "1", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    record = out / "study.json"
+    while time.monotonic() < deadline:  # wait for one finished cell and the next one started
+        if (
+            record.is_file()
+            and '"done"' in record.read_text()
+            and any(
+                (c / "episodes.csv").is_file() and not (c / "eval.csv").is_file()
+                for c in (out / "cells").iterdir()
+            )
+        ):
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert "run the same command to resume" in stderr
+    statuses = [c["status"] for c in json.loads(record.read_text())["cells"]]
+    assert statuses.count("done") >= 1 and "pending" in statuses and "failed" not in statuses
+    interrupted = [c for c in (out / "cells").iterdir() if not (c / "eval.csv").is_file()]
+    assert any((c / "checkpoint.pt").is_file() for c in interrupted)  # saved on the way out
+
+    again = _study(spec, "--out", out, "--workers", "1", check=True)
+    assert f"{statuses.count('done')} finished" in again.stdout
+    assert _csvs(out) == _csvs(whole) and len(_csvs(whole)) == 6
+    logs = "".join((c / "cell.log").read_text() for c in interrupted)
+    assert "--resume" in logs
+
+
+# --- aggregation -------------------------------------------------------------------------------
+
+
+def _fake_run_cell(
+    folder: Path, collisions: list[int], distance: float, time_s: float, reward: float = 1.0
+) -> None:
+    folder.mkdir(parents=True)
+    n = len(collisions)
+    pd.DataFrame(
+        {
+            "algo": "faster", "mode": "hard", "seed": 0, "episode": range(n), "phase": "eval",
+            "steps": 10, "sim_time_s": time_s, "reward": reward, "collision": collisions,
+            "arrived": [1 - c for c in collisions], "truncated": 0, "avg_speed_mps": 99.0,
+            "travel_time_s": [time_s if c == 0 else "" for c in collisions],
+            "lane_changes": 0, "inspector_overrides": 2, "mpc_fallbacks": 1, "min_ttc_s": 3.0,
+            "mpc_solves": 10, "distance_m": distance,
+        }
+    ).to_csv(folder / "run.csv", index=False)  # fmt: skip
+
+
+def _fake_study(tmp_path: Path, commit: str) -> Path:
+    out = tmp_path / "fake"
+    spec = {"kind": "run", "episodes": 4, "grid": {"policy": ["faster"], "mode": ["hard"],
+            "seed": [0, 1, 2]}, "variant": []}  # fmt: skip
+    cells = []
+    for seed, coll in enumerate(([0, 0, 0, 1], [0, 1, 1, 0], [0, 0, 0, 0])):
+        cid = f"policy-faster__mode-hard__seed-{seed}"
+        _fake_run_cell(
+            out / "cells" / cid, coll, distance=100.0 * (seed + 1), time_s=10.0, reward=seed + 1
+        )
+        cells.append({"id": cid, "flags": {"policy": "faster", "mode": "hard", "seed": seed},
+                      "status": "done", "seconds": 1.0, "commit": commit, "error": ""})  # fmt: skip
+    (out / "study.json").write_text(json.dumps({"format": "x", "spec": spec, "cells": cells}))
+    return out
+
+
+def test_the_summary_is_the_mean_and_t_interval_over_seeds(tmp_path):
+    out = _fake_study(tmp_path, code_version())
+    aggregate_study(out)
+    s = pd.read_csv(out / "summary.csv").set_index("metric")
+    t975 = 4.302652729911275  # Student's t, 0.975 quantile, 2 degrees of freedom
+    # rewards 1, 2, 3 (unbounded): mean 2, sd 1
+    row = s.loc["eval_reward"]
+    assert row["mean"] == pytest.approx(2.0)
+    assert row["ci95_low"] == pytest.approx(2.0 - t975 / math.sqrt(3), rel=1e-5)
+    assert row["ci95_high"] == pytest.approx(2.0 + t975 / math.sqrt(3), rel=1e-5)
+    assert row["n_seeds"] == 3 and row["policy"] == "faster" and row["mode"] == "hard"
+    # collision rates 25 %, 50 %, 0 %: mean 25, sd 25; the interval is clipped at 0 %
+    half = t975 * 25.0 / math.sqrt(3)
+    row = s.loc["eval_collision_rate"]
+    assert row["mean"] == pytest.approx(25.0) and row["ci95_low"] == 0.0
+    assert row["ci95_high"] == pytest.approx(25.0 + half, rel=1e-5)
+    # pooled speed: distance over time, not the per-episode average column
+    assert s.loc["eval_speed_mps", "mean"] == pytest.approx((10 + 20 + 30) / 3)
+    assert s.loc["eval_mean_speed_mps", "mean"] == pytest.approx(99.0)
+    assert s.loc["eval_mpc_fallback_rate", "mean"] == pytest.approx(10.0)
+    assert s.loc["eval_overrides_per_episode", "mean"] == pytest.approx(2.0)
+    assert s.loc["eval_travel_time_s", "mean"] == pytest.approx(10.0)
+    md = (out / "summary.md").read_text()
+    assert "## hard mode" in md and f"25.00 [0.00, {25 + half:.2f}]" in md
+
+
+def test_report_on_a_study_aggregates_it_in_place_and_warns_of_older_code(tmp_path, cli):
+    out = _fake_study(tmp_path, "0" * 40)
+    assert stale_warnings(json.loads((out / "study.json").read_text()))
+    code, stdout, stderr = cli("report", out)
+    assert code == 0 and (out / "summary.csv").is_file() and "Study summary" in stdout
+    assert "older code" in stderr and "older code" in (out / "summary.md").read_text()
+    fresh = _fake_study(tmp_path / "b", code_version())
+    code, _, stderr = cli("report", fresh)
+    assert code == 0 and "older code" not in stderr
+
+
+@given(st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=30))
+def test_the_interval_is_centred_on_the_mean_and_holds_it(values):
+    mean, low, high, n = mean_ci95(values)
+    assert n == len(values)
+    assert mean == pytest.approx(float(np.mean(values)), abs=1e-6)
+    assert low <= mean + 1e-9 and mean <= high + 1e-9
+    assert (high - mean) == pytest.approx(mean - low, abs=1e-6)
+    if max(values) == min(values):
+        assert high - low == pytest.approx(0.0, abs=1e-9)
+
+
+def test_no_finite_value_gives_no_mean():
+    assert math.isnan(mean_ci95([math.nan])[0]) and mean_ci95([])[3] == 0
+
+
+def test_a_rate_interval_is_clipped_to_0_100_percent(tmp_path):
+    out = _fake_study(tmp_path, code_version())
+    for cell in (out / "cells").iterdir():  # collisions 0, 0 and 1 in 4: mean 8.3 %, sd 14.4 %
+        df = pd.read_csv(cell / "run.csv")
+        df["collision"] = [0, 0, 0, 1] if cell.name.endswith("0") else [0, 0, 0, 0]
+        df.to_csv(cell / "run.csv", index=False)
+    aggregate_study(out)
+    row = pd.read_csv(out / "summary.csv").set_index("metric").loc["eval_collision_rate"]
+    assert row["ci95_low"] == 0.0 and row["mean"] == pytest.approx(25.0 / 3)
+    assert row["ci95_high"] == pytest.approx(25.0 / 3 + 4.302652729911275 * 14.433756 / 3**0.5)
