@@ -8,6 +8,7 @@ Per cell (one seed), from its per-episode CSVs (``run.csv``; or ``eval.csv`` and
   total ground distance over total time on the road, sum ``distance_m`` / sum ``sim_time_s``),
   ``eval_mean_speed_mps`` (the mean of the per-episode average speeds, which favours short fast
   episodes that end in a crash), ``eval_travel_time_s`` (mean over arrived episodes),
+  ``eval_speed_std_mps`` (the mean of the per-episode speed standard deviations: smoothness),
   ``eval_overrides_per_episode``, ``eval_mpc_fallback_rate`` [% of MPC solves], ``eval_reward``;
 * the paper's reading, during training: ``train_collisions_per_100`` (over all of training) and
   ``train_last100_collisions_per_100``, ``train_last100_speed_mps`` (pooled),
@@ -45,6 +46,7 @@ METRICS: dict[str, tuple[str, str]] = {
     "eval_speed_mps": ("speed (pooled)", "m/s"),
     "eval_mean_speed_mps": ("speed (episode mean)", "m/s"),
     "eval_travel_time_s": ("travel time", "s"),
+    "eval_speed_std_mps": ("speed std in an episode", "m/s"),
     "eval_overrides_per_episode": ("overrides / episode", ""),
     "eval_mpc_fallback_rate": ("MPC fallbacks", "% of solves"),
     "eval_reward": ("reward", ""),
@@ -62,6 +64,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "eval_speed_mps": _NON_NEGATIVE,
     "eval_mean_speed_mps": _NON_NEGATIVE,
     "eval_travel_time_s": _NON_NEGATIVE,
+    "eval_speed_std_mps": _NON_NEGATIVE,
     "eval_overrides_per_episode": _NON_NEGATIVE,
     "eval_mpc_fallback_rate": _PERCENT,
     "train_collisions_per_100": _PERCENT,
@@ -92,6 +95,9 @@ def episode_metrics(df: pd.DataFrame) -> dict[str, float]:
         "eval_speed_mps": _pooled_speed(df),
         "eval_mean_speed_mps": float(df["avg_speed_mps"].mean()),
         "eval_travel_time_s": float(travel[df["arrived"] == 1].mean()),
+        "eval_speed_std_mps": float(df["speed_std_mps"].mean())
+        if "speed_std_mps" in df
+        else math.nan,
         "eval_overrides_per_episode": float(df["inspector_overrides"].mean()),
         "eval_mpc_fallback_rate": 100.0 * float(df["mpc_fallbacks"].sum()) / solves
         if solves
