@@ -354,8 +354,12 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
 
 
 def stale_warnings(study: dict[str, Any]) -> list[str]:
-    """One line per commit whose code differs from the checkout's (results that may be stale)."""
-    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, code_version
+    """One line per commit whose code differs from the checkout's (results that may be stale).
+
+    Only the code that makes a cell's numbers counts: a change to the study runner, the
+    aggregation, the report, the benchmarks or the drawing does not make a cell stale.
+    """
+    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL, code_version
 
     here = code_version()
     commits: dict[str, int] = {}
@@ -382,6 +386,7 @@ def stale_warnings(study: dict[str, Any]) -> list[str]:
                         "HEAD",
                         "--",
                         *CODE_PATHS,
+                        *RESULT_NEUTRAL,
                     ],
                     capture_output=True,
                     timeout=10,

@@ -70,6 +70,11 @@ CELL_FILES = {
 LOG_NAME = "cell.log"
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what makes the results
+# ... except the modules that only run, aggregate, time or draw cells: a change to them does not
+# make a finished cell stale (git pathspecs).
+RESULT_NEUTRAL = tuple(
+    f":(exclude)kdqn_sumo/{m}.py" for m in ("study", "aggregate", "report", "bench", "render")
+)
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
 
@@ -365,7 +370,8 @@ def code_version() -> str:
             capture_output=True, text=True, check=True, timeout=10,
         ).stdout.strip()  # fmt: skip
         dirty = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--", *CODE_PATHS],
+            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--", *CODE_PATHS,
+             *RESULT_NEUTRAL],
             capture_output=True, text=True, check=True, timeout=10,
         ).stdout.strip()  # fmt: skip
     except (OSError, subprocess.SubprocessError):
