@@ -63,3 +63,29 @@ class VehicleState:
     def distance_to(self, other: VehicleState) -> float:
         """Centre-to-centre distance [m]."""
         return math.hypot(other.x - self.x, other.y - self.y)
+
+
+@dataclass(frozen=True, slots=True)
+class VehiclePose:
+    """Where a vehicle is and how it is oriented: what a drawing of the scene needs."""
+
+    id: str
+    x: float  # [m] centre of the front bumper (SUMO's vehicle position)
+    y: float  # [m]
+    heading: float  # [rad], 0 = +x, counter-clockwise
+    speed: float  # [m/s] SUMO's speed
+    length: float = VEHICLE_LENGTH  # [m]
+    width: float = VEHICLE_WIDTH  # [m]
+
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        """The box's four corners [m]: front left, front right, rear right, rear left."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        hw = 0.5 * self.width
+        fx, fy = self.x, self.y
+        rx, ry = fx - self.length * c, fy - self.length * s
+        return (
+            (fx - hw * s, fy + hw * c),
+            (fx + hw * s, fy - hw * c),
+            (rx + hw * s, ry - hw * c),
+            (rx - hw * s, ry + hw * c),
+        )

@@ -1,8 +1,15 @@
-"""The SUMO adapter: the one module that talks to libsumo.
+"""The SUMO adapter: the one module that talks to SUMO (libsumo, or traci for sumo-gui).
 
 It starts SUMO headless in-process, reloads it quickly for each episode (``libsumo.load``, a
 few milliseconds, instead of a new process), steps it, reads the ego's and its neighbours' states
 through subscriptions, applies the ego's commands and closes cleanly.
+
+With ``gui=True`` the same simulation runs in ``sumo-gui`` instead (libsumo has no GUI), driven
+through a traci connection: traci and libsumo have the same API, so the adapter holds the module
+(or connection) it uses in ``self._sim`` and every call goes through it. The simulation is the
+same: the same options, the same seed, the same commands (traci carries doubles exactly), so an
+episode in the GUI is the episode without it. Only the drawing differs: the ego is coloured and
+highlighted, and the view is set on the roundabout.
 
 The ego is driven only by our commands: speed mode 32 (no safe-speed, acceleration or
 right-of-way checks: :meth:`set_ego_speed` clamps the acceleration itself) and lane-change mode 0
@@ -13,21 +20,27 @@ readable). ``--time-to-teleport -1``: no jam is hidden by teleporting vehicles a
 
 libsumo allows one simulation per process: a second adapter that loads takes the simulation over
 from the first, which then raises :class:`SimulationError` when stepped (parallel runs need
-separate processes).
+separate processes). A GUI adapter has its own traci connection (its own sumo-gui process) and
+does not take part in that hand-over.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
+import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import libsumo
+import traci
 
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.records import Road, VehiclePose, VehicleState
 
 EGO_ID = "ego"
 SPEED_MODE_EGO = 32  # all of SUMO's speed checks off: the agent's commands are applied as given
@@ -57,7 +70,13 @@ _CTX_VARS = (
 VAR_ROAD = libsumo.VAR_ROAD_ID
 VAR_LANE = libsumo.VAR_LANE_ID
 VAR_SPEED = libsumo.VAR_SPEED
-CommandError = libsumo.TraCIException
+# libsumo and traci raise their own classes; ``except CommandError`` catches either.
+CommandError: tuple[type[Exception], ...] = (libsumo.TraCIException, traci.TraCIException)
+
+GUI_VIEW = "View #0"  # sumo-gui's first (default) view
+EGO_GUI_COLOUR = (230, 25, 25, 255)  # RGBA: the ego in red; SUMO's default colour is yellow
+GUI_WINDOW_SIZE = (1000, 1000)  # [px] sumo-gui's window (the screenshot is the view inside it)
+_GUI_LABELS = itertools.count()  # traci connection labels: one connection per GUI adapter
 
 _ACTIVE: SumoAdapter | None = None  # the one live simulation of this process
 
@@ -142,7 +161,17 @@ def _heading(sumo_angle_deg: float) -> float:
 
 
 class SumoAdapter:
-    """Owns the in-process SUMO simulation of one environment."""
+    """Owns the SUMO simulation of one environment: in-process libsumo, or sumo-gui via traci.
+
+    Args:
+        net_file: the network.
+        step_length: SUMO's step [s].
+        context_range: reach of the ego's neighbour subscription [m].
+        extra_args: more SUMO options.
+        gui: run the simulation in sumo-gui (needs a display) instead of headless libsumo.
+        gui_delay_ms: sumo-gui's delay between two steps [ms] (100 with 0.1 s steps: real time).
+        gui_view: (xmin, ymin, xmax, ymax) [m], the part of the network the GUI shows.
+    """
 
     def __init__(
         self,
@@ -150,6 +179,10 @@ class SumoAdapter:
         step_length: float,
         context_range: float = 200.0,
         extra_args: Sequence[str] = (),
+        *,
+        gui: bool = False,
+        gui_delay_ms: float = 0.0,
+        gui_view: tuple[float, float, float, float] | None = None,
     ) -> None:
         self.net_file = Path(net_file)
         if not self.net_file.is_file():
@@ -162,9 +195,19 @@ class SumoAdapter:
             raise UserError(
                 f"{self.net_file} is not a kdqn_sumo roundabout network (no known edges)"
             )
+        if gui_delay_ms < 0:
+            raise UserError(f"the GUI delay must be >= 0 ms, got {gui_delay_ms}")
+        if gui:
+            check_gui_available()  # fail when the environment is made, not at its first reset
         self.step_length = float(step_length)
         self.context_range = float(context_range)
         self.extra_args = tuple(extra_args)
+        self.gui = bool(gui)
+        self.gui_delay_ms = float(gui_delay_ms)
+        self.gui_view = gui_view
+        # The simulation's API: the libsumo module, or (GUI) the traci connection to sumo-gui.
+        self._sim: Any = libsumo
+        self._gui_label = f"kdqn_sumo_gui_{next(_GUI_LABELS)}" if self.gui else ""
         self._running = False
         self._ego_subscribed = False
         self._ring_factors: dict[int, float] | None = None
@@ -205,19 +248,42 @@ class SumoAdapter:
         ]
         for key, path in (outputs or {}).items():
             args += [f"--{key}-output", str(path)]
-        return args + list(self.extra_args)
+        return args + list(self.extra_args) + self._gui_args()
+
+    def _gui_args(self) -> list[str]:
+        """sumo-gui's own options, given again at every load (a load replaces all options):
+        start at once, quit when traci closes, the step delay, the window size."""
+        if not self.gui:
+            return []
+        return [
+            "--start",
+            "--quit-on-end",
+            "--delay",
+            f"{self.gui_delay_ms:g}",
+            "--window-size",
+            f"{GUI_WINDOW_SIZE[0]},{GUI_WINDOW_SIZE[1]}",
+        ]
 
     def load(self, route_file: Path, seed: int, outputs: dict[str, Path] | None = None) -> None:
         """Start SUMO (first call) or reload it with a new route file and seed."""
-        global _ACTIVE
         route_file = Path(route_file)
         if not route_file.is_file():
             raise UserError(f"route file not found: {route_file}")
+        args = self._args(route_file, seed, outputs)
+        if self.gui:
+            self._load_gui(args)
+        else:
+            self._load_libsumo(args, route_file)
+        self._ego_subscribed = False
+        self.time = 0.0
+        self._neigh_cache = None
+
+    def _load_libsumo(self, args: list[str], route_file: Path) -> None:
+        global _ACTIVE
         if _ACTIVE is not None and _ACTIVE is not self:
             # libsumo holds one simulation per process: the newest environment takes it over and
             # the older one can no longer step (it raises SimulationError until it is reset).
             _ACTIVE.close()
-        args = self._args(route_file, seed, outputs)
         try:
             if self._running:
                 libsumo.load(args)
@@ -232,23 +298,56 @@ class SumoAdapter:
                 libsumo.close()
             msg = " ".join(str(exc).split())
             raise UserError(f"SUMO could not load {route_file.name}: {msg}") from None
-        self._ego_subscribed = False
-        self.time = 0.0
-        self._neigh_cache = None
+
+    def _load_gui(self, args: list[str]) -> None:
+        """Start sumo-gui under traci (first call) or reload it; then set the view."""
+        if self._running:
+            try:
+                self._sim.load(args)
+            except (traci.TraCIException, traci.FatalTraCIError) as exc:
+                self.close()
+                raise SimulationError(f"sumo-gui could not reload: {exc}") from None
+        else:
+            check_gui_available()
+            import sumolib
+
+            binary = sumolib.checkBinary("sumo-gui")
+            try:
+                traci.start([binary, *args], label=self._gui_label, doSwitch=False)
+            except (traci.TraCIException, traci.FatalTraCIError) as exc:
+                msg = " ".join(str(exc).split())
+                raise UserError(f"could not start sumo-gui ({binary}): {msg}") from None
+            self._sim = traci.getConnection(self._gui_label)
+            self._running = True
+        if self.gui_view is not None:
+            self._sim.gui.setBoundary(GUI_VIEW, *self.gui_view)
 
     def close(self) -> None:
         """Close the simulation; safe to call twice."""
         global _ACTIVE
         if self._running:
             with _suppress():
-                libsumo.close()
+                self._sim.close()
             self._running = False
+        if self.gui:
+            self._sim = libsumo  # the connection is gone; nothing may use it any more
         if _ACTIVE is self:
             _ACTIVE = None
 
     @property
     def running(self) -> bool:
         return self._running
+
+    def screenshot(self, path: Path) -> None:
+        """Ask sumo-gui for a picture of its view; SUMO writes it at the end of the next step."""
+        if not (self.gui and self._running):
+            raise SimulationError("screenshots need a running GUI simulation (gui=True)")
+        self._sim.gui.screenshot(GUI_VIEW, str(path))
+
+    def gui_boundary(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) [m] of what the GUI's view shows now."""
+        (x0, y0), (x1, y1) = self._sim.gui.getBoundary(GUI_VIEW)
+        return (x0, y0, x1, y1)
 
     # --- stepping ------------------------------------------------------------------------
 
@@ -258,29 +357,32 @@ class SumoAdapter:
                 "the simulation is closed (or was taken over by another environment)"
             )
         try:
-            libsumo.simulationStep()
-        except libsumo.TraCIException as exc:
+            self._sim.simulationStep()
+        except CommandError as exc:
             raise SimulationError(str(exc)) from None
+        except traci.FatalTraCIError as exc:  # sumo-gui went away (its window was closed)
+            self._running = False
+            raise SimulationError(f"sumo-gui closed the connection: {exc}") from None
         self.time += self.step_length
         self._steps += 1
 
     def colliding_pairs(self) -> list[tuple[str, str]]:
         """(collider, victim) of every collision SUMO detected in the last step."""
-        if libsumo.simulation.getCollidingVehiclesNumber() == 0:
+        if self._sim.simulation.getCollidingVehiclesNumber() == 0:
             return []
-        return [(c.collider, c.victim) for c in libsumo.simulation.getCollisions()]
+        return [(c.collider, c.victim) for c in self._sim.simulation.getCollisions()]
 
     # --- vehicles --------------------------------------------------------------------------
 
     def add_route(self, route_id: str, edges: Iterable[str]) -> None:
-        libsumo.route.add(route_id, list(edges))
+        self._sim.route.add(route_id, list(edges))
 
     def add_vehicle(
         self, veh_id: str, route_id: str, type_id: str, lane: int, pos: float, speed: float | str
     ) -> None:
         """Insert a vehicle at the next step; ``speed`` in m/s, or a SUMO keyword like "max"
         (the highest safe speed, so that SUMO waits for a free slot instead of refusing)."""
-        libsumo.vehicle.add(
+        self._sim.vehicle.add(
             veh_id,
             route_id,
             typeID=type_id,
@@ -290,30 +392,30 @@ class SumoAdapter:
         )
 
     def set_speed_factor(self, veh_id: str, factor: float) -> None:
-        libsumo.vehicle.setSpeedFactor(veh_id, factor)
+        self._sim.vehicle.setSpeedFactor(veh_id, factor)
 
     def pending(self) -> tuple[str, ...]:
-        return tuple(libsumo.simulation.getPendingVehicles())
+        return tuple(self._sim.simulation.getPendingVehicles())
 
     def vehicle_ids(self) -> tuple[str, ...]:
-        return tuple(libsumo.vehicle.getIDList())
+        return tuple(self._sim.vehicle.getIDList())
 
     def remove(self, veh_id: str) -> None:
         with _suppress():
-            libsumo.vehicle.remove(veh_id)
+            self._sim.vehicle.remove(veh_id)
 
     def vehicles_on(self, edge_id: str) -> list[tuple[str, float]]:
         """(id, lane position) of the vehicles on an edge."""
         return [
-            (v, libsumo.vehicle.getLanePosition(v))
-            for v in libsumo.edge.getLastStepVehicleIDs(edge_id)
+            (v, self._sim.vehicle.getLanePosition(v))
+            for v in self._sim.edge.getLastStepVehicleIDs(edge_id)
         ]
 
     def vehicles_on_lane(self, lane_id: str) -> list[tuple[str, float]]:
         """(id, lane position) of the vehicles on a lane."""
         return [
-            (v, libsumo.vehicle.getLanePosition(v))
-            for v in libsumo.lane.getLastStepVehicleIDs(lane_id)
+            (v, self._sim.vehicle.getLanePosition(v))
+            for v in self._sim.lane.getLastStepVehicleIDs(lane_id)
         ]
 
     def ring_circuits(self, n_arms: int) -> dict[int, list[list[tuple[str, float]]]]:
@@ -327,9 +429,9 @@ class SumoAdapter:
                 cur = f"ring_m{i}_{lane}"
                 stop = f"ring_m{(i + 1) % n_arms}_{lane}"
                 for _ in range(8):
-                    seg.append((cur, libsumo.lane.getLength(cur)))
+                    seg.append((cur, self._sim.lane.getLength(cur)))
                     nxt = None
-                    for link in libsumo.lane.getLinks(cur):
+                    for link in self._sim.lane.getLinks(cur):
                         to_lane, via = link[0], link[4]
                         info = self.lanes.get(to_lane)
                         if info is not None and info.road is Road.RING and info.ring_lane == lane:
@@ -339,7 +441,7 @@ class SumoAdapter:
                         raise SimulationError(f"ring lane {cur} has no ring successor")
                     via, to_lane = nxt
                     if via:
-                        seg.append((via, libsumo.lane.getLength(via)))
+                        seg.append((via, self._sim.lane.getLength(via)))
                     if to_lane == stop:
                         break
                     cur = to_lane
@@ -349,16 +451,16 @@ class SumoAdapter:
 
     def move_to(self, veh_id: str, lane_id: str, pos: float, speed: float) -> None:
         """Put a vehicle at a position on a lane of its route, driving at ``speed``."""
-        libsumo.vehicle.moveTo(veh_id, lane_id, pos)
-        libsumo.vehicle.setPreviousSpeed(veh_id, speed)
+        self._sim.vehicle.moveTo(veh_id, lane_id, pos)
+        self._sim.vehicle.setPreviousSpeed(veh_id, speed)
 
     def lane_length(self, lane_id: str) -> float:
-        return libsumo.lane.getLength(lane_id)
+        return self._sim.lane.getLength(lane_id)
 
     def set_hdv_speed(self, veh_id: str, speed: float) -> None:
         """Command an HDV's speed within SUMO's safety checks (-1 hands it back to IDM)."""
         with _suppress():
-            libsumo.vehicle.setSpeed(veh_id, speed)
+            self._sim.vehicle.setSpeed(veh_id, speed)
 
     # --- the ego ---------------------------------------------------------------------------
 
@@ -366,18 +468,40 @@ class SumoAdapter:
         """Subscribe to the ego (after it has been inserted) and, if ``agent_driven``, hand it to
         our controller with SUMO's own checks off."""
         if agent_driven:
-            libsumo.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
-            libsumo.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
-        libsumo.vehicle.subscribe(EGO_ID, _EGO_VARS)
-        libsumo.vehicle.subscribeContext(
+            self._sim.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
+            self._sim.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
+        self._sim.vehicle.subscribe(EGO_ID, _EGO_VARS)
+        self._sim.vehicle.subscribeContext(
             EGO_ID, libsumo.CMD_GET_VEHICLE_VARIABLE, self.context_range, _CTX_VARS
         )
         self._ego_subscribed = True
         self._neigh_cache = None
+        if self.gui:  # drawing only: colours and a highlight change nothing in the simulation
+            self._sim.vehicle.setColor(EGO_ID, EGO_GUI_COLOUR)
+            self._sim.vehicle.highlight(EGO_ID, EGO_GUI_COLOUR)
+
+    def vehicle_poses(self) -> list[VehiclePose]:
+        """Every vehicle's pose now, the ego's included (read only: for drawing the scene)."""
+        sim = self._sim.vehicle
+        out = []
+        for vid in sim.getIDList():
+            x, y = sim.getPosition(vid)
+            out.append(
+                VehiclePose(
+                    vid,
+                    x,
+                    y,
+                    _heading(sim.getAngle(vid)),
+                    sim.getSpeed(vid),
+                    sim.getLength(vid),
+                    sim.getWidth(vid),
+                )
+            )
+        return out
 
     def ego_raw(self) -> dict[int, object] | None:
         """The ego's subscribed variables after the last step, or None when it is gone."""
-        res = libsumo.vehicle.getSubscriptionResults(EGO_ID)
+        res = self._sim.vehicle.getSubscriptionResults(EGO_ID)
         return res or None
 
     def ego_state(
@@ -400,7 +524,7 @@ class SumoAdapter:
         cache = self._neigh_cache
         if cache is not None and cache[0] == self._steps:
             return cache[1]
-        ctx = libsumo.vehicle.getContextSubscriptionResults(EGO_ID)
+        ctx = self._sim.vehicle.getContextSubscriptionResults(EGO_ID)
         out = [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
         self._neigh_cache = (self._steps, out)
         return out
@@ -409,17 +533,17 @@ class SumoAdapter:
         """Command the ego's ground speed for the next step [m/s] (converted to SUMO's speed on
         ``lane_id``, see :func:`lane_table`); -1 hands it back to SUMO."""
         if speed == -1.0:
-            libsumo.vehicle.setSpeed(EGO_ID, -1.0)
+            self._sim.vehicle.setSpeed(EGO_ID, -1.0)
             return
         info = self.lanes.get(lane_id)
-        libsumo.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
+        self._sim.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
 
     def ego_leader(self, distance: float) -> tuple[str, float] | None:
         """(id, bumper-to-bumper gap [m]) of the vehicle ahead of the ego on its route within
         ``distance``, or None (no leader, or the ego is gone)."""
         try:
-            lead = libsumo.vehicle.getLeader(EGO_ID, distance)
-        except libsumo.TraCIException:
+            lead = self._sim.vehicle.getLeader(EGO_ID, distance)
+        except CommandError:
             return None
         if not lead or not lead[0]:
             return None
@@ -432,14 +556,14 @@ class SumoAdapter:
 
     def edge_vehicle_counts(self, edge_ids: Iterable[str]) -> dict[str, int]:
         """Vehicles on each edge in the last step (the N_e of eq. 27)."""
-        return {e: libsumo.edge.getLastStepVehicleNumber(e) for e in edge_ids}
+        return {e: self._sim.edge.getLastStepVehicleNumber(e) for e in edge_ids}
 
     def set_ego_route(self, edges: Sequence[str]) -> None:
         """Give the ego a new route; it must start with the edge the ego is on."""
-        libsumo.vehicle.setRoute(EGO_ID, list(edges))
+        self._sim.vehicle.setRoute(EGO_ID, list(edges))
 
     def change_ego_lane(self, lane_index: int) -> None:
-        libsumo.vehicle.changeLane(EGO_ID, lane_index, self.step_length)
+        self._sim.vehicle.changeLane(EGO_ID, lane_index, self.step_length)
 
     def lane_info(self, lane_id: str) -> LaneInfo | None:
         return self.lanes.get(lane_id)
@@ -500,4 +624,16 @@ class _suppress:
         return None
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        return exc_type is not None and issubclass(exc_type, libsumo.TraCIException | RuntimeError)
+        return exc_type is not None and issubclass(exc_type, (*CommandError, RuntimeError))
+
+
+def check_gui_available() -> None:
+    """Raise a one-line :class:`UserError` when sumo-gui cannot open a window here: on Linux and
+    other X11 systems it needs a display (``DISPLAY``; ``xvfb-run`` gives a virtual one)."""
+    if sys.platform in ("win32", "darwin"):
+        return
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UserError(
+            "the GUI needs a display and DISPLAY is not set "
+            "(run under xvfb-run for a virtual one, or leave the GUI off)"
+        )
