@@ -32,6 +32,13 @@ Starting State:
 Episode End:
     ``terminated`` on a collision of the ego or on reaching the target outlet; ``truncated`` at
     ``max_episode_time_s`` or when SUMO removes the ego or fails (``info["end_reason"]``).
+
+Rendering:
+    ``render_mode="rgb_array"``: :meth:`render` returns an (H, W, 3) uint8 drawing of the scene
+    (the network's lanes, every vehicle as an oriented box, the ego's planned route and lane, the
+    inspector's last override); ``"human"`` shows the same drawing in a matplotlib window after
+    every step. Rendering only reads the simulation: an episode is the same with or without it.
+    ``gui=True`` runs the simulation in sumo-gui instead of headless libsumo (the same episode).
 """
 
 from __future__ import annotations
@@ -74,8 +81,35 @@ _PKG_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"
 
 
+SUMO_OUTPUT_KINDS = ("tripinfo", "fcd", "collision")  # SUMO's files kept per episode
+
+
 def default_route_file(mode: str) -> Path:
     return _PKG_ROOT / "scenarios" / f"{mode}.rou.xml"
+
+
+def episode_output_prefix(output_dir: Path | str, episode: int) -> Path:
+    """The common prefix of one episode's files in a ``sumo_output_dir``: SUMO's are
+    ``<prefix>_<kind>.xml`` for each of :data:`SUMO_OUTPUT_KINDS`; the episode is the env's
+    reset count (0 for the first episode)."""
+    return Path(output_dir) / f"ep{int(episode):05d}"
+
+
+@dataclass(frozen=True, slots=True)
+class OverrideMark:
+    """Where and how the action inspector last replaced the policy's action (for drawing)."""
+
+    time_s: float  # [s] episode time of the decision
+    x: float  # [m] the ego's position when the inspector decided
+    y: float  # [m]
+    chosen: int  # the policy's action
+    applied: int  # the action executed instead (IDLE when following)
+    follow_idm: bool  # the replacement was IDM following (Alg. 2)
+
+    @property
+    def label(self) -> str:
+        applied = "IDM follow" if self.follow_idm else ACTION_NAMES[self.applied]
+        return f"{ACTION_NAMES[self.chosen]} -> {applied}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,6 +185,9 @@ class EnvConfig:
     sumo_output_dir: str = (
         ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
     )
+    # sumo-gui instead of headless libsumo (the same simulation; needs a display)
+    gui: bool = False
+    gui_delay_ms: float = 100.0  # [ms] between two SUMO steps in the GUI: 100 = real time
 
     def __post_init__(self) -> None:
         scenario_for(self.mode)  # raises on an unknown mode
@@ -168,6 +205,8 @@ class EnvConfig:
             raise ValueError("target_speeds must be a non-empty increasing tuple")
         if not 0 < self.ego_start_distance < self.geometry.arm_length:
             raise ValueError("ego_start_distance must lie inside the entrance road")
+        if self.gui_delay_ms < 0:
+            raise ValueError(f"gui_delay_ms must be >= 0, got {self.gui_delay_ms}")
 
     @property
     def scenario(self) -> ScenarioConfig:
@@ -185,12 +224,23 @@ class EnvConfig:
 class RoundaboutEnv(gym.Env):
     """See the module docstring."""
 
-    metadata = {"render_modes": []}
+    # render_fps: one frame per decision (1 Hz by default; set per instance from the config)
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1}
 
     def __init__(
-        self, mode: str = "normal", config: EnvConfig | None = None, **overrides: Any
+        self,
+        mode: str = "normal",
+        config: EnvConfig | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
     ) -> None:
         super().__init__()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise UserError(
+                f"unknown render_mode {render_mode!r} (expected one of: "
+                f"{', '.join(self.metadata['render_modes'])}, or None)"
+            )
+        self.render_mode = render_mode
         try:
             base = config or EnvConfig(mode=mode)
             if config is not None and mode != "normal" and mode != config.mode:
@@ -207,7 +257,18 @@ class RoundaboutEnv(gym.Env):
             -1.0, 1.0, shape=(5 + 5 * cfg.n_neighbours,), dtype=np.float32
         )
         self.action_space = spaces.Discrete(5)
-        self.adapter = SumoAdapter(cfg.net_path, cfg.step_length)
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": 1.0 / (cfg.decision_period * cfg.step_length),
+        }
+        view = self.geo.outer_radius + cfg.ego_start_distance + 10.0  # [m] the ego's start in view
+        self.adapter = SumoAdapter(
+            cfg.net_path,
+            cfg.step_length,
+            gui=cfg.gui,
+            gui_delay_ms=cfg.gui_delay_ms,
+            gui_view=(-view, -view, view, view),
+        )
         if not cfg.route_path.is_file():
             raise UserError(f"route file not found: {cfg.route_path}")
         self._position_scale = self.geo.outer_radius + self.geo.arm_length
@@ -218,6 +279,10 @@ class RoundaboutEnv(gym.Env):
         self._inspector = None
         self._mpc = None
         self._build_controllers()
+        # What render() shows beyond the simulation's state (recorded, never fed back):
+        self._planned_lane: int | None = None  # the planner's lane at the last decision
+        self._last_override: OverrideMark | None = None  # the inspector's last override
+        self._viewer = None  # kdqn_sumo.render.SceneViewer, built at the first render()
 
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
@@ -314,6 +379,8 @@ class RoundaboutEnv(gym.Env):
         # would show jumps of +-20 % at every junction that are not physics.
         self._v_ground = self._ego.speed if self._ego is not None else 0.0
         self._neigh = self.adapter.neighbours()
+        self._planned_lane = None
+        self._last_override = None
         obs = self._observe()
         info = {
             "entry_arm": entry,
@@ -321,7 +388,12 @@ class RoundaboutEnv(gym.Env):
             "episode_seed": episode_seed,
             "n_circulating": self._n_circulating_at_start,
             "n_vehicles": len(self._neigh) + 1,
+            **self._where(),
         }
+        if cfg.sumo_output_dir:
+            info["output_prefix"] = str(episode_output_prefix(cfg.sumo_output_dir, self._episode))
+        if self.render_mode == "human":
+            self.render()
         return obs, info
 
     def step(self, action):
@@ -346,6 +418,11 @@ class RoundaboutEnv(gym.Env):
                 decision.overridden,
             )
             min_ttc = decision.min_ttc_s
+            if overridden:
+                ego = self._ego
+                self._last_override = OverrideMark(
+                    self._sim_time, ego.x, ego.y, chosen, action, follow_idm
+                )
         elif self._ego is not None:
             from kdqn_sumo.inspector import time_to_collision
 
@@ -475,23 +552,84 @@ class RoundaboutEnv(gym.Env):
             "end_reason": end_reason,
             "entry_arm": self.entry_arm,
             "exit_arm": self.exit_arm,
+            **self._where(),
         }
         if arrived:
             info["travel_time_s"] = self._sim_time
+        if self.render_mode == "human":
+            self.render()
         return obs, reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The scene now: an (H, W, 3) uint8 image with ``render_mode="rgb_array"``; with
+        ``"human"`` the same drawing in a matplotlib window (returns None); nothing without a
+        render mode. Only reads the simulation (an episode is the same with or without it)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode: make the env with "
+                'render_mode="rgb_array" or "human"'
+            )
+            return None
+        from kdqn_sumo.render import SceneViewer
+
+        if self._viewer is None:
+            self._viewer = SceneViewer(
+                self.cfg.net_path,
+                human=self.render_mode == "human",
+                fps=self.metadata["render_fps"],
+            )
+        return self._viewer.show(self._scene())
+
+    def _scene(self):
+        """What :meth:`render` draws, gathered from the simulation (read only) and the last
+        decision."""
+        from kdqn_sumo.render import Scene
+
+        poses = []
+        if self.adapter.running and not self._needs_restart:
+            try:
+                poses = self.adapter.vehicle_poses()
+            except (*CommandError, SimulationError):
+                poses = []  # nothing to draw from a failed simulation but the network
+        route = tuple(self._route) if getattr(self, "_route", None) else ()
+        lane = self._planned_lane
+        cfg = self.cfg
+        return Scene(
+            time_s=getattr(self, "_sim_time", 0.0),
+            vehicles=tuple(poses),
+            ego_id=EGO_ID,
+            planned_edges=route,
+            planned_lane=lane,
+            override=self._last_override,
+            target_speed=cfg.target_speeds[self._target_idx] if not self._done else None,
+            title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
+            view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
+        )
 
     def close(self) -> None:
         self.adapter.close()
         self._done = True
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
 
     # --- internals --------------------------------------------------------------------------
 
     def _sumo_outputs(self) -> dict[str, Path] | None:
         if not self.cfg.sumo_output_dir:
             return None
-        d = Path(self.cfg.sumo_output_dir)
-        tag = f"ep{self._episode:05d}"
-        return {kind: d / f"{tag}_{kind}.xml" for kind in ("tripinfo", "fcd", "collision")}
+        prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
+        return {kind: Path(f"{prefix}_{kind}.xml") for kind in SUMO_OUTPUT_KINDS}
+
+    def _where(self) -> dict[str, Any]:
+        """``ego_xy``: the ego's position [m] (SUMO's, its front bumper; the last known one once
+        it is gone); ``sumo_time_s``: SUMO's clock [s], that of its outputs (the episode's own
+        clock ``sim_time_s`` starts at 0 after the warm-up)."""
+        ego = self._ego  # fresh: both callers have just built it
+        return {
+            "ego_xy": (ego.x, ego.y) if ego is not None else None,
+            "sumo_time_s": round(self.adapter.time, 6),
+        }
 
     def _populate(self, rng: np.random.Generator, entry: int, exit_: int, ego_lane: int) -> None:
         """Insert the circulating HDVs, warm up, then insert the ego on its entrance."""
@@ -577,6 +715,7 @@ class RoundaboutEnv(gym.Env):
         lane = preferred_lane(
             ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
         )
+        self._planned_lane = lane
         return inspect(
             ego,
             self._neigh,
@@ -734,4 +873,14 @@ def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float
     return lane_id, max(0.0, length - 0.1)
 
 
-__all__ = ["ACTION_NAMES", "EnvConfig", "RewardConfig", "RoundaboutEnv", "VehicleState", "Road"]
+__all__ = [
+    "ACTION_NAMES",
+    "SUMO_OUTPUT_KINDS",
+    "EnvConfig",
+    "OverrideMark",
+    "RewardConfig",
+    "RoundaboutEnv",
+    "Road",
+    "VehicleState",
+    "episode_output_prefix",
+]
