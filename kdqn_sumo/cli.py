@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("kdqn_sumo.report", "tables and plots from run folders"),
     "bench": ("kdqn_sumo.bench", "performance figures (env, kan, mpc, study)"),
     "study": ("kdqn_sumo.study", "run every cell of a study spec, resumably, then aggregate it"),
+    "render": ("kdqn_sumo.render", "a picture (PNG, GIF) of one episode from SUMO's fcd output"),
 }
 
 

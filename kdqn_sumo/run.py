@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kdqn_sumo.decision_log import DecisionLog
 from kdqn_sumo.env import FASTER, IDLE
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
@@ -93,9 +94,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--sumo-output",
         type=Path,
         default=None,
-        help="keep SUMO's tripinfo, fcd and collision files here",
+        help="keep SUMO's tripinfo, fcd and collision files here, and a decision log per episode",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--gui", action="store_true", help="watch the episodes in sumo-gui (the same episodes)"
+    )
+    p.add_argument(
+        "--gui-delay",
+        type=float,
+        default=100.0,
+        help="sumo-gui's delay per 0.1 s step in ms (default 100: real time; 0: as fast as it goes)",
+    )
 
 
 @dataclass
@@ -197,12 +207,17 @@ def run_episodes(
             obs, info = env.reset(seed=episode_seed(seed, i, held_out=True))
             rec = EpisodeRecorder(label, env_kw["mode"], seed, i, phase)
             rec.start(info)
+            decisions = DecisionLog.for_episode(info)  # beside SUMO's outputs, when kept
             done = False
             while not done:
                 action = 1 if act is None else act(obs, env)
                 obs, reward, terminated, truncated, info = env.step(action)
                 rec.step(reward, terminated, truncated, info)
+                if decisions is not None:
+                    decisions.step(reward, info)
                 done = terminated or truncated
+            if decisions is not None:
+                decisions.write()
             row = rec.row()
             csv.append(row)
             summary.add(row)
@@ -226,6 +241,10 @@ def main(args: argparse.Namespace) -> int:
     kw = env_kwargs(args)
     if args.sumo_output is not None:
         kw["sumo_output_dir"] = str(ensure_writable_dir(args.sumo_output))
+    if args.gui:
+        if args.gui_delay < 0:
+            raise UserError(f"--gui-delay must be >= 0 ms, got {args.gui_delay}")
+        kw.update(gui=True, gui_delay_ms=args.gui_delay)
     summary = run_episodes(
         kw, args.policy, args.episodes, args.seed, args.csv, not args.no_progress
     )
