@@ -623,12 +623,12 @@ class RoundaboutEnv(gym.Env):
 
     def _where(self) -> dict[str, Any]:
         """``ego_xy``: the ego's position [m] (SUMO's, its front bumper; the last known one once
-        it is gone); ``sumo_time_s``: SUMO's clock [s], that of its outputs (the episode's own
-        clock ``sim_time_s`` starts at 0 after the warm-up)."""
+        it is gone); ``sumo_time_s``: the time [s] of this state in SUMO's outputs, as the fcd
+        file lists it (the episode's own clock ``sim_time_s`` starts at 0 after the warm-up)."""
         ego = self._ego  # fresh: both callers have just built it
         return {
             "ego_xy": (ego.x, ego.y) if ego is not None else None,
-            "sumo_time_s": round(self.adapter.time, 6),
+            "sumo_time_s": round(self.adapter.output_time, 6),
         }
 
     def _populate(self, rng: np.random.Generator, entry: int, exit_: int, ego_lane: int) -> None:

@@ -26,6 +26,8 @@ does not take part in that hand-over.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import math
 import os
@@ -313,7 +315,8 @@ class SumoAdapter:
 
             binary = sumolib.checkBinary("sumo-gui")
             try:
-                traci.start([binary, *args], label=self._gui_label, doSwitch=False)
+                with contextlib.redirect_stdout(io.StringIO()):  # traci's "Retrying..." notes
+                    traci.start([binary, *args], label=self._gui_label, doSwitch=False)
             except (traci.TraCIException, traci.FatalTraCIError) as exc:
                 msg = " ".join(str(exc).split())
                 raise UserError(f"could not start sumo-gui ({binary}): {msg}") from None
@@ -337,6 +340,12 @@ class SumoAdapter:
     @property
     def running(self) -> bool:
         return self._running
+
+    @property
+    def output_time(self) -> float:
+        """The time [s] under which SUMO's outputs (fcd, ...) list the state read now: SUMO labels
+        a step's outputs with the time at which the step began, one step before its clock."""
+        return self.time - self.step_length
 
     def screenshot(self, path: Path) -> None:
         """Ask sumo-gui for a picture of its view; SUMO writes it at the end of the next step."""
