@@ -234,7 +234,7 @@ def draw_vehicles(ax: Any, vehicles: Iterable[VehiclePose], ego_id: str) -> None
     if ego_box is not None:
         ax.add_collection(
             PolyCollection(
-                [ego_box], facecolors=EGO_COLOUR, edgecolors="black", linewidths=0.8, zorder=6
+                [ego_box], facecolors=EGO_COLOUR, edgecolors="black", linewidths=0.8, zorder=10
             )
         )
 
@@ -623,49 +623,37 @@ def draw_episode(
             poses.append(_pose(vid, tr, i))
     draw_vehicles(ax, poses, rec.ego_id)
     # Decisions: where the inspector overrode the policy, where the MPC fell back.
-    handles = []
+    handles = []  # Line2D markers: their legend keeps the style even when none is shown yet
+
+    def marks(points: list[tuple[float, float]], label: str, **style: Any) -> None:
+        xs, ys = zip(*points, strict=True) if points else ((), ())
+        handles.append(ax.plot(xs, ys, linestyle="none", label=label, zorder=8, **style)[0])
+
     if rec.decisions:
         shown = [d for d in rec.decisions if d.sumo_time_s <= t1 + 1e-6]
-        ov = [(d.x_m, d.y_m) for d in shown if d.inspector_override]
-        fb = [(d.x_m, d.y_m) for d in shown if d.mpc_fallbacks > 0]
         n_ov = sum(d.inspector_override for d in rec.decisions)
         n_fb = sum(d.mpc_fallbacks for d in rec.decisions)
-        h = ax.scatter(
-            *zip(*ov, strict=True) if ov else ([], []),
+        marks(
+            [(d.x_m, d.y_m) for d in shown if d.inspector_override],
+            f"inspector override ({_count(n_ov, 'decision')})",
             marker="^",
-            s=55,
-            c=OVERRIDE_COLOUR,
-            edgecolors="black",
-            linewidths=0.6,
-            zorder=8,
-            label=f"inspector override ({n_ov} decisions)",
+            ms=7,
+            color=OVERRIDE_COLOUR,
+            mec="black",
+            mew=0.6,
         )
-        handles.append(h)
-        h = ax.scatter(
-            *zip(*fb, strict=True) if fb else ([], []),
+        marks(
+            [(d.x_m, d.y_m) for d in shown if d.mpc_fallbacks > 0],
+            f"MPC fallback ({_count(n_fb, 'solve')})",
             marker="X",
-            s=50,
-            c=FALLBACK_COLOUR,
-            edgecolors="white",
-            linewidths=0.5,
-            zorder=8,
-            label=f"MPC fallback ({n_fb} solves)",
+            ms=7,
+            color=FALLBACK_COLOUR,
+            mec="white",
+            mew=0.5,
         )
-        handles.append(h)
     hit = rec.ego_collision()
     if hit is not None and hit[0] <= t1 + 1e-6:
-        handles.append(
-            ax.scatter(
-                [hit[1]],
-                [hit[2]],
-                marker="*",
-                s=260,
-                c=COLLISION_COLOUR,
-                edgecolors="white",
-                zorder=9,
-                label="collision",
-            )
-        )
+        marks([hit[1:]], "collision", marker="*", ms=16, color=COLLISION_COLOUR, mec="white")
     if handles:
         ax.legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.85)
     if rec.decisions is None:
@@ -683,6 +671,10 @@ def draw_episode(
         f"episode {rec.episode}: {rec.outcome} after {t_end - t0:.1f} s   (t = {t1 - t0:.1f} s)",
         fontsize=9,
     )
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def episode_png(rec: EpisodeRecord, lanes: Sequence[LaneShape]) -> bytes:
