@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -73,6 +73,9 @@ from kdqn_sumo.sumo_adapter import EGO_ID, CommandError, SumoAdapter
 from kdqn_sumo.sumo_adapter import VAR_LANE as _LANE
 from kdqn_sumo.sumo_adapter import VAR_ROAD as _ROAD
 from kdqn_sumo.sumo_adapter import VAR_SPEED as _SPEED
+
+if TYPE_CHECKING:
+    from kdqn_sumo.render import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
@@ -580,7 +583,7 @@ class RoundaboutEnv(gym.Env):
             )
         return self._viewer.show(self._scene())
 
-    def _scene(self):
+    def _scene(self) -> Scene:
         """What :meth:`render` draws, gathered from the simulation (read only) and the last
         decision."""
         from kdqn_sumo.render import Scene

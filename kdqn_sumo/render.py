@@ -28,12 +28,16 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.records import VEHICLE_LENGTH, VEHICLE_WIDTH, VehiclePose
+
+if TYPE_CHECKING:  # the env imports this module when it first renders: no import at run time
+    from kdqn_sumo.decision_log import Decision
+    from kdqn_sumo.env import OverrideMark
 
 FIGURE_SIZE_IN = 6.0  # [in] square figure
 DPI = 100  # [px/in]: 600 x 600 px images
@@ -289,7 +293,7 @@ class Scene:
     ego_id: str
     planned_edges: tuple[str, ...] = ()  # the planner's route (eqs. 27-30), from the ego's edge
     planned_lane: int | None = None  # the planner's lane (eqs. 31-35) at the last decision
-    override: Any = None  # env.OverrideMark of the inspector's last override, or None
+    override: OverrideMark | None = None  # the inspector's last override
     target_speed: float | None = None  # [m/s]
     title: str = ""
     view: tuple[float, float, float, float] | None = None  # [m] shown area; None: the network
@@ -480,7 +484,7 @@ class EpisodeRecord:
     episode: int
     tracks: dict[str, Track]
     ego_id: str
-    decisions: list[Any] | None  # decision_log.Decision rows, None without a log
+    decisions: list[Decision] | None  # the decision log's rows, None without a log
     collisions: list[tuple[float, str, str]] = field(default_factory=list)
     ground_factor: dict[str, float] = field(default_factory=dict)  # lane id -> ground / SUMO length
 
