@@ -38,6 +38,7 @@ import pandas as pd
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
+from kdqn_sumo.report import CURVES, ROLLING, save_png
 
 # metric -> (table heading, unit); the order of the tables.
 METRICS: dict[str, tuple[str, str]] = {
@@ -73,7 +74,6 @@ RANGES: dict[str, tuple[float, float]] = {
 }
 BAR_METRICS = ("eval_collision_rate", "eval_arrival_rate", "eval_speed_mps", "eval_travel_time_s")
 LAST = 100  # [episodes] the end of a training curve
-ROLLING = 100  # [episodes] window of the training curves
 
 
 def _pooled_speed(df: pd.DataFrame) -> float:
@@ -293,20 +293,8 @@ def plot_metrics(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
             ax.set_title(f"{name}" + (f" [{unit}]" if unit else ""), fontsize=9)
             ax.grid(axis="y", alpha=0.3)
         fig.suptitle(f"{mode} mode: mean over seeds, 95 % interval", fontsize=10)
-        fig.tight_layout()
-        path = out / f"metrics_{mode}.png"
-        with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_png(fig, out / f"metrics_{mode}.png"))
     return paths
-
-
-CURVES = (
-    ("reward", "reward"),
-    ("collision", f"collisions per episode (rolling {ROLLING})"),
-    ("avg_speed_mps", "avg speed [m/s]"),
-)
 
 
 def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) -> list[Path]:
@@ -344,12 +332,7 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         fig.suptitle(f"training, {mode} mode: mean over seeds, range shaded", fontsize=10)
-        fig.tight_layout()
-        path = out / f"training_{mode}.png"
-        with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_png(fig, out / f"training_{mode}.png"))
     return paths
 
 

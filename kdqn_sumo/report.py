@@ -160,6 +160,13 @@ def _curves(runs: dict[str, pd.DataFrame], title: str, path: Path) -> Path:
     if len(runs) > 1:
         axes[0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
+    return save_png(fig, path)
+
+
+def save_png(fig, path: Path) -> Path:
+    """Lay out ``fig``, write it atomically as a PNG and close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     with atomic_open(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
