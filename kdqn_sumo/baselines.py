@@ -347,7 +347,8 @@ class OnPolicyAgent:
         self.buffer.reset()
         self.episodes_done = 0
         self.updates = 0  # rollouts trained on (SB3's own _n_updates counts PPO's epochs)
-        self._pending: tuple[Tensor, Tensor] | None = None  # V(s), log pi(a|s) of the last act
+        # V(s) and pi(.|s) of the last act(): the log-probability is taken of the executed action
+        self._pending: tuple[Tensor, Any] | None = None
 
     @property
     def env_steps(self) -> int:
@@ -361,9 +362,8 @@ class OnPolicyAgent:
             dist = self.policy.get_distribution(obs_t)
             value = self.policy.predict_values(obs_t)  # (1, 1)
             action = dist.get_actions()  # (1,)
-            log_prob = dist.log_prob(action)  # (1,)
             probs = dist.distribution.probs[0].numpy()  # (A,)
-        self._pending = (value, log_prob)
+        self._pending = (value, dist)
         return int(action[0]), probs
 
     def value(self, obs: np.ndarray) -> Tensor:
@@ -382,13 +382,17 @@ class OnPolicyAgent:
     ) -> None:
         """Store (s, a, r) as SB3's ``collect_rollouts`` does and update when the buffer is full.
 
-        A truncated (time-limit) step bootstraps: r + gamma V(s'), so the return does not
-        pretend the task ended there.
+        ``action`` is the action that was executed (the action inspector may have replaced the
+        sampled one); it is stored with its log-probability under the policy that acted, so the
+        update learns from what happened. A truncated (time-limit) step bootstraps:
+        r + gamma V(s'), so the return does not pretend the task ended there.
         """
         if self._pending is None:
             raise RuntimeError("observe() without a preceding act()")
-        value, log_prob = self._pending
+        value, dist = self._pending
         self._pending = None
+        with torch.no_grad():
+            log_prob = dist.log_prob(torch.tensor([int(action)]))  # (1,)
         if truncated and not terminated:
             reward = reward + self.model.gamma * float(self.value(next_obs)[0, 0])
         self.buffer.add(
@@ -478,8 +482,9 @@ def train_episodes(
                 prefs(probs)  # the action inspector orders its priority list by them
             next_obs, reward, terminated, truncated, info = env.step(action)
             rec.step(float(reward), bool(terminated), bool(truncated), info)
+            executed = int(info.get("action_executed", action))  # see RoundaboutEnv._executed
             agent.observe(
-                obs, action, float(reward), next_obs, bool(terminated), bool(truncated), start
+                obs, executed, float(reward), next_obs, bool(terminated), bool(truncated), start
             )
             start = False
             if terminated or truncated:

@@ -182,6 +182,10 @@ class EnvConfig:
     follow_period: int = (
         3  # [steps] the IDM following of Alg. 2 re-evaluated every 0.3 s (as the MPC)
     )
+    # A decision spent in the inspector's IDM following (Alg. 2) is recorded for the learners as
+    # the meta-action it amounts to: SLOWER if the ego's speed fell by at least this much over
+    # the decision, FASTER if it rose by as much, else IDLE (info["action_executed"]).
+    meta_action_dv: float = 1.0  # [m/s]
     inspector_config: InspectorConfig = field(default_factory=InspectorConfig)
     planner_config: PlannerConfig = field(default_factory=PlannerConfig)
     # Outputs
@@ -444,6 +448,7 @@ class RoundaboutEnv(gym.Env):
         lane_change = False
         ego_raw = None
         v_target = cfg.target_speeds[self._target_idx]
+        v_start = self._v_ground
         try:
             # While following (Alg. 2) the target speed and lane are kept: resuming is the
             # inspector's call at the next decision.
@@ -547,6 +552,9 @@ class RoundaboutEnv(gym.Env):
             "lane_change": lane_change,
             "action_chosen": chosen,
             "action_applied": action,
+            "action_executed": self._executed(chosen, action, follow_idm, v_start)
+            if agent
+            else chosen,
             "follow_idm": follow_idm,
             "target_speed": v_target,
             "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
@@ -608,6 +616,16 @@ class RoundaboutEnv(gym.Env):
             title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
             view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
         )
+
+    def _executed(self, chosen: int, applied: int, follow_idm: bool, v_start: float) -> int:
+        """The action the learners record: the one applied (the inspector may have replaced
+        the policy's), or while following IDM the meta-action the decision amounts to."""
+        if not follow_idm:
+            return applied
+        dv = self._v_ground - v_start  # [m/s] over the decision
+        if dv <= -self.cfg.meta_action_dv:
+            return SLOWER
+        return FASTER if dv >= self.cfg.meta_action_dv else IDLE
 
     def close(self) -> None:
         self.adapter.close()

@@ -40,7 +40,10 @@ from kdqn_sumo.io import atomic_write_bytes
 from kdqn_sumo.kan import KAN, KanConfig
 from kdqn_sumo.metrics import EpisodeRecorder
 
-ALGOS: tuple[str, ...] = ("kdqn", "dqn")
+# kdqn: the KAN Q-network; dqn: the MLP of the same layer widths (the paper's baseline);
+# dqn-wide: an MLP of the same depth widened to about the KAN's parameter count (a fair baseline
+# for capacity: 35-64-5 is 2,629 parameters as an MLP and 25,669 as the paper's KAN).
+ALGOS: tuple[str, ...] = ("kdqn", "dqn", "dqn-wide")
 CHECKPOINT_FORMAT = "kdqn_sumo.checkpoint/1"
 _SEED_BITS = 30  # training episode seeds lie in [0, 2^30), held-out ones in [2^30, 2^31)
 
@@ -106,8 +109,12 @@ _CARTPOLE = LearnerConfig(
     eps_end=0.02,
 )
 PRESETS: dict[str, dict[str, LearnerConfig]] = {
-    "paper": {"kdqn": LearnerConfig(), "dqn": LearnerConfig()},
-    "cartpole": {"kdqn": dataclasses.replace(_CARTPOLE, lr=3e-4), "dqn": _CARTPOLE},
+    "paper": {"kdqn": LearnerConfig(), "dqn": LearnerConfig(), "dqn-wide": LearnerConfig()},
+    "cartpole": {
+        "kdqn": dataclasses.replace(_CARTPOLE, lr=3e-4),
+        "dqn": _CARTPOLE,
+        "dqn-wide": _CARTPOLE,
+    },
 }
 
 
@@ -270,13 +277,49 @@ def make_q_network(
     *,
     generator: torch.Generator | None = None,
 ) -> nn.Module:
-    """The Q-network of ``algo``: ``kdqn`` -> KAN, ``dqn`` -> MLP, both obs_dim -> hidden -> A."""
+    """The Q-network of ``algo``: ``kdqn`` -> KAN, ``dqn`` -> MLP, both obs_dim -> hidden -> A;
+    ``dqn-wide`` -> MLP with the hidden widths of :func:`wide_hidden`."""
     widths = (int(obs_dim), *cfg.hidden, int(n_actions))
     if algo == "kdqn":
         return KAN(widths, cfg.kan, generator=generator)
     if algo == "dqn":
         return MLP(widths, generator=generator)
+    if algo == "dqn-wide":
+        return MLP(
+            (widths[0], *wide_hidden(obs_dim, n_actions, cfg), widths[-1]), generator=generator
+        )
     raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(ALGOS)})")
+
+
+def mlp_parameter_count(widths: Sequence[int]) -> int:
+    return sum(a * b + b for a, b in zip(widths[:-1], widths[1:], strict=True))
+
+
+def wide_hidden(obs_dim: int, n_actions: int, cfg: LearnerConfig) -> tuple[int, ...]:
+    """``cfg.hidden`` scaled by one factor so that the MLP has about as many parameters as the
+    KAN of ``cfg`` (the closest count over integer widths; 35-64-5 with the paper's KAN gives
+    35-626-5, 25,671 parameters against the KAN's 25,669)."""
+    kan = KAN(
+        (obs_dim, *cfg.hidden, n_actions), cfg.kan, generator=torch.Generator().manual_seed(0)
+    )
+    target = sum(p.numel() for p in kan.parameters())
+
+    def hidden(k: float) -> tuple[int, ...]:
+        return tuple(max(1, round(h * k)) for h in cfg.hidden)
+
+    def count(k: float) -> int:
+        return mlp_parameter_count((obs_dim, *hidden(k), n_actions))
+
+    lo, hi = 1.0, 2.0
+    while count(hi) < target:
+        hi *= 2.0
+    for _ in range(60):  # bisection on the factor; the count grows with it
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if count(mid) < target else (lo, mid)
+    return min(
+        (hidden(lo), hidden(hi)),
+        key=lambda h: abs(mlp_parameter_count((obs_dim, *h, n_actions)) - target),
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -472,7 +515,10 @@ def run_episode(
 
     If the environment offers ``set_action_preferences`` (the roundabout's action inspector,
     which orders its priority list by them), it gets the Q-values before every step. With a
-    ``learner``, each transition is passed to ``learner.observe``.
+    ``learner``, each transition is passed to ``learner.observe`` with the action that was
+    executed (``info["action_executed"]``: the action inspector's replacement, or the meta-action
+    of a decision spent in IDM following), not the one the policy proposed: the replay memory
+    holds what happened.
     """
     prefs = getattr(env.unwrapped, "set_action_preferences", None)
     obs, info = env.reset(seed=int(seed))
@@ -487,7 +533,8 @@ def run_episode(
         next_obs, reward, terminated, truncated, info = env.step(action)
         recorder.step(float(reward), bool(terminated), bool(truncated), info)
         if learner is not None:
-            learner.observe(obs, action, float(reward), next_obs, bool(terminated))
+            executed = int(info.get("action_executed", action))
+            learner.observe(obs, executed, float(reward), next_obs, bool(terminated))
         if terminated or truncated:
             return recorder.row()
         obs = next_obs

@@ -6,8 +6,10 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -356,3 +358,13 @@ def test_learns_cartpole(cli, tmp_path: Path, algo: str) -> None:
             break
     assert crossed_at is not None and crossed_at <= 12_000, (crossed_at, returns[-20:])
     assert sum(returns[:20]) / 20 < 60  # it did start from a poor policy
+
+
+def test_rollouts_hold_the_executed_action_with_its_log_probability() -> None:
+    agent = baselines.OnPolicyAgent(4, 3, "ppo", baselines.PPOConfig(n_steps=8), seed=0)
+    obs = np.zeros(4, np.float32)
+    proposed, probs = agent.act(obs)
+    executed = (proposed + 1) % 3  # the safety layer replaced it
+    agent.observe(obs, executed, 1.0, obs, False, False, True)
+    assert int(agent.buffer.actions[0, 0, 0]) == executed
+    assert float(agent.buffer.log_probs[0, 0]) == pytest.approx(math.log(probs[executed]), rel=1e-5)

@@ -258,3 +258,31 @@ def test_ego_speed_is_its_speed_over_the_ground(lane):
         assert ratios and all(0.95 < r <= 1.01 for r in ratios), ratios
     finally:
         e.close()
+
+
+def test_learners_see_the_executed_action_and_following_as_its_meta_action():
+    """A decision the inspector replaced is recorded as the replacement; one spent in IDM
+    following as SLOWER / IDLE / FASTER by how the ego's speed changed over it."""
+    env = gym.make(ENV_ID, mode="hard")
+    rng = np.random.default_rng(0)
+    followed = replaced = 0
+    try:
+        for seed in (11, 12, 13):
+            _, info = env.reset(seed=seed)
+            v_before, done = 10.0, False
+            while not done:
+                _, _, term, trunc, info = env.step(int(rng.integers(5)))
+                done = term or trunc
+                v_after = info["speed_samples"][-1] if info["speed_samples"] else v_before
+                if info["follow_idm"]:
+                    followed += 1
+                    dv = v_after - v_before
+                    want = SLOWER if dv <= -1.0 else FASTER if dv >= 1.0 else IDLE
+                    assert info["action_executed"] == want
+                else:
+                    assert info["action_executed"] == info["action_applied"]
+                    replaced += info["action_applied"] != info["action_chosen"]
+                v_before = v_after
+    finally:
+        env.close()
+    assert followed > 0 and replaced > 0

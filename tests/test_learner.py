@@ -268,3 +268,37 @@ def test_learner_solves_cartpole(algo: str) -> None:
         torch.set_num_threads(threads)
     print(f"{algo}: solved={solved} steps={steps} mean20={mean20:.1f} wall={wall:.1f}s")
     assert solved, f"{algo}: mean return {mean20:.1f} over the last 20 episodes after {steps} steps"
+
+
+class _OverridingEnv(_PreferenceEnv):
+    """Whatever the policy asks, the 'safety layer' executes SLOWER (4)."""
+
+    def step(self, action: int):
+        obs, r, term, trunc, info = super().step(action)
+        return obs, r, term, trunc, {**info, "action_applied": 4, "action_executed": 4}
+
+
+def test_the_replay_memory_holds_the_executed_action_not_the_proposed_one() -> None:
+    env = _OverridingEnv()
+    agent = DQNAgent(3, 5, "dqn", dataclasses.replace(LearnerConfig(), learning_starts=10), seed=0)
+    rec = EpisodeRecorder(algo="dqn", mode="toy", seed=0, episode=0)
+    run_episode(env, agent, seed=1, recorder=rec, learner=agent)
+    assert len(agent.replay) == 3
+    assert list(agent.replay.actions[:3]) == [4, 4, 4]
+
+
+def test_dqn_wide_has_about_the_kans_parameter_count() -> None:
+    from kdqn_sumo.learner import make_q_network, wide_hidden
+
+    cfg = LearnerConfig()
+    count = {
+        algo: sum(p.numel() for p in make_q_network(algo, 35, 5, cfg).parameters())
+        for algo in ("kdqn", "dqn", "dqn-wide")
+    }
+    assert count["dqn"] == 35 * 64 + 64 + 64 * 5 + 5  # the same widths as the KAN: 2,629
+    assert abs(count["dqn-wide"] - count["kdqn"]) <= 0.01 * count["kdqn"]
+    assert wide_hidden(35, 5, cfg) == (626,)
+    deeper = dataclasses.replace(cfg, hidden=(32, 32))
+    kan = sum(p.numel() for p in make_q_network("kdqn", 35, 5, deeper).parameters())
+    wide = sum(p.numel() for p in make_q_network("dqn-wide", 35, 5, deeper).parameters())
+    assert len(wide_hidden(35, 5, deeper)) == 2 and abs(wide - kan) <= 0.02 * kan
