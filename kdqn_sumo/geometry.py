@@ -4,8 +4,9 @@ The roundabout has ``n_arms`` arms at polar angles ``arm_angle(i)`` (arm 0 point
 counter-clockwise: east, north, west). Each arm is split into an entrance on the right and an
 outlet on the left (right-hand traffic, counter-clockwise circulation), so on the ring a vehicle
 meets an arm's diverge point (outlet) just before its merge point (entrance). In the SUMO network
-both lie in one junction per arm; ``merge_angle``/``diverge_angle`` are where the entering and
-exiting paths meet the ring, for the decision logic.
+each is a junction of its own (a diverge node before the arm's axis, a merge node after it, see
+:func:`ring_edge_ids`); ``merge_angle``/``diverge_angle`` are where the entering and exiting paths
+meet the ring, for the decision logic.
 """
 
 from __future__ import annotations
@@ -38,8 +39,11 @@ class RoundaboutGeometry:
     lane_width: float = 4.0  # [m]
     n_arms: int = 4
     arm_length: float = 100.0  # [m] length of each entrance/outlet road
-    port_half_angle_deg: float = 28.5  # [deg] arm axis to merge/diverge point (measured in the net:
-    #   entries join the outer / inner ring lane 26.3 / 30.8 deg past the axis, exits as far before)
+    port_half_angle_deg: float = 18.1  # [deg] arm axis to merge/diverge point (measured in the net:
+    #   entries join the outer / inner ring lane 17.56 / 18.63 deg past the axis, exits as far before)
+    # [m] gap between an arm's outlet and entrance (a painted splitter island): it keeps the
+    #   arm's diverge and merge junctions apart, so each covers only its own road's width.
+    splitter_width: float = 0.5
     speed_limit: float = 25.0  # [m/s] on every edge
     first_arm_angle_deg: float = -90.0  # [deg] arm 0 points south
 
@@ -65,6 +69,8 @@ class RoundaboutGeometry:
             raise ValueError(f"port half-angle {self.port_half_angle_deg} deg out of range")
         if self.speed_limit <= 0.0:
             raise ValueError(f"speed limit must be positive, got {self.speed_limit} m/s")
+        if self.splitter_width <= 0.0:
+            raise ValueError(f"splitter width must be positive, got {self.splitter_width} m")
 
     @property
     def centre_radius(self) -> float:
@@ -76,6 +82,16 @@ class RoundaboutGeometry:
         if ring_lane not in (0, 1):
             raise ValueError(f"ring lane must be 0 (outer) or 1 (inner), got {ring_lane}")
         return self.outer_radius - (ring_lane + 0.5) * self.lane_width
+
+    def arm_lane_offset(self, lane_index: int) -> float:
+        """Lateral offset [m] of an arm lane's centre line from the arm's axis.
+
+        The entrance lies on one side of the axis and the outlet on the other, half the splitter
+        island away; on each, lane 1 (the left lane, nearer the axis) is half a lane width from
+        the island and lane 0 (the right lane) one and a half."""
+        if lane_index not in (0, 1):
+            raise ValueError(f"arm lane must be 0 or 1, got {lane_index}")
+        return 0.5 * self.splitter_width + (1.5 - lane_index) * self.lane_width
 
     def arm_angle(self, arm: int) -> float:
         """Polar angle of an arm's axis [rad]."""
@@ -97,3 +113,22 @@ class RoundaboutGeometry:
         """How many quarter turns (arms) separate an entrance from an outlet, in 1..n_arms."""
         k = (exit_arm - entry_arm) % self.n_arms
         return k if k else self.n_arms
+
+
+# --- edge ids of the generated network ---------------------------------------------------------
+# Per arm i: the entrance ``in<i>`` and the outlet ``out<i>``; on the ring, ``ring_a<i>`` across
+# the arm (from its diverge node to its merge node, past the splitter island) and ``ring_m<i>``
+# from arm i's merge node to arm i+1's diverge node. Quarter i of the ring thus starts where
+# arm i's entrance joins it, as the old ``ring_m<i>`` did.
+
+
+def ring_edge_ids(geo: RoundaboutGeometry, from_arm: int, quarters: int) -> list[str]:
+    """Ring edges from arm ``from_arm``'s merge node over ``quarters`` quarters, ending at the
+    diverge node of arm ``from_arm + quarters`` (its ``ring_a`` not included)."""
+    n = geo.n_arms
+    out: list[str] = []
+    for step in range(quarters):
+        if step:
+            out.append(f"ring_a{(from_arm + step) % n}")
+        out.append(f"ring_m{(from_arm + step) % n}")
+    return out

@@ -99,14 +99,14 @@ class InspectorConfig:
     # or when SUMO's lane shape is off the nominal radius).
     lane_convergence_time: float = 1.0
     # The ports as the generated network has them (measured in sumo_net/roundabout.net.xml;
-    # test_inspector checks them against it): arm lanes are straight, 2 m and 6 m off the axis
-    # (port_lane_offset); they end / begin this far from the centre along the axis (the
-    # junction's edge, SUMO's stop line) [m]:
-    port_end_distance: float = 30.72
+    # test_inspector checks them against it): arm lanes are straight, 2.25 m and 6.25 m off the
+    # axis (port_lane_offset); they end / begin this far from the centre along the axis (the
+    # junction's edge, SUMO's stop line: at the ring's outer kerb) [m]:
+    port_end_distance: float = 27.99
     # [deg] past the arm's axis where an entry joins ring lane 0 (outer) / 1 (inner)
-    entry_join_deg: tuple[float, float] = (26.3, 30.8)
+    entry_join_deg: tuple[float, float] = (17.56, 18.63)
     # [deg] before the arm's axis where an exit leaves ring lane 0 / 1
-    exit_split_deg: tuple[float, float] = (26.3, 30.8)
+    exit_split_deg: tuple[float, float] = (17.56, 18.63)
     # Priority score of Alg. 1 (lines 13-17): score(a) = alpha_policy q(a) + alpha_lane lane(a)
     # + alpha_speed v*(a) / v_max - alpha_lane_change lc(a); see priority_scores().
     # [-] alpha_1: the policy's preference (normalised Q-value) dominates.
@@ -343,12 +343,10 @@ def _code_outlet(arm: int | None, lane: int) -> int:
 
 
 def port_lane_offset(geometry: RoundaboutGeometry, lane_index: int) -> float:
-    """Lateral offset [m] of an arm lane's centre line from the arm's axis.
-
-    The arm road is centred on its axis with two lanes each way: lane 1 (left, next to the
-    axis) at half a lane width, lane 0 (right) at one and a half, as in the generated network.
-    """
-    return geometry.lane_width * (1.5 - lane_index)
+    """Lateral offset [m] of an arm lane's centre line from the arm's axis, as in the generated
+    network (:meth:`RoundaboutGeometry.arm_lane_offset`: lane 1 next to the splitter island,
+    lane 0 outside it)."""
+    return geometry.arm_lane_offset(lane_index)
 
 
 _PATH_FIELDS = (

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.geometry import RoundaboutGeometry, ring_edge_ids
 from kdqn_sumo.idm import IdmConfig
 from kdqn_sumo.records import VEHICLE_LENGTH, VEHICLE_WIDTH
 
@@ -72,12 +72,10 @@ def scenario_for(mode: str) -> ScenarioConfig:
 def ring_path(
     geo: RoundaboutGeometry, from_arm: int, to_arm: int, start_on_ring: bool
 ) -> list[str]:
-    """Edge ids from arm ``from_arm``'s entrance (or from its junction, if ``start_on_ring``) to
+    """Edge ids from arm ``from_arm``'s entrance (or from its merge node, if ``start_on_ring``) to
     arm ``to_arm``'s outlet, counter-clockwise."""
-    n = geo.n_arms
     edges = [] if start_on_ring else [f"in{from_arm}"]
-    k = geo.exits_between(from_arm, to_arm)
-    edges += [f"ring_m{(from_arm + step) % n}" for step in range(k)]
+    edges += ring_edge_ids(geo, from_arm, geo.exits_between(from_arm, to_arm))
     edges.append(f"out{to_arm}")
     return edges
 
@@ -191,7 +189,9 @@ def sample_circulating(
             arm += 1
         speed = float(np.clip(rng.normal(mean, mean * cfg.hdv_speed_sigma), lo, hi))
         dest = int((arm + 1 + rng.integers(n)) % n)
-        lap = [f"in{arm}"] + [f"ring_m{(arm + step) % n}" for step in range(n * cfg.extra_laps)]
+        laps = ring_edge_ids(geo, arm, n * cfg.extra_laps) if cfg.extra_laps else []
+        # ...each lap ending where it began: across the arm, into ring_m<arm> again.
+        lap = [f"in{arm}"] + laps + ([f"ring_a{arm}"] if laps else [])
         edges = tuple(lap + ring_path(geo, arm, dest, start_on_ring=True))
         spawns.append(HdvSpawn(f"hdv{k}", edges, arm, lane, float(s), speed))
     return spawns

@@ -87,7 +87,8 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
 
     ``ground_factor``: SUMO gives all lanes of an edge the same driving length (their average),
     so on the ring a vehicle's SUMO speed is not its speed over the ground: on the outer lane
-    (r = 26 m) it covers about 8 % more ground, on the inner lane (22 m) 8 % less. The factor
+    (r = 26 m) it covers more ground than its SUMO distance, on the inner lane (22 m) less (on
+    ``ring_m<i>`` 10 % more and less, on a whole lap 7 %). The factor
     (the lane's shape length over its driving length) converts one into the other.
     """
     root = ET.parse(net_file).getroot()
@@ -318,7 +319,8 @@ class SumoAdapter:
 
     def ring_circuits(self, n_arms: int) -> dict[int, list[list[tuple[str, float]]]]:
         """For each ring lane, its ``n_arms`` segments as lists of (lane id, length [m]): segment
-        i runs from ``ring_m<i>`` through the junction lanes up to (excluding) ``ring_m<i+1>``."""
+        i runs from ``ring_m<i>`` through arm i+1's diverge junction, ``ring_a<i+1>`` and its
+        merge junction up to (excluding) ``ring_m<i+1>``."""
         out: dict[int, list[list[tuple[str, float]]]] = {}
         for lane in (0, 1):
             segs = []
@@ -338,8 +340,9 @@ class SumoAdapter:
                     if nxt is None:
                         raise SimulationError(f"ring lane {cur} has no ring successor")
                     via, to_lane = nxt
-                    if via:
+                    while via and via != to_lane:  # internal lanes, split ones included
                         seg.append((via, libsumo.lane.getLength(via)))
+                        via = libsumo.lane.getLinks(via)[0][0]
                     if to_lane == stop:
                         break
                     cur = to_lane
@@ -445,8 +448,8 @@ class SumoAdapter:
         return self.lanes.get(lane_id)
 
     def _ring_mean_factor(self, lane: int) -> float:
-        """Ground length over driving length of a whole lap of ring lane ``lane`` (1.08 outer,
-        0.92 inner by default)."""
+        """Ground length over driving length of a whole lap of ring lane ``lane`` (1.07 outer,
+        0.93 inner by default)."""
         if self._ring_factors is None:
             n = len({i.arm for i in self.lanes.values() if i.road is Road.RING and not i.internal})
             self._ring_factors = {
@@ -467,7 +470,8 @@ class SumoAdapter:
     ) -> VehicleState:
         """A vehicle's state, its speed over the ground. For other vehicles on the ring the
         factor of a whole lap is used, not the current lane's: their speed is kept over the
-        predictions' horizon, across ring edges (factor 1.22 / 0.78) and junctions (1.0)."""
+        predictions' horizon, across ring edges (factor 1.10 / 0.90), diverge junctions (1.0)
+        and the two-lane merge junctions (1.06 / 0.94)."""
         x, y = raw[libsumo.VAR_POSITION]
         info = self.lanes.get(raw[libsumo.VAR_LANE_ID])
         factor = info.ground_factor if info else 1.0

@@ -33,6 +33,9 @@ from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_NET = PACKAGE_DIR / "roundabout.net.xml"
 ARC_STEP_DEG = 3.0  # [deg] spacing of the shape points on ring arcs
+# [m] turning radius of the diverge/merge junctions: 0 cuts the ring right where the arm road's
+# kerbs cross it (netconvert's default of 4 m adds about 4 m of junction on either side).
+JUNCTION_RADIUS = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,24 +61,26 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
     node_lines: list[str] = []
     edge_lines: list[str] = []
     con_lines: list[str] = []
+    # Centre line of the entrance (+) / outlet (-) road, off the arm's axis [m].
+    road_offset = 0.5 * geo.splitter_width + geo.lane_width
+    # Polar half-angle of the diverge/merge nodes: where the roads' centre lines meet the
+    # carriageway's centre circle, so that a road's lanes end across the ring's two lanes.
+    node_half_angle = math.asin(road_offset / rc)
 
     def node(nid: str, x: float, y: float, ntype: str = "priority") -> None:
-        node_lines.append(f'    <node id="{nid}" x="{_fmt(x)}" y="{_fmt(y)}" type="{ntype}"/>')
+        radius = f' radius="{_fmt(JUNCTION_RADIUS)}"' if ntype == "priority" else ""
+        node_lines.append(
+            f'    <node id="{nid}" x="{_fmt(x)}" y="{_fmt(y)}" type="{ntype}"{radius}/>'
+        )
 
-    def edge(
-        eid: str,
-        frm: str,
-        to: str,
-        shape: list[tuple[float, float]] | None = None,
-        spread: str = "right",
-    ) -> None:
+    def edge(eid: str, frm: str, to: str, shape: list[tuple[float, float]] | None = None) -> None:
         shape_attr = ""
         if shape:
             shape_attr = " shape=" + quoteattr(" ".join(f"{_fmt(x)},{_fmt(y)}" for x, y in shape))
         edge_lines.append(
             f'    <edge id="{eid}" from="{frm}" to="{to}" priority="{2 if eid.startswith("ring") else 1}" '
             f'numLanes="2" width="{_fmt(geo.lane_width)}" speed="{_fmt(geo.speed_limit)}" '
-            f'spreadType="{spread}"{shape_attr}/>'
+            f'spreadType="center"{shape_attr}/>'
         )
 
     def arc(a0: float, a1: float) -> list[tuple[float, float]]:
@@ -83,36 +88,43 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
         k = max(2, int(math.ceil(math.degrees(span) / ARC_STEP_DEG)))
         return [_xy(rc, a0 + span * j / k) for j in range(k + 1)]
 
+    def diverge(i: int) -> float:
+        return geo.arm_angle(i) - node_half_angle
+
+    def merge(i: int) -> float:
+        return geo.arm_angle(i) + node_half_angle
+
+    far = rc + geo.arm_length  # [m] along the axis: the arm's far end
     for i in range(n):
         phi = geo.arm_angle(i)
-        node(f"r{i}", *_xy(rc, phi))
-        node(f"end{i}", *_xy(rc + geo.arm_length, phi), "dead_end")
+        ux, uy = math.cos(phi), math.sin(phi)
+        vx, vy = -uy, ux  # counter-clockwise normal: the entrance's side (right-hand traffic)
+        node(f"d{i}", *_xy(rc, diverge(i)))
+        node(f"m{i}", *_xy(rc, merge(i)))
+        node(f"in_end{i}", far * ux + road_offset * vx, far * uy + road_offset * vy, "dead_end")
+        node(f"out_end{i}", far * ux - road_offset * vx, far * uy - road_offset * vy, "dead_end")
 
     for i in range(n):
         j = (i + 1) % n
-        edge(
-            f"ring_m{i}", f"r{i}", f"r{j}", arc(geo.arm_angle(i), geo.arm_angle(j)), spread="center"
-        )
-        # A two-way arm: with SUMO's default spread the entrance lies on the right of the axis
-        # and the outlet on the left, as in the paper's Fig. 1.
-        edge(f"in{i}", f"end{i}", f"r{i}")
-        edge(f"out{i}", f"r{i}", f"end{i}")
+        edge(f"ring_a{i}", f"d{i}", f"m{i}", arc(diverge(i), merge(i)))
+        edge(f"ring_m{i}", f"m{i}", f"d{j}", arc(merge(i), diverge(j)))
+        # Straight one-way roads parallel to the axis: the entrance on its right (seen from the
+        # ring: counter-clockwise), the outlet on its left.
+        edge(f"in{i}", f"in_end{i}", f"m{i}")
+        edge(f"out{i}", f"d{i}", f"out_end{i}")
 
     for i in range(n):
         prev = f"ring_m{(i - 1) % n}"
         for lane in (0, 1):
-            con_lines.append(
-                f'    <connection from="{prev}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>'
-            )
-            con_lines.append(
-                f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>'
-            )
-            con_lines.append(
-                f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>'
-            )
+            con_lines += [
+                f'    <connection from="{prev}" to="ring_a{i}" fromLane="{lane}" toLane="{lane}"/>',
+                f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>',
+                f'    <connection from="ring_a{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>',
+                f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>',
+            ]
 
-    ring_nodes = " ".join(f"r{i}" for i in range(n))
-    ring_edges = " ".join(f"ring_m{i}" for i in range(n))
+    ring_nodes = " ".join(f"d{i} m{i}" for i in range(n))
+    ring_edges = " ".join(f"ring_a{i} ring_m{i}" for i in range(n))
     edge_lines.append(f'    <roundabout nodes="{ring_nodes}" edges="{ring_edges}"/>')
 
     def wrap(tag: str, lines: list[str]) -> str:
@@ -204,6 +216,73 @@ def _strip_header_comment(text: str) -> str:
     return text
 
 
+@dataclass(frozen=True, slots=True)
+class RingFigures:
+    """The ring as netconvert built it, measured from the lane shapes (lengths over the ground,
+    indexed by ring lane, 0 outer and 1 inner)."""
+
+    junction_fraction: tuple[float, float]  # [-] share of a lap inside junctions
+    lap_length: tuple[float, float]  # [m] one lap of the lane
+    plain_per_quarter: tuple[float, float]  # [m] plain edge per quarter (lane changes allowed)
+    radius_range: tuple[tuple[float, float], tuple[float, float]]  # [m] of the plain ring lanes
+    entrance_length: float  # [m] of an entrance's lanes
+
+    def summary(self) -> str:
+        (o_lo, o_hi), (i_lo, i_hi) = self.radius_range
+        return (
+            f"ring inside junctions {100 * self.junction_fraction[0]:.1f} % (outer lane) / "
+            f"{100 * self.junction_fraction[1]:.1f} % (inner); plain ring per quarter "
+            f"{self.plain_per_quarter[0]:.1f} / {self.plain_per_quarter[1]:.1f} m of "
+            f"{self.lap_length[0] / 4:.1f} / {self.lap_length[1] / 4:.1f} m; lane radii "
+            f"{o_lo:.3f}-{o_hi:.3f} / {i_lo:.3f}-{i_hi:.3f} m; entrances "
+            f"{self.entrance_length:.1f} m"
+        )
+
+
+def _ground_length(shape: list[tuple[float, float]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(shape, shape[1:], strict=False))
+
+
+def ring_figures(net_file: Path, geo: RoundaboutGeometry) -> RingFigures:
+    """Measure a generated network's ring: how much of each lane lies inside junctions (where
+    SUMO allows no lane change), following every lane's ring-through connections."""
+    import sumolib
+
+    net = sumolib.net.readNet(str(net_file), withInternal=True)
+    ring = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("ring_")]
+    fraction, lap, plain, radii = [], [], [], []
+    for lane_index in (0, 1):
+        plain_len = inside = 0.0
+        rad: list[float] = []
+        for e in ring:
+            lane = e.getLanes()[lane_index]
+            plain_len += _ground_length(lane.getShape())
+            rad += [math.hypot(x, y) for x, y in lane.getShape()]
+            for con in lane.getOutgoing():
+                to = con.getToLane()
+                if not (to.getEdge().getID().startswith("ring_") and to.getIndex() == lane_index):
+                    continue
+                via = net.getLane(con.getViaLaneID())
+                while True:  # an internal lane may be split at an internal junction
+                    inside += _ground_length(via.getShape())
+                    nxt = [c.getToLane() for c in via.getOutgoing()]
+                    if not nxt or not nxt[0].getID().startswith(":"):
+                        break
+                    via = nxt[0]
+        fraction.append(inside / (inside + plain_len))
+        lap.append(inside + plain_len)
+        plain.append(plain_len / geo.n_arms)
+        radii.append((min(rad), max(rad)))
+    entrance = net.getEdge("in0").getLanes()[0]
+    return RingFigures(
+        (fraction[0], fraction[1]),
+        (lap[0], lap[1]),
+        (plain[0], plain[1]),
+        (radii[0], radii[1]),
+        _ground_length(entrance.getShape()),
+    )
+
+
 # --- command line ------------------------------------------------------------------------------
 
 _ARG_FIELDS = (
@@ -243,4 +322,5 @@ def main(args: argparse.Namespace) -> int:
     geo = geometry_from_args(args)
     out = generate(geo, args.out)
     print(f"wrote {out}")
+    print(ring_figures(out, geo).summary())
     return 0

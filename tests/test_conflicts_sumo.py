@@ -29,7 +29,11 @@ import libsumo
 import pytest
 
 from kdqn_sumo.env import FASTER, IDLE, RoundaboutEnv, default_route_file
+from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.scenario import ring_path
 from kdqn_sumo.sumo_adapter import EGO_ID
+
+GEO = RoundaboutGeometry()
 
 SEED = 1
 HDV = "scripted_hdv"
@@ -58,47 +62,49 @@ class Scene:
     hdv_reckless: bool = False  # ignores right of way and keeps its speed (speed mode 32)
 
 
-# (a) The ego 9 m before the yield line of entrance 0 (outer lane) at 10 m/s, for outlet 2; the
-#     HDV on the outer ring lane 5 m into ring_m3 at 20 m/s, 35 m (over the ground) before the
-#     merge point: at constant speeds it gets there after 1.6 s, the ego after 1.9 s. Far: the
-#     same HDV on the far side of the ring (ring_m1, ~115 m before the entry, over 5 s).
+# (a) The ego 15 m before the yield line of entrance 0 (outer lane) at 10 m/s, for outlet 2 (its
+#     turn onto the ring is 3.8 m long); the HDV on the outer ring lane 5.4 m into ring_m3 at
+#     20 m/s, 35 m (over the ground) before the merge point (the start of ring_m0): at constant
+#     speeds it gets there after 1.75 s, the ego after 1.9 s. Far:
+#     the same HDV on the far side of the ring (ring_m1, ~115 m before the entry, over 5 s).
 ENTERING = Scene(
     entry_arm=0,
     exit_arm=2,
     ego_lane_id="in0_0",
-    ego_pos=84.3,
+    ego_pos=81.0,
     ego_speed=10.0,
-    hdv_route=("ring_m3", "ring_m0", "ring_m1", "out2"),
+    hdv_route=tuple(ring_path(GEO, 3, 2, start_on_ring=True)),
     hdv_lane_id="ring_m3_0",
-    hdv_pos=5.0,
+    hdv_pos=5.4,
     hdv_speed=20.0,
 )
 ENTERING_FAR = replace(
     ENTERING,
-    hdv_route=("ring_m1", "ring_m2", "ring_m3", "ring_m0", "ring_m1", "out2"),
+    # a lap from ring_m1 (back across arm 1), then on to outlet 2
+    hdv_route=(*ring_path(GEO, 1, 1, True)[:-1], "ring_a1", *ring_path(GEO, 1, 2, True)),
     hdv_lane_id="ring_m1_0",
 )
 # (b) The ego circulating on the outer lane at 15 m/s, 2 m into ring_m3 (~38 m before the merge
 #     point of entrance 0), for outlet 1; the HDV 13 m before the yield line of entrance 0 at
-#     10 m/s, ignoring right of way: it reaches the merge point after 2.3 s, the ego after 2.6 s.
-#     Far: the HDV 83 m before the yield line.
+#     10 m/s, ignoring right of way: it reaches the merge point after 2.1 s, the ego after 2.6 s.
+#     Far: the HDV 86 m before the yield line.
 MERGING = Scene(
     entry_arm=3,
     exit_arm=1,
     ego_lane_id="ring_m3_0",
     ego_pos=2.0,
     ego_speed=15.0,
-    hdv_route=("in0", "ring_m0", "ring_m1", "out2"),
+    hdv_route=tuple(ring_path(GEO, 0, 2, start_on_ring=False)),
     hdv_lane_id="in0_0",
-    hdv_pos=80.0,
+    hdv_pos=83.0,
     hdv_speed=10.0,
     hdv_reckless=True,
 )
 MERGING_FAR = replace(MERGING, hdv_pos=10.0)
 # (c) The ego at the start of ring_m3 on the inner lane at 10 m/s, leaving by outlet 0 (the next
-#     arm; its exit crosses the outer lane inside junction r0); the HDV on the outer lane level
-#     with it (1 deg behind) at 12 m/s (SUMO speed; 14.6 m/s over the ground on the ring edge),
-#     going on round. Far: the HDV on the far side of the ring (ring_m1, ~100 m before the
+#     arm; its exit crosses the outer lane inside diverge junction d0); the HDV on the outer lane
+#     level with it (1 deg behind) at 12 m/s (SUMO speed; 13.2 m/s over the ground on the ring
+#     edge), going on round. Far: the HDV on the far side of the ring (ring_m1, ~100 m before the
 #     crossing).
 EXITING = Scene(
     entry_arm=3,
@@ -106,14 +112,14 @@ EXITING = Scene(
     ego_lane_id="ring_m3_1",
     ego_pos=0.0,
     ego_speed=10.0,
-    hdv_route=("ring_m3", "ring_m0", "ring_m1", "out2"),
+    hdv_route=tuple(ring_path(GEO, 3, 2, start_on_ring=True)),
     hdv_lane_id="ring_m3_0",
-    hdv_pos=1.0,
+    hdv_pos=0.0,
     hdv_speed=12.0,
 )
 EXITING_FAR = replace(
     EXITING,
-    hdv_route=("ring_m1", "ring_m2", "ring_m3", "ring_m0", "ring_m1", "out2"),
+    hdv_route=ENTERING_FAR.hdv_route,
     hdv_lane_id="ring_m1_0",
 )
 

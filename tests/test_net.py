@@ -9,7 +9,7 @@ import pytest
 import sumolib
 
 from kdqn_sumo.geometry import RoundaboutGeometry
-from sumo_net.generate import DEFAULT_NET, generate
+from sumo_net.generate import DEFAULT_NET, generate, ring_figures
 
 
 def _read(path: Path):
@@ -23,7 +23,11 @@ def _radii(lane) -> list[float]:
 def check_geometry(net, geo: RoundaboutGeometry) -> None:
     r_outer, r_inner = geo.lane_radius(0), geo.lane_radius(1)
     ring = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("ring_")]
-    assert len(ring) == geo.n_arms
+    # Two ring edges per arm: ring_a<i> across the arm, ring_m<i> from its merge to the next
+    # arm's diverge.
+    assert sorted(e.getID() for e in ring) == sorted(
+        f"ring_{k}{i}" for i in range(geo.n_arms) for k in "am"
+    )
     for e in ring:
         lanes = e.getLanes()
         assert len(lanes) == 2
@@ -32,7 +36,7 @@ def check_geometry(net, geo: RoundaboutGeometry) -> None:
             for rad in _radii(lane):
                 assert abs(rad - r) <= 0.3, (lane.getID(), rad, r)
     # The ring-through lanes inside the junctions stay close to the circles too (netconvert's
-    # smooth curves: 0.35 m off at most for the default, 0.71 m for 3.5 m lanes).
+    # smooth curves: 0.19 m off at most for the default, 0.24 m for the 16/24 m ring).
     through = 0
     for e in ring:
         for lane in e.getLanes():
@@ -42,7 +46,7 @@ def check_geometry(net, geo: RoundaboutGeometry) -> None:
                     r = r_outer if con.getToLane().getIndex() == 0 else r_inner
                     assert all(abs(rad - r) <= 0.8 for rad in _radii(via)), via.getID()
                     through += 1
-    assert through == 2 * geo.n_arms
+    assert through == 4 * geo.n_arms  # both lanes through each diverge and merge junction
 
 
 def check_connectivity(net, geo: RoundaboutGeometry) -> None:
@@ -79,9 +83,19 @@ def check_connectivity(net, geo: RoundaboutGeometry) -> None:
             if c.getToLane().getEdge().getID().startswith("ring_")
         ]
         assert {c.getState() for c in through} == {"M"}
+        # ...through the merge junction too; the inner lane's exit yields to the outer lane.
+        across = net.getEdge(f"ring_a{i}")
+        assert {c.getState() for lane in across.getLanes() for c in lane.getOutgoing()} == {"M"}
+        exit_state = {
+            lane.getIndex(): c.getState()
+            for lane in feeder.getLanes()
+            for c in lane.getOutgoing()
+            if c.getToLane().getEdge().getID() == f"out{i}"
+        }
+        assert exit_state == {0: "M", 1: "m"}
     # A real SUMO roundabout, so entering traffic yields to circulating traffic.
     assert len(net.getRoundabouts()) == 1
-    assert len(net.getRoundabouts()[0].getEdges()) == n
+    assert len(net.getRoundabouts()[0].getEdges()) == 2 * n
     # Counter-clockwise circulation: along each ring edge the polar angle increases.
     for e in net.getEdges(withInternal=False):
         if e.getID().startswith("ring_m"):
@@ -137,3 +151,19 @@ def test_bad_radii_are_refused_with_one_line(cli, tmp_path, args, message):
     assert code == 2
     assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not out.exists()
+
+
+# [-] the default ring's share inside junctions, per lane (measured 38.8 % outer, 40.9 % inner;
+# the old one-junction-per-arm layout had 58 % / 69 %). SUMO allows no lane change there.
+MAX_JUNCTION_FRACTION = 0.42
+
+
+def test_most_of_the_ring_is_plain_edge_where_lanes_can_change():
+    geo = RoundaboutGeometry()
+    fig = ring_figures(DEFAULT_NET, geo)
+    for lane in (0, 1):
+        assert fig.junction_fraction[lane] < MAX_JUNCTION_FRACTION, fig.summary()
+        # The lap is the lane's circle: plain edges and junction lanes together.
+        assert fig.lap_length[lane] == pytest.approx(2 * math.pi * geo.lane_radius(lane), rel=0.01)
+    # Each quarter keeps a long plain stretch: 25.0 m outer / 20.4 m inner (13.9 m before).
+    assert fig.plain_per_quarter[0] > 24.0 and fig.plain_per_quarter[1] > 20.0

@@ -268,10 +268,10 @@ def test_graph_from_the_roundabout_network() -> None:
     sumolib = pytest.importorskip("sumolib")
     g = RoadGraph.from_sumolib(sumolib.net.readNet(str(NET)))
     # Counter-clockwise: from the south entrance to the north outlet passes the east arm.
-    assert plan_route(g, "in0", "out2") == ["in0", "ring_m0", "ring_m1", "out2"]
+    assert plan_route(g, "in0", "out2") == ["in0", "ring_m0", "ring_a1", "ring_m1", "out2"]
     # No U-turn inside a junction: back to the own arm means a full lap.
     assert plan_route(g, "in0", "out0") == [
-        "in0", "ring_m0", "ring_m1", "ring_m2", "ring_m3", "out0",
+        "in0", "ring_m0", "ring_a1", "ring_m1", "ring_a2", "ring_m2", "ring_a3", "ring_m3", "out0",
     ]  # fmt: skip
 
 

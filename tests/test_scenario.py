@@ -27,9 +27,12 @@ def test_modes_have_the_papers_vehicle_counts():
 
 
 def test_ring_path_goes_counter_clockwise_to_the_outlet():
+    # ring_m<i> runs from arm i's merge to arm i+1's diverge; ring_a<i> crosses arm i.
     assert ring_path(GEO, 0, 1, False) == ["in0", "ring_m0", "out1"]
-    assert ring_path(GEO, 3, 2, False) == ["in3", "ring_m3", "ring_m0", "ring_m1", "out2"]
-    assert ring_path(GEO, 1, 3, True) == ["ring_m1", "ring_m2", "out3"]
+    assert ring_path(GEO, 3, 2, False) == [
+        "in3", "ring_m3", "ring_a0", "ring_m0", "ring_a1", "ring_m1", "out2",
+    ]  # fmt: skip
+    assert ring_path(GEO, 1, 3, True) == ["ring_m1", "ring_a2", "ring_m2", "out3"]
 
 
 def test_speed_factor_gives_20_mps_plus_minus_15_percent():
@@ -61,6 +64,12 @@ def test_circulating_hdvs_are_spread_and_reproducible(mode):
         assert sp.edges[0] == f"in{sp.arm}" and sp.edges[1] == f"ring_m{sp.arm}"
         assert sp.edges[-1].startswith("out")
         assert sum(e.startswith("ring_m") for e in sp.edges) >= GEO.n_arms * cfg.extra_laps
+        # A connected ring path: ring_m<i> and ring_a<i+1> alternate.
+        ring = sp.edges[1:-1]
+        for a, b in zip(ring, ring[1:], strict=False):
+            i = int(a[6:])
+            assert b == (f"ring_a{(i + 1) % GEO.n_arms}" if a[5] == "m" else f"ring_m{i}"), (a, b)
+        assert sp.edges[-1] == f"out{(int(ring[-1][6:]) + 1) % GEO.n_arms}"
 
 
 def test_too_many_hdvs_for_the_ring_is_an_error():
