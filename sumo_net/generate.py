@@ -4,17 +4,26 @@ Plain XML (nodes, edges with arc shapes, explicit connections, a ``<roundabout>`
 written to a temporary folder and compiled by ``netconvert`` from the ``eclipse-sumo`` wheel into
 ``roundabout.net.xml``. Exposed as ``kdqn-sumo net``.
 
-Layout: one junction ``r<i>`` per arm on the carriageway's centre line (r = 24 m by default) and
-one two-lane ring edge ``ring_m<i>`` from junction i to junction i+1, an arc whose lanes lie at
-r = 26 m (lane 0, outer) and 22 m (lane 1, inner). Each arm is a two-way road: the entrance
-``in<i>`` on the right of the arm axis, the outlet ``out<i>`` on its left (right-hand traffic,
+Layout: per arm, a diverge node ``d<i>`` before the arm's axis and a merge node ``m<i>`` after
+it, on the carriageway's centre line (r = 24 m by default). Two-lane ring edges (arcs whose lanes
+lie at r = 26 m, lane 0 outer, and 22 m, lane 1 inner): ``ring_a<i>`` across arm i (d<i> to
+m<i>) and ``ring_m<i>`` from arm i's merge to arm i+1's diverge. Each arm is two straight one-way
+roads parallel to its axis, either side of a 0.5 m splitter: the entrance ``in<i>`` on the right
+(ending at m<i>), the outlet ``out<i>`` on the left (starting at d<i>) (right-hand traffic,
 counter-clockwise circulation). Entrance lane 0 feeds the outer ring lane and lane 1 the inner;
-both ring lanes reach every outlet (outer -> outlet lane 0, inner -> lane 1), as Fig. 2(b) needs.
-The ``<roundabout>`` element gives circulating traffic priority over entering traffic.
+both ring lanes reach every outlet (outer -> outlet lane 0, inner -> lane 1, a minor link that
+yields to the outer lane), as Fig. 2(b) needs. The ``<roundabout>`` element gives circulating
+traffic priority over entering traffic.
 
-netconvert turns each arm's meeting point into a junction about 24 m long (of a 37.7 m quarter
-circle), so each ring edge keeps about 13.9 m of plain arc; the ring-through lanes inside the
-junctions are netconvert's smooth curves, within 0.35 m of the lane circles.
+Why two nodes with radius 0: netconvert's one junction per two-way arm, with its default 4 m
+corner radius, covered 23.8 m of each 37.7 m quarter (58 % of the outer lane, 69 % of the
+inner), and SUMO allows no lane change inside a junction. Now each junction spans only its own
+road's width where the kerbs cross the ring: 38.8 % of the outer lane and 40.9 % of the inner
+lie inside junctions, leaving 25.0 m / 20.4 m of plain ring per quarter (``ring_figures``, printed
+by ``kdqn-sumo net``). ``ring_a<i>`` is what is left between the two junctions, a 0.15 m stub. A
+road 8 m wide whose kerbs are parallel lines cannot cross the 20-28 m ring in much less, so this
+is close to the floor for this geometry. The ring-through lanes inside the junctions stay within
+0.2 m of the lane circles.
 """
 
 from __future__ import annotations
