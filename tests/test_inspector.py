@@ -133,6 +133,28 @@ def test_waiting_at_the_yield_line_until_the_gap_is_free() -> None:
         assert idm_follow_command(ego, [gone], G) > 2.0
 
 
+def _bodies_within(a: VehicleState, b: VehicleState, margin: float) -> bool:
+    """Whether two vehicles' bodies (front-referenced rectangles) come within ``margin`` [m]:
+    a separating-axis test of the rectangles grown by ``margin`` / 2 on every side."""
+
+    def corners(v: VehicleState) -> list[tuple[float, float]]:
+        ux, uy = math.cos(v.heading), math.sin(v.heading)
+        hl, hw = 0.5 * (v.length + margin), 0.5 * (v.width + margin)
+        cx, cy = v.x - 0.5 * v.length * ux, v.y - 0.5 * v.length * uy
+        return [(cx + sl * hl * ux - sw * hw * uy, cy + sl * hl * uy + sw * hw * ux)
+                for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))]  # fmt: skip
+
+    ca, cb = corners(a), corners(b)
+    for v in (a, b):
+        for ax in ((math.cos(v.heading), math.sin(v.heading)),
+                   (-math.sin(v.heading), math.cos(v.heading))):  # fmt: skip
+            pa = [x * ax[0] + y * ax[1] for x, y in ca]
+            pb = [x * ax[0] + y * ax[1] for x, y in cb]
+            if max(pa) < min(pb) or max(pb) < min(pa):
+                return False
+    return True
+
+
 def test_yielding_ego_lets_a_platoon_pass_before_entering() -> None:
     """Closed loop at 0.1 s, the ego in the following mode: three circulating HDVs 1.1 s apart.
     It must not cross its yield line while one of them is close upstream, and it must enter
@@ -144,7 +166,7 @@ def test_yielding_ego_lets_a_platoon_pass_before_entering() -> None:
     for k in range(100):
         hdvs = [on_ring(f"h{i}", a, 0, 20.0) for i, a in enumerate(angles)]
         acc = idm_follow_command(ego, hdvs, G)
-        assert min(ego.distance_to(h) for h in hdvs) > 4.7  # never touching
+        assert not any(_bodies_within(ego, h, 0.5) for h in hdvs)  # never touching
         v = max(0.0, ego.speed + acc * dt)
         ego = replace(ego, y=ego.y + 0.5 * (ego.speed + v) * dt, speed=v)  # arm 0: northwards
         angles = [a + math.degrees(20.0 * dt / 26.0) for a in angles]
