@@ -143,6 +143,7 @@ def test_an_unsafe_command_really_collides(env):
     )
     libsumo.simulationStep()
     libsumo.vehicle.setSpeed("blocker", 0.0)
+    libsumo.vehicle.setLaneChangeMode("blocker", 0)  # it stays in the ego's lane
     assert libsumo.vehicle.getLaneID("blocker") == lane
     info = {}
     for _ in range(10):
@@ -248,10 +249,13 @@ def test_ego_speed_is_its_speed_over_the_ground(lane):
         ratios = []
         for _ in range(8):
             x0, y0 = e._ego.x, e._ego.y
+            # Decisions that start on a ring edge: over one that starts on the entry's turn
+            # (about 75 deg in 4-9 m) the chord is much shorter than the path.
+            on_ring_edge = e._ego.road is Road.RING and not e._ego_lane.startswith(":")
             _, _, term, trunc, info = e.step(IDLE)
             if term or trunc:
                 break
-            if e._ego.road is Road.RING:
+            if on_ring_edge and e._ego.road is Road.RING:
                 ratios.append(
                     math.hypot(e._ego.x - x0, e._ego.y - y0) / np.mean(info["speed_samples"])
                 )
