@@ -82,11 +82,13 @@ def test_gui_screenshot_shows_the_network_and_the_ego(display, tmp_path):
         return img[int((y1 - y) / (y1 - y0) * h), int((x - x0) / (x1 - x0) * w)]
 
     # The view is on the roundabout: both ring lanes' centre lines (r = 22 m, 26 m) are drawn
-    # road, the central island and the space between the arms are background.
+    # road, the central island and the space between the arms are background. The samples
+    # avoid the arm axes, where sumo-gui draws the (white, like the background) borders between
+    # the diverge and the merge junction.
     ring = [
         at(r * math.cos(a), r * math.sin(a))
         for r in (22.0, 26.0)
-        for a in np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
+        for a in np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False) + math.pi / 16
     ]
     on_road = [not np.array_equal(px, background) for px in ring]
     assert sum(on_road) >= 0.9 * len(ring)
