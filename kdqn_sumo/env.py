@@ -14,8 +14,11 @@ Action Space:
     direct target-speed tracking within the ego's acceleration limits) runs every step.
 
 Observation Space:
-    ``Box(-1, 1, (5 + 5 K,), float32)``: the ego's position (x, y) / ``position_scale``, speed /
-    ``v_max``, cos and sin of its heading; then for the K nearest vehicles within ``obs_range``,
+    ``Box(-1, 1, (8 + 5 K,), float32)``: the ego's position (x, y) / ``position_scale``, speed /
+    ``v_max``, cos and sin of its heading; where it is going: the route still to drive to its
+    target outlet / ``route_scale`` (:meth:`RoundaboutGeometry.remaining_route`: along the
+    approach, then around the ring to the exit's diverge point; 0 on the outlet) and the cos and
+    sin of the target arm's polar angle; then for the K nearest vehicles within ``obs_range``,
     nearest first: presence flag, relative position in the ego's frame (forward, left) /
     ``obs_range``, relative speed / ``v_max``, relative heading / pi. Absent rows are zero.
 
@@ -78,6 +81,7 @@ if TYPE_CHECKING:
     from kdqn_sumo.render import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
+EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
 ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
 
 _PKG_ROOT = Path(__file__).resolve().parent.parent
@@ -169,6 +173,7 @@ class EnvConfig:
     # Observation
     n_neighbours: int = 6  # K
     obs_range: float = 100.0  # [m]
+    route_scale: float = 250.0  # [m] remaining-route normaliser (longest route: about 210 m)
     # HDVs
     inner_rule_lookahead: float = 25.0  # [m] reach of the inner-lane following rule
     # Who drives the ego: "agent" (the actions, through our controller, SUMO's checks off) or
@@ -202,6 +207,8 @@ class EnvConfig:
             raise ValueError("step_length must be > 0 and decision_period >= 1")
         if self.max_episode_time_s <= 0:
             raise ValueError("max_episode_time_s must be positive")
+        if self.route_scale <= 0:
+            raise ValueError(f"route_scale must be > 0 m, got {self.route_scale}")
         if self.n_neighbours < 0 or self.obs_range <= 0:
             raise ValueError("n_neighbours must be >= 0 and obs_range > 0")
         if self.ego_driver not in ("agent", "sumo"):
@@ -261,7 +268,7 @@ class RoundaboutEnv(gym.Env):
         self.geo = cfg.geometry
         self.dt = cfg.step_length
         self.observation_space = spaces.Box(
-            -1.0, 1.0, shape=(5 + 5 * cfg.n_neighbours,), dtype=np.float32
+            -1.0, 1.0, shape=(EGO_FEATURES + 5 * cfg.n_neighbours,), dtype=np.float32
         )
         self.action_space = spaces.Discrete(5)
         self.metadata = {
@@ -855,19 +862,24 @@ class RoundaboutEnv(gym.Env):
         if ego is None:
             return obs
         s = self._position_scale
-        obs[0:5] = (
+        target = self.geo.arm_angle(self.exit_arm)
+        remaining = self.geo.remaining_route(ego.x, ego.y, ego.road, ego.arm, self.exit_arm)
+        obs[0:EGO_FEATURES] = (
             ego.x / s,
             ego.y / s,
             ego.speed / cfg.v_max,
             math.cos(ego.heading),
             math.sin(ego.heading),
+            remaining / cfg.route_scale,
+            math.cos(target),
+            math.sin(target),
         )
         ch, sh = math.cos(ego.heading), math.sin(ego.heading)
         near = sorted(
             ((ego.distance_to(n), n) for n in self._neigh),
             key=lambda t: t[0],
         )
-        row = 5
+        row = EGO_FEATURES
         for d, n in near[: cfg.n_neighbours]:
             if d > cfg.obs_range:
                 break

@@ -105,6 +105,25 @@ class RoundaboutGeometry:
         """Polar angle where the arm's outlet leaves the ring [rad]."""
         return wrap_angle(self.arm_angle(arm) - math.radians(self.port_half_angle_deg))
 
+    def remaining_route(
+        self, x: float, y: float, road: str, arm: int | None, exit_arm: int
+    ) -> float:
+        """How far [m] a vehicle at (x, y) still drives to its outlet ``exit_arm``: on an
+        approach, along the arm to the ring's outer edge and then counter-clockwise along the
+        carriageway's centre line from the arm's merge point to the exit's diverge point; on the
+        ring, counter-clockwise at its own radius to the diverge point; 0 on an outlet (``road``
+        is a :class:`~kdqn_sumo.records.Road` value). An estimate for the observation, good to a
+        few metres: the real paths bend at the ports."""
+        exit_angle = self.diverge_angle(exit_arm)
+        if road == "outlet":
+            return 0.0
+        if road == "approach" and arm is not None:
+            axis = self.arm_angle(arm)
+            along = x * math.cos(axis) + y * math.sin(axis)  # [m] from the centre, along the arm
+            to_ring = max(0.0, along - self.outer_radius)
+            return to_ring + self.centre_radius * ccw_delta(self.merge_angle(arm), exit_angle)
+        return math.hypot(x, y) * ccw_delta(math.atan2(y, x), exit_angle)
+
     def ring_distance(self, from_angle: float, to_angle: float, ring_lane: int) -> float:
         """Arc length [m] driven counter-clockwise on a ring lane between two polar angles."""
         return ccw_delta(from_angle, to_angle) * self.lane_radius(ring_lane)

@@ -11,7 +11,16 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.env import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, EnvConfig, RoundaboutEnv
+from kdqn_sumo.env import (
+    EGO_FEATURES,
+    FASTER,
+    IDLE,
+    LANE_LEFT,
+    LANE_RIGHT,
+    SLOWER,
+    EnvConfig,
+    RoundaboutEnv,
+)
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.records import Road
 
@@ -212,11 +221,11 @@ def test_sumo_error_mid_episode_is_recorded_and_reset_recovers(env, monkeypatch)
 def test_observation_layout(env):
     obs, _ = env.reset(seed=8)
     k = env.cfg.n_neighbours
-    assert obs.shape == (5 + 5 * k,) and obs.dtype == np.float32
+    assert obs.shape == (EGO_FEATURES + 5 * k,) and obs.dtype == np.float32
     ego = env._ego
     assert obs[2] == pytest.approx(ego.speed / 25.0)
     assert obs[3] == pytest.approx(math.cos(ego.heading), abs=1e-6)
-    rows = obs[5:].reshape(k, 5)
+    rows = obs[EGO_FEATURES:].reshape(k, 5)
     present = rows[:, 0] == 1.0
     assert present.sum() == min(
         k, sum(1 for n in env._neigh if ego.distance_to(n) <= env.cfg.obs_range)
@@ -290,3 +299,31 @@ def test_learners_see_the_executed_action_and_following_as_its_meta_action():
     finally:
         env.close()
     assert followed > 0 and replaced > 0
+
+
+def test_the_observation_says_where_the_ego_is_going():
+    """Index 5: the route still to drive / route_scale, falling to 0 at the outlet; 6-7: the
+    target arm's direction."""
+    env = RoundaboutEnv(mode="normal", inspector=False, mpc=False)
+    geo, scale = env.geo, env.cfg.route_scale
+    try:
+        for seed in (3, 4):
+            obs, info = env.reset(seed=seed)
+            target = geo.arm_angle(info["exit_arm"])
+            assert obs[6:8] == pytest.approx([math.cos(target), math.sin(target)], abs=1e-6)
+            # 60 m before the entrance, then around the ring to the exit
+            hops = (info["exit_arm"] - info["entry_arm"]) % 4
+            ring = geo.centre_radius * (
+                hops * math.pi / 2 - 2 * math.radians(geo.port_half_angle_deg)
+            )
+            assert obs[5] * scale == pytest.approx(env.cfg.ego_start_distance + ring, abs=6.0)
+            remaining = [obs[5] * scale]
+            done = False
+            while not done:
+                obs, _, term, trunc, info = env.step(FASTER)
+                done = term or trunc
+                remaining.append(obs[5] * scale)
+            assert info["arrived"]
+            assert all(b <= a + 0.5 for a, b in zip(remaining[:-2], remaining[1:-1], strict=True))
+    finally:
+        env.close()
