@@ -182,6 +182,9 @@ class EnvConfig:
     # Safety layer and controller (the ablations of Sec. VI)
     inspector: bool = True
     mpc: bool = True
+    # The route planner (Sec. IV-B): the modified BFS re-run every decision and the lane choice
+    # that leads P_t; off, the route stays the shortest and the inspector has no planner lane.
+    planner: bool = True
     mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
     horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
     follow_period: int = (
@@ -422,7 +425,7 @@ class RoundaboutEnv(gym.Env):
         overridden = False
         min_ttc = math.inf
         agent = cfg.ego_driver == "agent"
-        if agent:
+        if agent and cfg.planner:
             self._replan()
         decision = self._inspect(action) if agent else None
         if decision is not None:
@@ -740,8 +743,12 @@ class RoundaboutEnv(gym.Env):
         from kdqn_sumo.planner import preferred_lane
 
         ego = self._ego_record()
-        lane = preferred_lane(
-            ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
+        lane = (
+            preferred_lane(
+                ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
+            )
+            if self.cfg.planner
+            else None
         )
         self._planned_lane = lane
         return inspect(

@@ -64,7 +64,9 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise UserError(f"{path} is not a usable kdqn_sumo checkpoint ({exc})") from None
     env_kwargs = {
-        k: run[k] for k in ("mode", "inspector", "mpc", "horizon") if run["env_id"] == ENV_ID
+        k: run.get(k, True)  # a checkpoint from before --no-planner had the planner on
+        for k in ("mode", "inspector", "mpc", "horizon", "planner")
+        if run["env_id"] == ENV_ID
     }
     info = {
         "algo": algo,

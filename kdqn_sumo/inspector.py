@@ -117,6 +117,12 @@ class InspectorConfig:
     alpha_speed: float = 0.3
     # [-] alpha_4: a lane change costs (as r_lc of eq. 11; its weight w3 is 0.2).
     alpha_lane_change: float = 0.2
+    # True: the policy's action leads P_t whatever its score, and the inspector changes it only
+    # for safety. False: P_t as Alg. 1 writes it, every feasible action by its score, so that the
+    # planner's lane can lead; but with Q-values as the score's first term an epsilon-greedy
+    # exploratory action then never leads (the Q-argmax outscores it), which takes exploration
+    # away from a learner that passes its Q-values. Which one learns better is for a study.
+    policy_leads: bool = True
     # [m/s^2] an HDV that would end up behind the ego may brake this hard (IDM, Sec. IV-A) before
     # the ego's action counts as unsafe: MOBIL's b_safe, below the IDM comfortable 4.5 m/s^2.
     follower_max_decel: float = 3.0
@@ -308,17 +314,21 @@ def priority_list(
     q_values: Sequence[float] | np.ndarray | None = None,
     planner_lane: int | None = None,
 ) -> tuple[int, ...]:
-    """P_t of Alg. 1: the policy's action first, then the other feasible actions by score.
+    """P_t of Alg. 1: the feasible actions by priority score (:func:`priority_scores`).
 
-    The policy's action always leads, so that the inspector changes it only for safety (with
-    epsilon-greedy exploration it need not be the Q-argmax). Equal scores keep action order;
-    :func:`inspect` breaks them by the safety margin (eq. 36) instead.
+    The score's first term is the policy's preference, so the policy's action leads unless the
+    planner's lane, the target speed and the lane-change cost together outweigh it. With
+    ``cfg.policy_leads`` the policy's action comes first whatever its score (then the others by
+    score). Equal scores keep action order; :func:`inspect` breaks them by the safety margin
+    (eq. 36) instead.
     """
     cfg = cfg or _DEFAULT_CFG
     scores = priority_scores(
         ego, geometry, cfg, policy_action=policy_action, target_speed=target_speed,
         q_values=q_values, planner_lane=planner_lane,
     )  # fmt: skip
+    if not cfg.policy_leads:
+        return tuple(sorted(scores, key=lambda a: (-scores[a], a)))
     rest = sorted((a for a in scores if a != policy_action), key=lambda a: (-scores[a], a))
     return (policy_action, *rest)
 

@@ -41,6 +41,11 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
         "--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly"
     )
     p.add_argument(
+        "--no-planner",
+        action="store_true",
+        help="switch the route planner off: shortest route, no planner lane in P_t (ablation)",
+    )
+    p.add_argument(
         "--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)"
     )
     p.add_argument(
@@ -64,6 +69,7 @@ def env_kwargs(args: argparse.Namespace) -> dict:
         "mode": args.mode,
         "inspector": not args.no_inspector,
         "mpc": not args.no_mpc,
+        "planner": not args.no_planner,
         "horizon": args.horizon,
     }
     for opt, key in (("net", "net_file"), ("route_file", "route_file")):

@@ -83,6 +83,7 @@ class RunConfig:
     inspector: bool | None = None  # roundabout only: action inspector on
     mpc: bool | None = None  # roundabout only: MPC on (else the PID fallback)
     horizon: int | None = None  # roundabout only: inspector prediction horizon T_n [steps]
+    planner: bool | None = None  # roundabout only: route planner on (BFS route, P_t's lane)
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -91,6 +92,7 @@ class RunConfig:
         return {
             "mode": self.mode,
             "inspector": self.inspector,
+            "planner": self.planner,
             "mpc": self.mpc,
             "horizon": self.horizon,
         }
@@ -173,6 +175,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-mpc", action="store_true", help="roundabout: no MPC (PID only)")
     parser.add_argument(
+        "--no-planner", action="store_true", help="roundabout: no route planner (ablation)"
+    )
+    parser.add_argument(
         "--horizon",
         type=_non_negative_int,
         help=f"roundabout: inspector horizon T_n (default {DEFAULT_HORIZON})",
@@ -215,6 +220,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             for flag, on in (
                 ("--mode", args.mode is not None),
                 ("--no-inspector", args.no_inspector),
+                ("--no-planner", args.no_planner),
                 ("--no-mpc", args.no_mpc),
                 ("--horizon", args.horizon is not None),
             )
@@ -228,7 +234,12 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
     else:
         env_id, mode = ENV_ID, args.mode or "normal"
         horizon = DEFAULT_HORIZON if args.horizon is None else args.horizon
-        extra = {"inspector": not args.no_inspector, "mpc": not args.no_mpc, "horizon": horizon}
+        extra = {
+            "inspector": not args.no_inspector,
+            "mpc": not args.no_mpc,
+            "planner": not args.no_planner,
+            "horizon": horizon,
+        }
     preset = args.preset
     if preset == "auto":
         preset = "cartpole" if env_id.startswith("CartPole") else "paper"
@@ -277,10 +288,11 @@ def _apply_overrides(base: Any, path: Path) -> Any:
 
 def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     old = ckpt["run"]
-    for key in ("algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon"):
-        if old.get(key) != getattr(run, key):
+    for key in ("algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner"):
+        was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
+        if was != getattr(run, key):
             raise UserError(
-                f"{path} was trained with {key}={old.get(key)!r}, the command asks for "
+                f"{path} was trained with {key}={was!r}, the command asks for "
                 f"{key}={getattr(run, key)!r}"
             )
 

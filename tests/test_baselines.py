@@ -229,7 +229,7 @@ def test_inspector_and_mpc_flags_reach_the_environment(cli, tmp_path: Path) -> N
     assert all(r["inspector_overrides"] == "0" and r["mpc_solves"] == "0" for r in rows)
     policy = load_policy(tmp_path / "run" / "checkpoint.pt")
     assert policy.info["env_kwargs"] == {"mode": "hard", "inspector": False, "mpc": False,
-                                         "horizon": 3}  # fmt: skip
+                                         "horizon": 3, "planner": True}  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------------

@@ -327,3 +327,17 @@ def test_the_observation_says_where_the_ego_is_going():
             assert all(b <= a + 0.5 for a, b in zip(remaining[:-2], remaining[1:-1], strict=True))
     finally:
         env.close()
+
+
+def test_without_the_planner_the_route_stays_and_p_t_has_no_planner_lane():
+    env = RoundaboutEnv(mode="hard", planner=False)
+    try:
+        env.reset(seed=2)
+        route = list(env._route)
+        for _ in range(5):
+            _, _, term, trunc, _ = env.step(IDLE)
+            assert env._planned_lane is None and env._route == route
+            if term or trunc:
+                break
+    finally:
+        env.close()

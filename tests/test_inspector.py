@@ -77,6 +77,21 @@ def test_priority_list_puts_the_policys_action_first_then_q_order() -> None:
     assert sorted(pt) == [LL, IDLE, FASTER, SLOWER]
 
 
+def test_alg1_as_written_orders_every_action_by_score_so_the_planners_lane_can_lead() -> None:
+    ego = on_ring("ego", 0.0, 0, 10.0)
+    alg1 = replace(InspectorConfig(), policy_leads=False)
+    q = np.array([0.1, 0.5, -1.0, 2.0, 0.3])
+    pt = priority_list(ego, G, alg1, policy_action=SLOWER, target_speed=10.0, q_values=q)
+    assert pt[0] == FASTER and sorted(pt) == [LL, IDLE, FASTER, SLOWER]
+    # the policy is indifferent between IDLE and LANE_LEFT: the planner's lane decides
+    q = np.array([1.0, 1.0, 0.0, 0.0, 0.0])
+    pt = priority_list(ego, G, alg1, policy_action=IDLE, target_speed=10.0, q_values=q,
+                       planner_lane=1)  # fmt: skip
+    assert pt[0] == LL
+    led = priority_list(ego, G, policy_action=IDLE, target_speed=10.0, q_values=q, planner_lane=1)
+    assert led[0] == IDLE  # the default: the policy's action leads
+
+
 def test_priority_score_rewards_the_planners_lane() -> None:
     ego = on_ring("ego", 0.0, 0, 10.0)
     plain = priority_list(ego, G, policy_action=IDLE, target_speed=10.0)

@@ -250,3 +250,21 @@ def test_eval_greedy_held_out_rows_and_load_policy(cli, tmp_path: Path, fast_con
         "eval", "--checkpoint", ckpt, "--mode", "hard", "--csv", tmp_path / "e3.csv"
     )
     assert code == 2 and "applies to the roundabout" in stderr
+
+
+def test_no_planner_reaches_the_env_the_checkpoint_and_resume(cli, tmp_path):
+    from kdqn_sumo.evaluate import load_policy
+
+    out = tmp_path / "run"
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "2", "--no-planner",
+        "--no-mpc", "--out", out,
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((out / "config.json").read_text())["run"]["planner"] is False
+    assert load_policy(out / "checkpoint.pt").info["env_kwargs"]["planner"] is False
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "3", "--no-mpc",
+        "--out", out, "--resume",
+    )  # fmt: skip
+    assert code == 2 and "planner=False" in err
