@@ -67,8 +67,11 @@ from kdqn_sumo.scenario import (
     EGO_TYPE,
     HDV_TYPE,
     ScenarioConfig,
+    demand,
+    ring_capacity,
     ring_path,
     route_id,
+    route_xml,
     sample_circulating,
     scenario_for,
 )
@@ -141,7 +144,11 @@ class RewardConfig:
 class EnvConfig:
     """Everything that defines an environment instance. Variants via ``dataclasses.replace``."""
 
-    mode: str = "normal"  # "normal" or "hard" (paper Fig. 7)
+    mode: str = "normal"  # "normal" or "hard" (paper Fig. 7): a named preset of the demand
+    # Demand overrides of the mode's preset (traffic-density studies): circulating HDVs at the
+    # ego's start, and merging HDVs per entrance [veh/h]; None keeps the preset's.
+    hdvs: int | None = None
+    merge_rate_veh_h: float | None = None
     net_file: str = ""  # "" = the committed sumo_net/roundabout.net.xml
     route_file: str = ""  # "" = the committed scenarios/<mode>.rou.xml
     geometry: RoundaboutGeometry = field(default_factory=RoundaboutGeometry)
@@ -206,6 +213,22 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         scenario_for(self.mode)  # raises on an unknown mode
+        if self.hdvs is not None:
+            cap = ring_capacity(self.geometry, scenario_for(self.mode).min_spacing)
+            if not 0 <= self.hdvs <= cap:
+                raise ValueError(
+                    f"hdvs must be in 0..{cap}: the ring holds at most {cap} circulating HDVs at "
+                    f"{scenario_for(self.mode).min_spacing:g} m spacing, got {self.hdvs}"
+                )
+        if self.merge_rate_veh_h is not None and not 0.0 <= self.merge_rate_veh_h <= 3600.0:
+            raise ValueError(
+                f"merge_rate_veh_h must be in 0..3600 veh/h per entrance, got {self.merge_rate_veh_h}"
+            )
+        if self.merge_rate_veh_h is not None and self.route_file:
+            raise ValueError(
+                "merge_rate_veh_h and route_file exclude each other: the rate is "
+                "written into a route file of its own"
+            )
         if self.step_length <= 0 or self.decision_period < 1:
             raise ValueError("step_length must be > 0 and decision_period >= 1")
         if self.max_episode_time_s <= 0:
@@ -227,7 +250,12 @@ class EnvConfig:
 
     @property
     def scenario(self) -> ScenarioConfig:
-        return scenario_for(self.mode)
+        return demand(self.mode, self.hdvs, self.merge_rate_veh_h)
+
+    @property
+    def custom_demand(self) -> bool:
+        """Whether the merging rate differs from the mode's route file (one is then written)."""
+        return self.scenario.merge_rate != scenario_for(self.mode).merge_rate
 
     @property
     def net_path(self) -> Path:
@@ -286,8 +314,23 @@ class RoundaboutEnv(gym.Env):
             gui_delay_ms=cfg.gui_delay_ms,
             gui_view=(-view, -view, view, view),
         )
-        if not cfg.route_path.is_file():
-            raise UserError(f"route file not found: {cfg.route_path}")
+        self._route_dir = None
+        self._route_path = cfg.route_path
+        if cfg.custom_demand:  # this demand's merging flows, in a route file of this env's own
+            import tempfile
+
+            from kdqn_sumo.io import atomic_write_text
+
+            self._route_dir = tempfile.TemporaryDirectory(prefix="kdqn_routes_")
+            self._route_path = Path(self._route_dir.name) / f"{cfg.mode}_custom.rou.xml"
+            atomic_write_text(
+                self._route_path,
+                route_xml(
+                    cfg.scenario, cfg.geometry, cfg.idm, cfg.ego_accel_max, cfg.ego_decel_max
+                ),
+            )
+        if not self._route_path.is_file():
+            raise UserError(f"route file not found: {self._route_path}")
         self._position_scale = self.geo.outer_radius + self.geo.arm_length
         self._episode = -1
         self._needs_restart = False
@@ -368,7 +411,7 @@ class RoundaboutEnv(gym.Env):
         if self._needs_restart:
             self.adapter.close()
             self._needs_restart = False
-        self.adapter.load(cfg.route_path, episode_seed, self._sumo_outputs())
+        self.adapter.load(self._route_path, episode_seed, self._sumo_outputs())
         self._populate(rng, entry, exit_, ego_lane)
 
         self.entry_arm, self.exit_arm = entry, exit_
@@ -640,6 +683,9 @@ class RoundaboutEnv(gym.Env):
     def close(self) -> None:
         self.adapter.close()
         self._done = True
+        if getattr(self, "_route_dir", None) is not None:
+            self._route_dir.cleanup()
+            self._route_dir = None
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None

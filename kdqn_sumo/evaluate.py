@@ -32,6 +32,7 @@ from kdqn_sumo.learner import (
     run_episode,
 )
 from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
 from kdqn_sumo.train import MODES, _non_negative_int, make_env, space_dims
 
 
@@ -68,6 +69,9 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
         for k in ("mode", "inspector", "mpc", "horizon", "planner")
         if run["env_id"] == ENV_ID
     }
+    env_kwargs |= {
+        k: run[k] for k in ("hdvs", "merge_rate_veh_h") if run.get(k) is not None
+    }  # a demand the policy was trained on, unless eval overrides it
     info = {
         "algo": algo,
         "env_id": run["env_id"],
@@ -89,6 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=_non_negative_int, default=100, help="default 100")
     parser.add_argument("--seed", type=_non_negative_int, default=0, help="evaluation seed")
     parser.add_argument("--csv", type=Path, required=True, metavar="PATH", help="per-episode CSV")
+    add_demand_arguments(parser)
 
 
 def evaluate(
@@ -97,6 +102,7 @@ def evaluate(
     mode: str | None,
     episodes: int,
     seed: int,
+    demand: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Greedy episodes of ``policy`` on held-out seeds; one CSV row each."""
     info = policy.info
@@ -106,6 +112,11 @@ def evaluate(
         if info["env_id"] != ENV_ID:
             raise UserError(f"--mode applies to the roundabout, not to {info['env_id']}")
         kwargs["mode"] = label = mode
+    if demand:  # --hdvs / --merge-rate: another demand than the training run's
+        if info["env_id"] != ENV_ID:
+            raise UserError(f"--hdvs/--merge-rate apply to the roundabout, not to {info['env_id']}")
+        kwargs.update(demand)
+        check_env_config(kwargs)
     env = make_env(info["env_id"], seed, **kwargs)
     try:
         if space_dims(env) != (info["obs_dim"], info["n_actions"]):
@@ -127,7 +138,9 @@ def evaluate(
 def main(args: argparse.Namespace) -> int:
     csv = EpisodeCsv(check_writable_file(args.csv))
     policy = load_policy(args.checkpoint)
-    rows = evaluate(policy, mode=args.mode, episodes=args.episodes, seed=args.seed)
+    rows = evaluate(
+        policy, mode=args.mode, episodes=args.episodes, seed=args.seed, demand=demand_kwargs(args)
+    )
     for row in rows:
         csv.rows.append(row)
     csv.flush()

@@ -48,6 +48,7 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)"
     )
+    add_demand_arguments(p)
     p.add_argument(
         "--net", type=Path, default=None, help="network file (default: the committed one)"
     )
@@ -57,6 +58,28 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="route file (default: scenarios/<mode>.rou.xml)",
     )
+
+
+def add_demand_arguments(p: argparse.ArgumentParser) -> None:
+    """``--hdvs`` and ``--merge-rate``: the demand, overriding the mode's preset."""
+    p.add_argument(
+        "--hdvs", type=int, default=None, metavar="N",
+        help="circulating HDVs at the ego's start (default: the mode's, normal 6, hard 10)",
+    )  # fmt: skip
+    p.add_argument(
+        "--merge-rate", type=float, default=None, metavar="R",
+        help="merging HDVs per entrance [veh/h] (default: the mode's, normal 144, hard 216)",
+    )  # fmt: skip
+
+
+def demand_kwargs(args: argparse.Namespace) -> dict:
+    """The env's demand overrides from :func:`add_demand_arguments`' options."""
+    kw = {}
+    if getattr(args, "hdvs", None) is not None:
+        kw["hdvs"] = args.hdvs
+    if getattr(args, "merge_rate", None) is not None:
+        kw["merge_rate_veh_h"] = args.merge_rate
+    return kw
 
 
 def env_kwargs(args: argparse.Namespace) -> dict:
@@ -71,7 +94,9 @@ def env_kwargs(args: argparse.Namespace) -> dict:
         "mpc": not args.no_mpc,
         "planner": not args.no_planner,
         "horizon": args.horizon,
+        **demand_kwargs(args),
     }
+    check_env_config(kw)
     for opt, key in (("net", "net_file"), ("route_file", "route_file")):
         path = getattr(args, opt, None)
         if path is not None:
@@ -79,6 +104,16 @@ def env_kwargs(args: argparse.Namespace) -> dict:
                 raise UserError(f"{opt.replace('_', '-')} not found: {path}")
             kw[key] = str(path)
     return kw
+
+
+def check_env_config(kw: dict) -> None:
+    """Build the env's config now, so that a bad value is one line before any work."""
+    from kdqn_sumo.env import EnvConfig
+
+    try:
+        EnvConfig(**kw)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

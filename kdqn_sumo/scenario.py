@@ -13,7 +13,8 @@ with the ego, the paper's 7 and 11 vehicles) and HDVs merging in from every entr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -60,6 +61,27 @@ MODES: dict[str, ScenarioConfig] = {
     "normal": ScenarioConfig(mode="normal", n_circulating=6, merge_rate=0.04),
     "hard": ScenarioConfig(mode="hard", n_circulating=10, merge_rate=0.06),
 }
+
+
+def ring_capacity(geo: RoundaboutGeometry, min_spacing: float) -> int:
+    """How many circulating HDVs fit on the two ring lanes at ``min_spacing`` [m] centre to
+    centre: each lane's circumference (2 pi r, less 2 % for the shorter paths SUMO's junction
+    lanes take) over the spacing, rounded down."""
+    return sum(int(0.98 * 2.0 * math.pi * geo.lane_radius(lane) // min_spacing) for lane in (0, 1))
+
+
+def demand(
+    mode: str, hdvs: int | None = None, merge_rate_veh_h: float | None = None
+) -> ScenarioConfig:
+    """The demand of ``mode`` (a named preset) with the circulating HDVs and the merging rate
+    per entrance [veh/h] overridden where given."""
+    base = scenario_for(mode)
+    changes: dict[str, float | int] = {}
+    if hdvs is not None:
+        changes["n_circulating"] = int(hdvs)
+    if merge_rate_veh_h is not None:
+        changes["merge_rate"] = float(merge_rate_veh_h) / 3600.0
+    return replace(base, **changes) if changes else base
 
 
 def scenario_for(mode: str) -> ScenarioConfig:
@@ -163,6 +185,13 @@ def sample_circulating(
     mean = cfg.hdv_speed_mean
     lo, hi = mean * (1 - cfg.hdv_speed_spread), mean * (1 + cfg.hdv_speed_spread)
     lanes = rng.integers(2, size=cfg.n_circulating)
+    # A lane drawn fuller than it can hold gives its surplus to the other lane (only dense
+    # demand reaches this; the draws above are the same either way).
+    for lane in (0, 1):
+        cap = int(sum(lane_circuit[lane]) // min_spacing)
+        surplus = int(np.sum(lanes == lane)) - cap
+        if surplus > 0:
+            lanes[np.flatnonzero(lanes == lane)[-surplus:]] = 1 - lane
     placed: list[tuple[int, float]] = []  # (lane, offset on the whole circuit)
     for lane in (0, 1):
         m = int(np.sum(lanes == lane))

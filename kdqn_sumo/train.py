@@ -58,6 +58,7 @@ from kdqn_sumo.learner import (
 )
 from kdqn_sumo.learner import preset as learner_preset
 from kdqn_sumo.metrics import EpisodeCsv
+from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
 
 MODES: tuple[str, ...] = ("normal", "hard")
 ALL_ALGOS: tuple[str, ...] = (*ALGOS, *baselines.ALGOS)  # kdqn dqn ppo a2c acktr (INTERFACE.md)
@@ -84,6 +85,8 @@ class RunConfig:
     mpc: bool | None = None  # roundabout only: MPC on (else the PID fallback)
     horizon: int | None = None  # roundabout only: inspector prediction horizon T_n [steps]
     planner: bool | None = None  # roundabout only: route planner on (BFS route, P_t's lane)
+    hdvs: int | None = None  # roundabout only: circulating HDVs (None: the mode's preset)
+    merge_rate_veh_h: float | None = None  # roundabout only: [veh/h] per entrance (None: preset)
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -95,7 +98,9 @@ class RunConfig:
             "planner": self.planner,
             "mpc": self.mpc,
             "horizon": self.horizon,
-        }
+            **{k: v for k, v in (("hdvs", self.hdvs), ("merge_rate_veh_h", self.merge_rate_veh_h))
+               if v is not None},
+        }  # fmt: skip
 
 
 # ------------------------------------------------------------------------------------------------
@@ -174,6 +179,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-inspector", action="store_true", help="roundabout: no action inspector"
     )
     parser.add_argument("--no-mpc", action="store_true", help="roundabout: no MPC (PID only)")
+    add_demand_arguments(parser)
     parser.add_argument(
         "--no-planner", action="store_true", help="roundabout: no route planner (ablation)"
     )
@@ -223,6 +229,8 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
                 ("--no-planner", args.no_planner),
                 ("--no-mpc", args.no_mpc),
                 ("--horizon", args.horizon is not None),
+                ("--hdvs", args.hdvs is not None),
+                ("--merge-rate", args.merge_rate is not None),
             )
             if on
         ]
@@ -239,7 +247,10 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             "mpc": not args.no_mpc,
             "planner": not args.no_planner,
             "horizon": horizon,
+            "hdvs": args.hdvs,
+            "merge_rate_veh_h": args.merge_rate,
         }
+        check_env_config({"mode": mode, **demand_kwargs(args)})
     preset = args.preset
     if preset == "auto":
         preset = "cartpole" if env_id.startswith("CartPole") else "paper"
@@ -288,7 +299,10 @@ def _apply_overrides(base: Any, path: Path) -> Any:
 
 def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     old = ckpt["run"]
-    for key in ("algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner"):
+    for key in (
+        "algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner", "hdvs",
+        "merge_rate_veh_h",
+    ):  # fmt: skip
         was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
         if was != getattr(run, key):
             raise UserError(
