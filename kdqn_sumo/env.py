@@ -204,6 +204,9 @@ class EnvConfig:
     inspector_config: InspectorConfig = field(default_factory=InspectorConfig)
     planner_config: PlannerConfig = field(default_factory=PlannerConfig)
     # Outputs
+    # SUMO's edge data on the ring and the entrances (kdqn_sumo.traffic), read at every episode's
+    # end into info["traffic"]: density, flow, speed, entry wait.
+    traffic_measures: bool = False
     sumo_output_dir: str = (
         ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
     )
@@ -314,14 +317,15 @@ class RoundaboutEnv(gym.Env):
             gui_delay_ms=cfg.gui_delay_ms,
             gui_view=(-view, -view, view, view),
         )
-        self._route_dir = None
+        self._route_dir = None  # the env's own files (a route file, the edge data), if any
         self._route_path = cfg.route_path
-        if cfg.custom_demand:  # this demand's merging flows, in a route file of this env's own
+        if cfg.custom_demand or cfg.traffic_measures:
             import tempfile
 
+            self._route_dir = tempfile.TemporaryDirectory(prefix="kdqn_env_")
+        if cfg.custom_demand:  # this demand's merging flows, in a route file of this env's own
             from kdqn_sumo.io import atomic_write_text
 
-            self._route_dir = tempfile.TemporaryDirectory(prefix="kdqn_routes_")
             self._route_path = Path(self._route_dir.name) / f"{cfg.mode}_custom.rou.xml"
             atomic_write_text(
                 self._route_path,
@@ -411,8 +415,11 @@ class RoundaboutEnv(gym.Env):
         if self._needs_restart:
             self.adapter.close()
             self._needs_restart = False
-        self.adapter.load(self._route_path, episode_seed, self._sumo_outputs())
+        self.adapter.load(
+            self._route_path, episode_seed, self._sumo_outputs(), self._measure_files()
+        )
         self._populate(rng, entry, exit_, ego_lane)
+        self._measure_begin = self.adapter.time  # [s] SUMO time of the ego's start
 
         self.entry_arm, self.exit_arm = entry, exit_
         self._target_outlet = f"out{exit_}"
@@ -620,6 +627,8 @@ class RoundaboutEnv(gym.Env):
         }
         if arrived:
             info["travel_time_s"] = self._sim_time
+        if self._done and self.cfg.traffic_measures and not end_reason.startswith("sumo_error"):
+            info["traffic"] = self._traffic()  # SUMO's edge data of the episode
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
@@ -691,6 +700,39 @@ class RoundaboutEnv(gym.Env):
             self._viewer = None
 
     # --- internals --------------------------------------------------------------------------
+
+    def _measure_files(self) -> tuple[Path, ...]:
+        """The additional file of this episode's edge data (kept beside SUMO's outputs when they
+        are kept), or nothing without ``traffic_measures``."""
+        if not self.cfg.traffic_measures:
+            return ()
+        from kdqn_sumo import traffic
+
+        work = Path(self._route_dir.name)
+        if self.cfg.sumo_output_dir:
+            prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
+            self._edge_data = Path(f"{prefix}_edgedata.xml")
+        else:
+            self._edge_data = work / "edgedata.xml"
+        add = work / "measures.add.xml"
+        period = self.cfg.decision_period * self.cfg.step_length  # [s] one interval a decision
+        edges = (*traffic.ring_edges(self.geo), *traffic.entry_edges(self.geo))
+        add.write_text(traffic.edge_data_additional(self._edge_data.resolve(), edges, period))
+        return (add,)
+
+    def _traffic(self) -> dict[str, float] | None:
+        """SUMO's measures of the episode so far (its whole intervals), or None."""
+        from kdqn_sumo import traffic
+
+        if not hasattr(self, "_ring_lengths"):
+            self._ring_lengths = {
+                e: self.adapter.lane_length(f"{e}_0") for e in traffic.ring_edges(self.geo)
+            }
+        m = traffic.read_measures(
+            self._edge_data, self._ring_lengths, traffic.entry_edges(self.geo),
+            begin_s=self._measure_begin,
+        )  # fmt: skip
+        return None if m is None else m.as_dict()
 
     def _sumo_outputs(self) -> dict[str, Path] | None:
         if not self.cfg.sumo_output_dir:

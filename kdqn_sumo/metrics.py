@@ -18,6 +18,9 @@ from typing import Any
 
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
+TRAFFIC_COLUMNS = (
+    "ring_density_veh_per_km", "ring_flow_veh_per_h", "ring_speed_mps", "entry_wait_s",
+)  # fmt: skip
 CSV_COLUMNS: tuple[str, ...] = (
     "algo",
     "mode",
@@ -43,6 +46,11 @@ CSV_COLUMNS: tuple[str, ...] = (
     "exit_arm",
     "distance_m",
     "episode_seed",
+    # SUMO's traffic measures (kdqn_sumo.traffic), with --traffic-measures; empty without
+    "ring_density_veh_per_km",
+    "ring_flow_veh_per_h",
+    "ring_speed_mps",
+    "entry_wait_s",
 )
 
 
@@ -75,6 +83,7 @@ class EpisodeRecorder:
     exit_arm: int | str = ""
     distance_m: float = 0.0  # [m] the ego's ground distance (sum of info["distance_m"])
     episode_seed: int | str = ""  # the seed SUMO and the scene were reset with
+    traffic: dict[str, float] | None = None  # SUMO's measures at the episode's end, if asked
     _speed_sum: float = 0.0
     _speed_sq_sum: float = 0.0
     _speed_n: int = 0
@@ -99,6 +108,8 @@ class EpisodeRecorder:
         self.mpc_fallbacks += int(info.get("mpc_fallbacks_step", info.get("mpc_fallback", 0)))
         self.mpc_solves += int(info.get("mpc_solves_step", 0))
         self.distance_m += float(info.get("distance_m", 0.0))
+        if info.get("traffic") is not None:
+            self.traffic = dict(info["traffic"])
         ttc = info.get("min_ttc_s")
         if ttc is not None:
             self.min_ttc_s = min(self.min_ttc_s, float(ttc))
@@ -156,6 +167,12 @@ class EpisodeRecorder:
             "exit_arm": self.exit_arm,
             "distance_m": round(self.distance_m, 3),
             "episode_seed": self.episode_seed,
+            **{
+                k: ""
+                if self.traffic is None or not math.isfinite(v := self.traffic.get(k, math.nan))
+                else round(v, 4)
+                for k in TRAFFIC_COLUMNS
+            },
         }
 
 

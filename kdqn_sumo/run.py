@@ -41,6 +41,11 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
         "--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly"
     )
     p.add_argument(
+        "--traffic-measures",
+        action="store_true",
+        help="SUMO's edge data per episode: ring density, flow, speed and the wait at the entries",
+    )
+    p.add_argument(
         "--no-planner",
         action="store_true",
         help="switch the route planner off: shortest route, no planner lane in P_t (ablation)",
@@ -95,6 +100,7 @@ def env_kwargs(args: argparse.Namespace) -> dict:
         "planner": not args.no_planner,
         "horizon": args.horizon,
         **demand_kwargs(args),
+        **({"traffic_measures": True} if getattr(args, "traffic_measures", False) else {}),
     }
     check_env_config(kw)
     for opt, key in (("net", "net_file"), ("route_file", "route_file")):

@@ -267,12 +267,21 @@ class SumoAdapter:
             f"{GUI_WINDOW_SIZE[0]},{GUI_WINDOW_SIZE[1]}",
         ]
 
-    def load(self, route_file: Path, seed: int, outputs: dict[str, Path] | None = None) -> None:
-        """Start SUMO (first call) or reload it with a new route file and seed."""
+    def load(
+        self,
+        route_file: Path,
+        seed: int,
+        outputs: dict[str, Path] | None = None,
+        additional: tuple[Path, ...] = (),
+    ) -> None:
+        """Start SUMO (first call) or reload it with a new route file and seed (and additional
+        files, e.g. the edge data of :mod:`kdqn_sumo.traffic`)."""
         route_file = Path(route_file)
         if not route_file.is_file():
             raise UserError(f"route file not found: {route_file}")
         args = self._args(route_file, seed, outputs)
+        if additional:
+            args += ["-a", ",".join(str(p) for p in additional)]
         if self.gui:
             self._load_gui(args)
         else:
