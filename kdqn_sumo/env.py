@@ -149,7 +149,10 @@ class EnvConfig:
     # ego's start, and merging HDVs per entrance [veh/h]; None keeps the preset's.
     hdvs: int | None = None
     merge_rate_veh_h: float | None = None
-    net_file: str = ""  # "" = the committed sumo_net/roundabout.net.xml
+    # "paper": the paper's ring, no curve-speed cap (HDVs circulate at 20 m/s); "physical": every
+    # lane's speed capped at 5.5 m/s^2 of lateral acceleration (sumo_net.generate.WORLDS)
+    world: str = "paper"
+    net_file: str = ""  # "" = the committed network of the world (sumo_net/roundabout*.net.xml)
     route_file: str = ""  # "" = the committed scenarios/<mode>.rou.xml
     geometry: RoundaboutGeometry = field(default_factory=RoundaboutGeometry)
     idm: IdmConfig = field(default_factory=IdmConfig)
@@ -216,6 +219,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         scenario_for(self.mode)  # raises on an unknown mode
+        if self.world not in ("paper", "physical"):
+            raise ValueError(f"unknown world {self.world!r} (expected one of: paper, physical)")
         if self.hdvs is not None:
             cap = ring_capacity(self.geometry, scenario_for(self.mode).min_spacing)
             if not 0 <= self.hdvs <= cap:
@@ -262,7 +267,9 @@ class EnvConfig:
 
     @property
     def net_path(self) -> Path:
-        return Path(self.net_file) if self.net_file else DEFAULT_NET
+        from sumo_net.generate import NETS
+
+        return Path(self.net_file) if self.net_file else NETS[self.world]
 
     @property
     def route_path(self) -> Path:
@@ -520,6 +527,8 @@ class RoundaboutEnv(gym.Env):
                     a, fell_back = self._control(v_target, follow_idm)
                     mpc_fallbacks += fell_back
                     self._v_ground = max(0.0, self._v_ground + a * self.dt)
+                    if cfg.world == "physical":
+                        self._v_ground = self._within_lane_limit(self._v_ground)
                     self.adapter.set_ego_speed(self._v_ground, self._ego_lane)
                 self.adapter.step()
                 self._sim_time += self.dt
@@ -678,6 +687,18 @@ class RoundaboutEnv(gym.Env):
             title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
             view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
         )
+
+    def _within_lane_limit(self, v: float) -> float:
+        """The physical world's speed limits for the ego: its lane's limit (over the ground),
+        and the next two lanes' ones anticipated, reached braking at half of ``ego_decel_max``
+        (v^2 <= v_next^2 + 2 b d, as SUMO's HDVs anticipate them); above that it brakes at up to
+        ``ego_decel_max``."""
+        info = self.adapter.lanes.get(self._ego_lane)
+        cap = info.max_ground_speed if info is not None else math.inf
+        b = 0.5 * self.cfg.ego_decel_max  # [m/s^2]
+        for dist, limit in self.adapter.ego_limits_ahead(self._ego_lane):
+            cap = min(cap, math.sqrt(limit * limit + 2.0 * b * dist))
+        return v if v <= cap else max(cap, v - self.cfg.ego_decel_max * self.dt)
 
     def _executed(self, chosen: int, applied: int, follow_idm: bool, v_start: float) -> int:
         """The action the learners record: the one applied (the inspector may have replaced

@@ -70,7 +70,7 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
         if run["env_id"] == ENV_ID
     }
     env_kwargs |= {
-        k: run[k] for k in ("hdvs", "merge_rate_veh_h") if run.get(k) is not None
+        k: run[k] for k in ("world", "hdvs", "merge_rate_veh_h") if run.get(k) is not None
     }  # a demand the policy was trained on, unless eval overrides it
     info = {
         "algo": algo,

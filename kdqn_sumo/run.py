@@ -66,7 +66,13 @@ def add_env_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_demand_arguments(p: argparse.ArgumentParser) -> None:
-    """``--hdvs`` and ``--merge-rate``: the demand, overriding the mode's preset."""
+    """``--world``, ``--hdvs`` and ``--merge-rate``: the world and the demand (overriding the
+    mode's preset)."""
+    p.add_argument(
+        "--world", choices=("paper", "physical"), default=None,
+        help="paper: the paper's ring, no curve-speed cap (default); physical: every lane capped "
+        "at 5.5 m/s^2 of lateral acceleration",
+    )  # fmt: skip
     p.add_argument(
         "--hdvs", type=int, default=None, metavar="N",
         help="circulating HDVs at the ego's start (default: the mode's, normal 6, hard 10)",
@@ -80,6 +86,8 @@ def add_demand_arguments(p: argparse.ArgumentParser) -> None:
 def demand_kwargs(args: argparse.Namespace) -> dict:
     """The env's demand overrides from :func:`add_demand_arguments`' options."""
     kw = {}
+    if getattr(args, "world", None) is not None:
+        kw["world"] = args.world
     if getattr(args, "hdvs", None) is not None:
         kw["hdvs"] = args.hdvs
     if getattr(args, "merge_rate", None) is not None:

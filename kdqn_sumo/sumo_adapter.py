@@ -93,6 +93,12 @@ class LaneInfo:
     lane_index: int
     internal: bool  # a lane inside a junction (no lane changes there)
     ground_factor: float = 1.0  # [-] geometric length / SUMO driving length of the lane
+    max_speed: float = math.inf  # [m/s] the lane's speed limit, in SUMO's speed (driving length)
+
+    @property
+    def max_ground_speed(self) -> float:
+        """[m/s] the lane's speed limit over the ground."""
+        return self.max_speed * self.ground_factor
 
 
 def _shape_length(shape: str) -> float:
@@ -125,8 +131,10 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
         return None
 
     factors: dict[str, float] = {}
+    speeds: dict[str, float] = {}
     for edge in root.iter("edge"):
         for lane in edge.iter("lane"):
+            speeds[lane.get("id")] = float(lane.get("speed", "inf"))
             length = float(lane.get("length"))
             factors[lane.get("id")] = (
                 _shape_length(lane.get("shape")) / length if length > 0.5 else 1.0
@@ -136,7 +144,8 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
         for lane in edge.iter("lane"):
             info = classify(edge.get("id"), int(lane.get("index")), False)
             if info is not None:
-                table[lane.get("id")] = replace(info, ground_factor=factors[lane.get("id")])
+                lid = lane.get("id")
+                table[lid] = replace(info, ground_factor=factors[lid], max_speed=speeds[lid])
     # Internal lanes: follow 'via' chains to the first normal lane they lead into.
     via_to: dict[str, str] = {}
     for con in root.iter("connection"):
@@ -154,7 +163,12 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
             target = via_to.get(target, target)
         base = table.get(target)
         if base is not None:
-            table[lane_id] = replace(base, internal=True, ground_factor=factors.get(lane_id, 1.0))
+            table[lane_id] = replace(
+                base,
+                internal=True,
+                ground_factor=factors.get(lane_id, 1.0),
+                max_speed=speeds.get(lane_id, math.inf),
+            )
     return table
 
 
@@ -558,6 +572,30 @@ class SumoAdapter:
             return
         info = self.lanes.get(lane_id)
         self._sim.vehicle.setSpeed(EGO_ID, max(0.0, speed) / (info.ground_factor if info else 1.0))
+
+    def ego_limits_ahead(self, lane_id: str, n: int = 2) -> list[tuple[float, float]]:
+        """(ground distance [m] to its start, ground speed limit [m/s]) of each of the next ``n``
+        lanes on the ego's route after ``lane_id`` (junction lanes included), nearest first."""
+        info = self.lanes.get(lane_id)
+        if info is None:
+            return []
+        try:
+            pos = self._sim.vehicle.getLanePosition(EGO_ID)
+            links = self._sim.vehicle.getNextLinks(EGO_ID)
+        except CommandError:
+            return []
+        ahead = (self._sim.lane.getLength(lane_id) - pos) * info.ground_factor
+        out: list[tuple[float, float]] = []
+        for link in links:
+            for nxt in (link[4], link[0]):  # the junction lane (if any), then the lane after it
+                nxt_info = self.lanes.get(nxt) if nxt else None
+                if nxt_info is None:
+                    continue
+                out.append((max(0.0, ahead), nxt_info.max_ground_speed))
+                if len(out) == n:
+                    return out
+                ahead += self._sim.lane.getLength(nxt) * nxt_info.ground_factor
+        return out
 
     def ego_leader(self, distance: float) -> tuple[str, float] | None:
         """(id, bumper-to-bumper gap [m]) of the vehicle ahead of the ego on its route within

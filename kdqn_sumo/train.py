@@ -85,6 +85,7 @@ class RunConfig:
     mpc: bool | None = None  # roundabout only: MPC on (else the PID fallback)
     horizon: int | None = None  # roundabout only: inspector prediction horizon T_n [steps]
     planner: bool | None = None  # roundabout only: route planner on (BFS route, P_t's lane)
+    world: str | None = None  # roundabout only: "paper" or "physical" (None: paper)
     hdvs: int | None = None  # roundabout only: circulating HDVs (None: the mode's preset)
     merge_rate_veh_h: float | None = None  # roundabout only: [veh/h] per entrance (None: preset)
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
@@ -98,8 +99,8 @@ class RunConfig:
             "planner": self.planner,
             "mpc": self.mpc,
             "horizon": self.horizon,
-            **{k: v for k, v in (("hdvs", self.hdvs), ("merge_rate_veh_h", self.merge_rate_veh_h))
-               if v is not None},
+            **{k: v for k, v in (("world", self.world), ("hdvs", self.hdvs),
+                                 ("merge_rate_veh_h", self.merge_rate_veh_h)) if v is not None},
         }  # fmt: skip
 
 
@@ -230,6 +231,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
                 ("--no-mpc", args.no_mpc),
                 ("--horizon", args.horizon is not None),
                 ("--hdvs", args.hdvs is not None),
+                ("--world", args.world is not None),
                 ("--merge-rate", args.merge_rate is not None),
             )
             if on
@@ -247,6 +249,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             "mpc": not args.no_mpc,
             "planner": not args.no_planner,
             "horizon": horizon,
+            "world": args.world,
             "hdvs": args.hdvs,
             "merge_rate_veh_h": args.merge_rate,
         }
@@ -301,7 +304,7 @@ def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     old = ckpt["run"]
     for key in (
         "algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner", "hdvs",
-        "merge_rate_veh_h",
+        "merge_rate_veh_h", "world",
     ):  # fmt: skip
         was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
         if was != getattr(run, key):

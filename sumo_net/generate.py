@@ -41,6 +41,12 @@ from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_NET = PACKAGE_DIR / "roundabout.net.xml"
+# The two worlds (``--world``): "paper", the paper's ring with no curve-speed cap (its HDVs
+# circulate at 20 m/s, about 17 m/s^2 of lateral acceleration on a 24 m radius), and "physical",
+# where no lane is faster than a lateral acceleration of PHYSICAL_LATERAL_ACCEL allows.
+WORLDS = ("paper", "physical")
+NETS = {"paper": DEFAULT_NET, "physical": PACKAGE_DIR / "roundabout_physical.net.xml"}
+PHYSICAL_LATERAL_ACCEL = 5.5  # [m/s^2] netconvert's own default curve-speed cap
 ARC_STEP_DEG = 3.0  # [deg] spacing of the shape points on ring arcs
 # [m] turning radius of the diverge/merge junctions: 0 cuts the ring right where the arm road's
 # kerbs cross it (netconvert's default of 4 m adds about 4 m of junction on either side).
@@ -63,8 +69,21 @@ def _xy(r: float, a: float) -> tuple[float, float]:
     return (r * math.cos(a), r * math.sin(a))
 
 
-def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
-    """The plain-XML inputs of netconvert for ``geo``."""
+def ring_lane_speeds(geo: RoundaboutGeometry, lateral_accel: float) -> tuple[float, float]:
+    """The SUMO speed limit [m/s] of ring lane 0 (outer) and 1 (inner) that keeps a vehicle's
+    lateral acceleration v^2 / r at ``lateral_accel`` over the ground: sqrt(a r), converted to
+    SUMO's driving-length units (an edge's lanes share one length, about the centre line's, so a
+    lane's SUMO speed is its ground speed times centre radius / lane radius)."""
+    rc = geo.centre_radius
+    return tuple(
+        math.sqrt(lateral_accel * geo.lane_radius(lane)) * rc / geo.lane_radius(lane)
+        for lane in (0, 1)
+    )  # type: ignore[return-value]
+
+
+def plain_xml(geo: RoundaboutGeometry, lateral_accel: float | None = None) -> NetFiles:
+    """The plain-XML inputs of netconvert for ``geo``; with ``lateral_accel`` [m/s^2] the ring
+    lanes' speeds are capped by it (:func:`ring_lane_speeds`)."""
     rc = geo.centre_radius
     n = geo.n_arms
     node_lines: list[str] = []
@@ -86,11 +105,19 @@ def plain_xml(geo: RoundaboutGeometry) -> NetFiles:
         shape_attr = ""
         if shape:
             shape_attr = " shape=" + quoteattr(" ".join(f"{_fmt(x)},{_fmt(y)}" for x, y in shape))
-        edge_lines.append(
+        head = (
             f'    <edge id="{eid}" from="{frm}" to="{to}" priority="{2 if eid.startswith("ring") else 1}" '
             f'numLanes="2" width="{_fmt(geo.lane_width)}" speed="{_fmt(geo.speed_limit)}" '
-            f'spreadType="center"{shape_attr}/>'
+            f'spreadType="center"{shape_attr}'
         )
+        if lateral_accel is None or not eid.startswith("ring"):
+            edge_lines.append(head + "/>")
+            return
+        speeds = ring_lane_speeds(geo, lateral_accel)
+        lanes = "".join(
+            f'\n        <lane index="{k}" speed="{_fmt(v)}"/>' for k, v in enumerate(speeds)
+        )
+        edge_lines.append(head + ">" + lanes + "\n    </edge>")
 
     def arc(a0: float, a1: float) -> list[tuple[float, float]]:
         span = ccw_delta(a0, a1)
@@ -154,10 +181,16 @@ def netconvert_binary() -> str:
     return sumolib.checkBinary("netconvert")
 
 
-def generate(geo: RoundaboutGeometry, out: Path) -> Path:
-    """Write ``out`` (a ``.net.xml``) for ``geo`` with netconvert, atomically."""
+def generate(geo: RoundaboutGeometry, out: Path, world: str = "paper") -> Path:
+    """Write ``out`` (a ``.net.xml``) for ``geo`` with netconvert, atomically; ``world`` is
+    "paper" (no curve-speed cap) or "physical" (every lane capped at
+    :data:`PHYSICAL_LATERAL_ACCEL`: the ring lanes by :func:`ring_lane_speeds`, the junction
+    lanes by netconvert's own curvature cap)."""
+    if world not in WORLDS:
+        raise UserError(f"unknown world {world!r} (expected one of: {', '.join(WORLDS)})")
     out = Path(out)
-    files = plain_xml(geo)
+    lateral = PHYSICAL_LATERAL_ACCEL if world == "physical" else None
+    files = plain_xml(geo, lateral)
     with tempfile.TemporaryDirectory(prefix="kdqn_net_") as tmp:
         t = Path(tmp)
         (t / "rb.nod.xml").write_text(files.nodes)
@@ -178,10 +211,11 @@ def generate(geo: RoundaboutGeometry, out: Path) -> Path:
             "true",
             "--no-turnarounds",
             "true",
-            # Keep the paper's 20 m/s speed scale reachable on the ring: no curvature speed cap
-            # (netconvert's default of 5.5 m/s^2 lateral accel. allows ~11.5 m/s at r = 24 m).
+            # The paper's world keeps its 20 m/s speed scale reachable on the ring: no curvature
+            # speed cap (netconvert's default of 5.5 m/s^2 allows ~11.5 m/s at r = 24 m); the
+            # physical world keeps netconvert's cap on the junction lanes.
             "--junctions.limit-turn-speed",
-            "-1",
+            "-1" if lateral is None else f"{lateral:g}",
             "--no-internal-links",
             "false",
             "--output.street-names",
@@ -316,8 +350,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                 help=f"[{units.get(f.name, 'm')}] (default {getattr(d, f.name)})",
             )
     p.add_argument(
-        "--out", type=Path, default=DEFAULT_NET, help=f"output .net.xml (default {DEFAULT_NET})"
+        "--world",
+        choices=WORLDS,
+        default="paper",
+        help="paper: no curve-speed cap (default); physical: every lane capped at "
+        f"{PHYSICAL_LATERAL_ACCEL} m/s^2 of lateral acceleration",
     )
+    p.add_argument(
+        "--out", type=Path, default=None,
+        help=f"output .net.xml (default {DEFAULT_NET.name}, or {NETS['physical'].name} for the "
+        "physical world, in sumo_net/)",
+    )  # fmt: skip
 
 
 def geometry_from_args(args: argparse.Namespace) -> RoundaboutGeometry:
@@ -329,7 +372,7 @@ def geometry_from_args(args: argparse.Namespace) -> RoundaboutGeometry:
 
 def main(args: argparse.Namespace) -> int:
     geo = geometry_from_args(args)
-    out = generate(geo, args.out)
+    out = generate(geo, args.out or NETS[args.world], args.world)
     print(f"wrote {out}")
     print(ring_figures(out, geo).summary())
     return 0
