@@ -38,6 +38,7 @@ import pandas as pd
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
+from kdqn_sumo.metrics import TRAFFIC_COLUMNS
 from kdqn_sumo.report import CURVES, ROLLING, save_png
 
 # metric -> (table heading, unit); the order of the tables.
@@ -51,6 +52,10 @@ METRICS: dict[str, tuple[str, str]] = {
     "eval_overrides_per_episode": ("overrides / episode", ""),
     "eval_mpc_fallback_rate": ("MPC fallbacks", "% of solves"),
     "eval_reward": ("reward", ""),
+    "ring_density_veh_per_km": ("ring density", "veh/km"),
+    "ring_flow_veh_per_h": ("ring flow", "veh/h"),
+    "ring_speed_mps": ("ring speed", "m/s"),
+    "entry_wait_s": ("entry wait", "s"),
     "train_collisions_per_100": ("train collisions / 100", ""),
     "train_last100_collisions_per_100": ("last-100 train collisions / 100", ""),
     "train_last100_speed_mps": ("last-100 train speed (pooled)", "m/s"),
@@ -68,6 +73,10 @@ RANGES: dict[str, tuple[float, float]] = {
     "eval_speed_std_mps": _NON_NEGATIVE,
     "eval_overrides_per_episode": _NON_NEGATIVE,
     "eval_mpc_fallback_rate": _PERCENT,
+    "ring_density_veh_per_km": _NON_NEGATIVE,
+    "ring_flow_veh_per_h": _NON_NEGATIVE,
+    "ring_speed_mps": _NON_NEGATIVE,
+    "entry_wait_s": _NON_NEGATIVE,
     "train_collisions_per_100": _PERCENT,
     "train_last100_collisions_per_100": _PERCENT,
     "train_last100_speed_mps": _NON_NEGATIVE,
@@ -103,6 +112,12 @@ def episode_metrics(df: pd.DataFrame) -> dict[str, float]:
         if solves
         else math.nan,
         "eval_reward": float(df["reward"].mean()),
+        # SUMO's traffic measures (--traffic-measures), the mean over the episodes
+        **{
+            k: float(pd.to_numeric(df[k], errors="coerce").mean())
+            for k in TRAFFIC_COLUMNS
+            if k in df and pd.to_numeric(df[k], errors="coerce").notna().any()
+        },
     }
 
 
@@ -336,6 +351,56 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
     return paths
 
 
+DEMAND_KEYS = ("variant", "hdvs", "merge-rate")  # what a density study sweeps
+
+
+def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
+    """With SUMO's traffic measures: the ring's fundamental diagram (flow against density) and
+    the ego's pooled speed and collision rate against the ring's density, one line per policy
+    (every key but the demand's), each point a demand level with its 95 % intervals."""
+    if "ring_density_veh_per_km" not in set(long["metric"]):
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    demand = [k for k in keys if k in DEMAND_KEYS]
+    # one line per value of every other key that varies (a key with one value says nothing)
+    series = [k for k in keys if k not in DEMAND_KEYS and long[k].nunique(dropna=False) > 1]
+    wide = long.pivot_table(index=[*series, *demand], columns="metric",
+                            values=["mean", "ci95_low", "ci95_high"], dropna=False).reset_index()  # fmt: skip
+    panels = (
+        ("ring_flow_veh_per_h", "ring flow [veh/h]"),
+        ("ring_speed_mps", "ring speed [m/s]"),
+        ("eval_speed_mps", "ego speed, pooled [m/s]"),
+        ("eval_collision_rate", "ego collisions [%]"),
+    )
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8))
+    groups = wide.groupby(series, sort=False) if series else [((), wide)]
+    for name, g in groups:
+        name = name if isinstance(name, tuple) else (name,)
+        label = _label(dict(zip(series, name, strict=True)), series)
+        g = g.sort_values(("mean", "ring_density_veh_per_km"))
+        x = g[("mean", "ring_density_veh_per_km")]
+        for ax, (metric, title) in zip(axes, panels, strict=True):
+            if ("mean", metric) not in g:
+                continue
+            y = g[("mean", metric)]
+            err = [(y - g[("ci95_low", metric)]).fillna(0).clip(lower=0),
+                   (g[("ci95_high", metric)] - y).fillna(0).clip(lower=0)]  # fmt: skip
+            ax.errorbar(x, y, yerr=err, marker="o", markersize=3, capsize=2, label=label)
+            ax.set_title(title, fontsize=9)
+            ax.set_xlabel("ring density [veh/km]")
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(
+        f"demand levels ({', '.join(demand) or 'cells'}): mean over seeds, 95 % interval",
+        fontsize=10,
+    )
+    return [save_png(fig, out / "density.png")]
+
+
 def stale_warnings(study: dict[str, Any]) -> list[str]:
     """One line per commit whose code differs from the checkout's (results that may be stale).
 
@@ -403,6 +468,7 @@ def aggregate_study(out: Path, dest: Path | None = None) -> list[Path]:
         print(f"warning: {out}: {w}", file=sys.stderr)
     atomic_write_text(paths[1], summary_markdown(long, keys, study, warnings))
     paths += plot_metrics(long, keys, dest)
+    paths += plot_density(long, keys, dest)
     if study["spec"]["kind"] == "train":
         paths += plot_training(cells, keys, out, dest)
     return paths

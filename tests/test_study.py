@@ -374,3 +374,21 @@ def test_a_rate_interval_is_clipped_to_0_100_percent(tmp_path):
     row = pd.read_csv(out / "summary.csv").set_index("metric").loc["eval_collision_rate"]
     assert row["ci95_low"] == 0.0 and row["mean"] == pytest.approx(25.0 / 3)
     assert row["ci95_high"] == pytest.approx(25.0 / 3 + 4.302652729911275 * 14.433756 / 3**0.5)
+
+
+def test_traffic_measures_are_aggregated_and_drawn_against_density(tmp_path):
+    out = _fake_study(tmp_path, code_version())
+    for k, cell in enumerate(sorted((out / "cells").iterdir())):
+        df = pd.read_csv(cell / "run.csv")
+        df["ring_density_veh_per_km"] = 20.0 * (k + 1)
+        df["ring_flow_veh_per_h"] = 1000.0 * (k + 1)
+        df["ring_speed_mps"] = 10.0
+        df["entry_wait_s"] = ""  # one episode may lack it: the mean is over those that have it
+        df.loc[0, "entry_wait_s"] = 4.0
+        df.to_csv(cell / "run.csv", index=False)
+    paths = aggregate_study(out)
+    s = pd.read_csv(out / "summary.csv").set_index("metric")
+    assert s.loc["ring_density_veh_per_km", "mean"] == pytest.approx(40.0)
+    assert s.loc["ring_flow_veh_per_h", "mean"] == pytest.approx(2000.0)
+    assert s.loc["entry_wait_s", "mean"] == pytest.approx(4.0)
+    assert out / "density.png" in paths and (out / "density.png").stat().st_size > 0
