@@ -383,8 +383,8 @@ def test_traffic_measures_are_aggregated_and_drawn_against_density(tmp_path):
         df["ring_density_veh_per_km"] = 20.0 * (k + 1)
         df["ring_flow_veh_per_h"] = 1000.0 * (k + 1)
         df["ring_speed_mps"] = 10.0
-        df["entry_wait_s"] = ""  # one episode may lack it: the mean is over those that have it
-        df.loc[0, "entry_wait_s"] = 4.0
+        # one episode may lack it: the mean is over those that have it
+        df["entry_wait_s"] = [4.0] + [np.nan] * (len(df) - 1)
         df.to_csv(cell / "run.csv", index=False)
     paths = aggregate_study(out)
     s = pd.read_csv(out / "summary.csv").set_index("metric")
