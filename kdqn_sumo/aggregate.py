@@ -368,7 +368,7 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     demand = [k for k in keys if k in DEMAND_KEYS]
     # one line per value of every other key that varies (a key with one value says nothing)
     series = [k for k in keys if k not in DEMAND_KEYS and long[k].nunique(dropna=False) > 1]
-    wide = long.pivot_table(index=[*series, *demand], columns="metric",
+    wide = long.pivot_table(index=[*series, *demand] or keys, columns="metric",
                             values=["mean", "ci95_low", "ci95_high"], dropna=False).reset_index()  # fmt: skip
     panels = (
         ("ring_flow_veh_per_h", "ring flow [veh/h]"),
