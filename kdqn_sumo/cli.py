@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
 from kdqn_sumo.errors import SimulationError, UserError
+from kdqn_sumo.signals import exit_status
 
 # sub-command -> (module, help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -59,9 +61,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulationError as exc:  # SUMO failed outside an episode (e.g. while resetting)
         print(f"kdqn-sumo {args.command}: SUMO error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"kdqn-sumo {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # a second SIGINT/SIGTERM (signals.Interrupted), or Ctrl-C
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(
+            f"kdqn-sumo {args.command}: interrupted ({signal.Signals(signum).name})",
+            file=sys.stderr,
+        )
+        return exit_status(signum)
 
 
 if __name__ == "__main__":

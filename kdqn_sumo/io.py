@@ -6,6 +6,8 @@ A crash or a bad input never leaves a half-written CSV, checkpoint or table behi
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import os
 import tempfile
 from collections.abc import Iterator
@@ -42,9 +44,59 @@ def check_writable_file(path: Path) -> Path:
     return path
 
 
+def check_creatable_dir(path: Path) -> Path:
+    """Fail early, creating nothing, if ``path`` cannot be (or become) a writable directory.
+
+    Commands check their arguments with this before they build anything, so that a bad
+    argument leaves no empty output folder behind; they create the folder when they first
+    write into it (:func:`ensure_writable_dir`).
+    """
+    path = Path(path)
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        if probe == path:
+            raise UserError(f"{path} is a file, expected a directory")
+        raise UserError(f"cannot create directory {path}: {probe} is a file")
+    if not os.access(probe, os.W_OK):
+        raise UserError(f"cannot create or write directory {path}: {probe} is not writable")
+    return path
+
+
+@contextlib.contextmanager
+def exclusive_dir(path: Path, what: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on the directory ``path`` itself while the block runs.
+
+    Two processes writing into one run folder would interleave their checkpoints and CSV rows;
+    the second one is refused instead. The lock is on the directory's own file descriptor, so it
+    leaves no lock file behind, and the kernel drops it when the holder dies (even by
+    ``kill -9``): a stale lock never blocks a ``--resume``.
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise UserError(
+                    f"{path} is in use by another {what} process; wait for it or use another folder"
+                ) from None
+            raise UserError(f"cannot lock {path}: {exc.strerror or exc}") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 @contextlib.contextmanager
 def atomic_open(path: Path, mode: str = "w", **kwargs) -> Iterator[IO]:
-    """Open a temporary file next to ``path``; on success it replaces ``path`` atomically."""
+    """Open a temporary file next to ``path``; on success it replaces ``path`` atomically.
+
+    A write that fails (a full disk, a folder made read-only, a file system error) removes the
+    temporary file, leaves ``path`` as it was, and is reported as one line (a UserError).
+    """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     try:
@@ -58,6 +110,10 @@ def atomic_open(path: Path, mode: str = "w", **kwargs) -> Iterator[IO]:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

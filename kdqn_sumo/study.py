@@ -305,7 +305,9 @@ def _check_flag(kind, where, key, value, dests, bad, cwd: Path) -> Any:
     if key in PATH_FLAGS and isinstance(value, str):
         from kdqn_sumo.run import NAMED_POLICIES
 
-        if not (key == "policy" and value in NAMED_POLICIES):
+        named = key == "policy" and value in NAMED_POLICIES
+        inline = key == "config" and value.lstrip().startswith("{")  # a JSON object, not a file
+        if not (named or inline):
             value = str((cwd / value).resolve()) if not Path(value).is_absolute() else value
     return value
 

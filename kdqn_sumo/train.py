@@ -15,8 +15,14 @@ Writes into ``--out DIR``:
 may raise the total): episode ``e`` is always seeded from (seed, e) and the learner state is
 restored exactly, so an interrupted-and-resumed run writes the same CSV rows as an
 uninterrupted one; this holds for every algorithm (PPO/A2C/ACKTR checkpoint their partly
-filled rollout buffer). Ctrl-C lets the current episode finish, saves a checkpoint and
-exits with status 130 (a second Ctrl-C aborts at once; the last checkpoint stays valid).
+filled rollout buffer). Ctrl-C (SIGINT) or SIGTERM (a scheduler's stop) lets the current
+episode finish, saves a checkpoint and exits with status 130 or 143 (:mod:`kdqn_sumo.signals`; a
+second signal aborts at once; the last checkpoint stays valid). One run folder is trained by one
+process at a time: a second ``train`` on it is refused (a ``flock`` on the folder).
+
+Every argument is checked before anything is built or written: a bad one leaves no run folder
+behind. An episode in which SUMO fails ends with ``end_reason`` ``sumo_error: ...`` (the CSV
+keeps it, the summary counts it) and training goes on with the next episode.
 
 Without ``--env`` the environment is ``kdqn_sumo/Roundabout-v0`` (``--mode``, ``--horizon``,
 ``--no-inspector``, ``--no-mpc``); with ``--env ID`` any registered gymnasium environment with a
@@ -27,15 +33,12 @@ column holds the environment id.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import json
 import math
-import signal
 import sys
 import time
 from collections import deque
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,7 +50,7 @@ import torch
 from kdqn_sumo import ENV_ID, baselines
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.io import ensure_writable_dir
+from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
 from kdqn_sumo.learner import (
     ALGOS,
     PRESETS,
@@ -58,6 +61,7 @@ from kdqn_sumo.learner import (
 )
 from kdqn_sumo.learner import preset as learner_preset
 from kdqn_sumo.metrics import EpisodeCsv
+from kdqn_sumo.signals import GracefulStop
 
 MODES: tuple[str, ...] = ("normal", "hard")
 ALL_ALGOS: tuple[str, ...] = (*ALGOS, *baselines.ALGOS)  # kdqn dqn ppo a2c acktr (INTERFACE.md)
@@ -202,10 +206,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--config",
-        type=Path,
         metavar="JSON",
-        help='overrides of the learner config, e.g. {"lr": 1e-3, "kan": {"grid_size": 8}} '
-        '(ppo/a2c/acktr: the fields of their config, e.g. {"n_steps": 64})',
+        help='overrides of the learner config: a JSON object such as {"lr": 1e-3, "kan": '
+        '{"grid_size": 8}}, or the path of a file holding one (ppo/a2c/acktr: the fields of '
+        'their config, e.g. {"n_steps": 64})',
     )
     parser.add_argument(
         "--threads", type=_positive_int, default=1, help="torch threads (default 1)"
@@ -268,15 +272,32 @@ def algo_preset(name: str, algo: str) -> Any:
     return learner_preset(name, algo)
 
 
-def _apply_overrides(base: Any, path: Path) -> Any:
+def read_overrides(text: str) -> dict[str, Any]:
+    """``--config``: a JSON object given inline (it starts with ``{``) or a file holding one."""
+    if text.lstrip().startswith("{"):
+        source, raw = "--config", text
+    else:
+        source = f"--config {text}"
+        path = Path(text)
+        if path.is_dir():
+            raise UserError(f"{source}: is a directory, expected a JSON file or object")
+        try:
+            raw = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"{source}: cannot read it ({exc.strerror or exc})") from None
+        except UnicodeDecodeError:
+            raise UserError(f"{source}: not a text file (expected JSON)") from None
     try:
-        overrides = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UserError(f"cannot read {path}: {exc.strerror or exc}") from None
+        overrides = json.loads(raw)
     except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+        raise UserError(f"{source}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
     if not isinstance(overrides, dict):
-        raise UserError(f"{path}: expected a JSON object")
+        raise UserError(f"{source}: expected a JSON object, got {type(overrides).__name__}")
+    return overrides
+
+
+def _apply_overrides(base: Any, text: str) -> Any:
+    overrides = read_overrides(text)
     merged = config_to_dict(base)
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(merged.get(key), dict):  # e.g. "kan"
@@ -297,48 +318,45 @@ def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
             )
 
 
-@contextlib.contextmanager
-def _graceful_interrupt() -> Iterator[list[bool]]:
-    """First Ctrl-C sets a flag (checked after each episode); a second one aborts."""
-    flag = [False]
-
-    def handler(signum: int, frame: Any) -> None:
-        if flag[0]:
-            raise KeyboardInterrupt
-        flag[0] = True
-        print(
-            "\nkdqn-sumo train: stopping after this episode and saving a checkpoint "
-            "(Ctrl-C again to abort)",
-            file=sys.stderr,
-        )
-
-    try:
-        old, installed = signal.signal(signal.SIGINT, handler), True
-    except ValueError:  # not the main thread: keep the default behaviour
-        old, installed = None, False
-    try:
-        yield flag
-    finally:
-        if installed:
-            signal.signal(signal.SIGINT, old)
-
-
 def _rolling(rows: list[dict[str, Any]], key: str, n: int = 100) -> float:
     tail = rows[-n:]
     return float(np.mean([float(r[key]) for r in tail])) if tail else math.nan
 
 
 def main(args: argparse.Namespace) -> int:
-    out = ensure_writable_dir(args.out)
-    ckpt_path, csv_path = out / CHECKPOINT_NAME, out / CSV_NAME
+    # Everything that can be checked without writing is checked first: a bad argument leaves
+    # no run folder behind.
     run, learner_cfg = _resolve(args)
-
-    rows: list[dict[str, Any]] = []
-    agent_state: dict[str, Any] | None = None
     if args.resume and (args.config is not None or args.preset != "auto"):
         raise UserError(
             "--resume continues with the checkpoint's learner config; drop --config/--preset"
         )
+    out = check_creatable_dir(args.out)
+    ckpt_path, csv_path = out / CHECKPOINT_NAME, out / CSV_NAME
+    if args.resume and not ckpt_path.is_file():
+        raise UserError(f"--resume: no checkpoint at {ckpt_path}")
+    env = make_env(run.env_id, run.seed, **run.env_kwargs())
+    try:
+        ensure_writable_dir(out)
+        with exclusive_dir(out, "train"):
+            return _start(args, run, learner_cfg, env, out, ckpt_path, csv_path)
+    finally:
+        env.close()
+
+
+def _start(
+    args: argparse.Namespace,
+    run: RunConfig,
+    learner_cfg: Any,
+    env: gym.Env,
+    out: Path,
+    ckpt_path: Path,
+    csv_path: Path,
+) -> int:
+    """A new or resumed run in ``out``, which this process holds (checked again under the lock:
+    another process may have written it meanwhile)."""
+    rows: list[dict[str, Any]] = []
+    agent_state: dict[str, Any] | None = None
     if args.resume:
         ckpt = load_checkpoint(ckpt_path)
         _check_resumable(ckpt, run, ckpt_path)
@@ -354,25 +372,21 @@ def main(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(run.torch_threads)
     torch.manual_seed(run.seed)
-    env = make_env(run.env_id, run.seed, **run.env_kwargs())
-    try:
-        obs_dim, n_actions = space_dims(env)
-        agent: DQNAgent | baselines.OnPolicyAgent
-        if run.algo in baselines.ALGOS:
-            agent = baselines.OnPolicyAgent(obs_dim, n_actions, run.algo, learner_cfg, run.seed)
-        else:
-            agent = DQNAgent(obs_dim, n_actions, run.algo, learner_cfg, seed=run.seed)
-        if agent_state is not None:
-            try:
-                agent.load_state_dict(agent_state)
-            except (KeyError, ValueError, RuntimeError) as exc:
-                raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
-        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
-        csv = EpisodeCsv(csv_path, rows, min_interval_s=CSV_INTERVAL_S)
-        csv.flush()
-        return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions)
-    finally:
-        env.close()
+    obs_dim, n_actions = space_dims(env)
+    agent: DQNAgent | baselines.OnPolicyAgent
+    if run.algo in baselines.ALGOS:
+        agent = baselines.OnPolicyAgent(obs_dim, n_actions, run.algo, learner_cfg, run.seed)
+    else:
+        agent = DQNAgent(obs_dim, n_actions, run.algo, learner_cfg, seed=run.seed)
+    if agent_state is not None:
+        try:
+            agent.load_state_dict(agent_state)
+        except (KeyError, ValueError, RuntimeError) as exc:
+            raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
+    write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
+    csv = EpisodeCsv(csv_path, rows, min_interval_s=CSV_INTERVAL_S)
+    csv.flush()
+    return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions)
 
 
 def _train(
@@ -404,12 +418,12 @@ def _train(
     start = len(csv.rows)
     collisions: deque[int] = deque((int(r["collision"]) for r in csv.rows[-100:]), maxlen=100)
     t0, steps0 = time.perf_counter(), agent.env_steps
-    stopped = False
     bar = tqdm(
         total=run.episodes, initial=start, desc=f"{run.algo} {run.mode}", unit="ep", disable=None
     )
     episodes = train_episodes if isinstance(agent, DQNAgent) else baselines.train_episodes
-    with bar, _graceful_interrupt() as stop:
+    stop = GracefulStop("train", "saving a checkpoint")
+    with bar, stop.installed():
         for row in episodes(
             env, agent, episodes=run.episodes, run_seed=run.seed, mode=run.mode, start_episode=start
         ):
@@ -429,8 +443,7 @@ def _train(
                 refresh=False,
             )
             done = row["episode"] + 1
-            if stop[0]:
-                stopped = True
+            if stop:
                 break
             if done % run.checkpoint_every == 0 and done < run.episodes:
                 checkpoint()
@@ -444,9 +457,15 @@ def _train(
         f"collision rate {100 * _rolling(csv.rows, 'collision'):.1f} %, "
         f"avg speed {_rolling(csv.rows, 'avg_speed_mps'):.2f} m/s"
     )
+    sumo_errors = sum(str(r.get("end_reason", "")).startswith("sumo_error") for r in csv.rows)
+    if sumo_errors:
+        summary += f"; {sumo_errors} episode(s) ended by a SUMO error (end_reason in the CSV)"
     print(summary)
     print(f"wrote {csv.path}, {ckpt_path}, {ckpt_path.parent / CONFIG_NAME}")
-    if stopped:
-        print(f"interrupted: resume with --resume --out {ckpt_path.parent}", file=sys.stderr)
-        return 130
+    if stop:
+        print(
+            f"interrupted by {stop.name}: resume with --resume --out {ckpt_path.parent}",
+            file=sys.stderr,
+        )
+        return stop.status
     return 0
