@@ -5,7 +5,10 @@ action ``argmax_a pi(a|s)`` of its actor-critic (ppo, a2c, acktr); no exploratio
 Evaluation episode ``i`` of ``--seed S`` is seeded with ``episode_seed(S, i, held_out=True)``,
 which lies in [2^30, 2^31) while every training episode seed lies in [0, 2^30): evaluation never
 replays a traffic scene used for training, whatever the seeds of the two runs. Rows have
-``phase=eval``.
+``phase=eval``. The CSV is rewritten (atomically) after every episode; SIGINT or SIGTERM ends
+the command after the current episode with status 130 or 143, and ``--resume`` continues the
+CSV with the next episode (the rows are those of an uninterrupted run: every episode has its
+own seed and the policy is greedy).
 
 :func:`load_policy` is the reusable part (``kdqn-sumo run --policy CHECKPOINT``).
 """
@@ -13,6 +16,7 @@ replays a traffic scene used for training, whatever the seeds of the two runs. R
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +35,8 @@ from kdqn_sumo.learner import (
     make_q_network,
     run_episode,
 )
-from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
+from kdqn_sumo.signals import GracefulStop
 from kdqn_sumo.train import MODES, _non_negative_int, make_env, space_dims
 
 
@@ -76,9 +81,28 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
         "obs_dim": obs_dim,
         "n_actions": n_actions,
     }
+    info["path"] = str(path)
     if algo in baselines.ALGOS:
         return baselines.GreedyActorCritic(net, n_actions, info)
     return GreedyPolicy(net, n_actions, info)
+
+
+def check_fits(policy: GreedyPolicy | baselines.GreedyActorCritic, env_id: str, env: Any) -> None:
+    """Refuse a checkpoint whose network does not fit ``env`` (trained on another environment,
+    or on the roundabout with another observation), before it is asked for an action.
+
+    Raises:
+        UserError: one line naming the checkpoint, what it was trained on and what ``env`` is.
+    """
+    info = policy.info
+    dims = space_dims(env)
+    if info["env_id"] == env_id and dims == (info["obs_dim"], info["n_actions"]):
+        return
+    raise UserError(
+        f"checkpoint {info.get('path', '')} does not fit {env_id} (observation {dims[0]}, "
+        f"{dims[1]} actions): it was trained on {info['env_id']} (observation "
+        f"{info['obs_dim']}, {info['n_actions']} actions)"
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -89,6 +113,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=_non_negative_int, default=100, help="default 100")
     parser.add_argument("--seed", type=_non_negative_int, default=0, help="evaluation seed")
     parser.add_argument("--csv", type=Path, required=True, metavar="PATH", help="per-episode CSV")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the episodes already in --csv (after an interruption)",
+    )
 
 
 def evaluate(
@@ -97,28 +126,36 @@ def evaluate(
     mode: str | None,
     episodes: int,
     seed: int,
+    csv: EpisodeCsv | None = None,
+    stop: GracefulStop | None = None,
 ) -> list[dict[str, Any]]:
-    """Greedy episodes of ``policy`` on held-out seeds; one CSV row each."""
+    """Greedy episodes of ``policy`` on held-out seeds; one CSV row each.
+
+    With ``csv`` the episodes continue after its rows (a resumed evaluation) and each row is
+    written as soon as its episode ends; ``stop`` (a signal) ends the loop after an episode.
+    """
     info = policy.info
     kwargs = dict(info["env_kwargs"])
     label = info["mode"]
     if mode is not None:
         if info["env_id"] != ENV_ID:
-            raise UserError(f"--mode applies to the roundabout, not to {info['env_id']}")
+            raise UserError(
+                f"--mode {mode}: checkpoint {info.get('path', '')} was trained on "
+                f"{info['env_id']}, it does not fit the roundabout"
+            )
         kwargs["mode"] = label = mode
     env = make_env(info["env_id"], seed, **kwargs)
     try:
-        if space_dims(env) != (info["obs_dim"], info["n_actions"]):
-            raise UserError(
-                f"{info['env_id']} has spaces {space_dims(env)}, the policy expects "
-                f"({info['obs_dim']}, {info['n_actions']})"
-            )
-        rows = []
-        for i in range(episodes):
+        check_fits(policy, info["env_id"], env)
+        rows: list[dict[str, Any]] = []
+        for i in range(len(csv.rows) if csv is not None else 0, episodes):
             rec = EpisodeRecorder(algo=info["algo"], mode=label, seed=seed, episode=i, phase="eval")
-            rows.append(
-                run_episode(env, policy, seed=episode_seed(seed, i, held_out=True), recorder=rec)
-            )
+            row = run_episode(env, policy, seed=episode_seed(seed, i, held_out=True), recorder=rec)
+            rows.append(row)
+            if csv is not None:
+                csv.append(row)
+            if stop:
+                break
         return rows
     finally:
         env.close()
@@ -127,10 +164,21 @@ def evaluate(
 def main(args: argparse.Namespace) -> int:
     csv = EpisodeCsv(check_writable_file(args.csv))
     policy = load_policy(args.checkpoint)
-    rows = evaluate(policy, mode=args.mode, episodes=args.episodes, seed=args.seed)
-    for row in rows:
-        csv.rows.append(row)
+    label = args.mode or policy.info["mode"]
+    if args.resume:
+        csv.rows = resumable_rows(
+            args.csv, algo=policy.info["algo"], mode=label, seed=args.seed, phase="eval"
+        )
+        if len(csv.rows) > args.episodes:
+            raise UserError(
+                f"--resume: {args.csv} already has {len(csv.rows)} episodes, more than "
+                f"--episodes {args.episodes}"
+            )
+    stop = GracefulStop("eval", "writing the CSV")
+    with stop.installed():
+        evaluate(policy, mode=args.mode, episodes=args.episodes, seed=args.seed, csv=csv, stop=stop)
     csv.flush()
+    rows = csv.rows
     if rows:
         mean = {
             k: float(np.mean([float(r[k]) for r in rows]))
@@ -142,4 +190,7 @@ def main(args: argparse.Namespace) -> int:
             f"{100 * mean['arrived']:.1f} %, avg speed {mean['avg_speed_mps']:.2f} m/s"
         )
     print(f"wrote {csv.path}")
+    if stop:
+        print(f"interrupted by {stop.name}: continue with --resume", file=sys.stderr)
+        return stop.status
     return 0

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -192,3 +193,40 @@ class EpisodeCsv:
         atomic_write_text(self.path, buf.getvalue())
         self._written_at = time.monotonic()
         self.pending = 0
+
+
+def resumable_rows(path: Path, **expect: Any) -> list[dict[str, Any]]:
+    """The rows of a per-episode CSV that ``--resume`` continues (``run``, ``eval``).
+
+    A missing file is a run not yet started (no rows). Otherwise the file must be one of ours
+    with episodes ``0 .. n-1`` whose ``expect`` columns (e.g. ``algo``, ``mode``, ``seed``)
+    match the command: continuing another run's CSV would mix two runs in one file.
+
+    Raises:
+        UserError: the file is not such a CSV, or it belongs to another run.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            rows = list(reader)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"--resume: cannot read {path} ({exc})") from None
+    missing = [c for c in CSV_COLUMNS if c not in header]
+    if missing:
+        raise UserError(f"--resume: {path} is not a per-episode CSV (no column {missing[0]})")
+    for i, row in enumerate(rows):
+        if None in row or any(v is None for v in row.values()):
+            raise UserError(f"--resume: {path} row {i + 1} is incomplete")
+        if row["episode"] != str(i):
+            raise UserError(f"--resume: {path} row {i + 1} is episode {row['episode']}, not {i}")
+        for key, value in expect.items():
+            if row[key] != str(value):
+                raise UserError(
+                    f"--resume: {path} holds {key}={row[key]}, the command asks for "
+                    f"{key}={value}; use another --csv"
+                )
+    return rows

@@ -10,12 +10,18 @@ Episode ``i`` of ``--seed S`` is reset with ``episode_seed(S, i, held_out=True)`
 ``kdqn-sumo eval`` uses: a run is reproducible, runs with different seeds see disjoint sets of
 episodes (not S + i, which made seeds 0, 1 and 2 share almost all their episodes), and a fixed
 policy run with seed S meets exactly the traffic that ``eval --seed S`` shows a trained policy.
+
+The CSV is rewritten (atomically) after every episode. SIGINT or SIGTERM ends the run after the
+current episode with status 130 or 143 (:mod:`kdqn_sumo.signals`), and ``--resume`` continues
+the CSV: the resumed rows are those of an uninterrupted run (each episode has its own seed; the
+``random`` policy's generator is advanced past the actions of the episodes already done).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,8 +33,9 @@ from kdqn_sumo.env import FASTER, IDLE
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
 from kdqn_sumo.learner import episode_seed
-from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.scenario import MODES
+from kdqn_sumo.signals import GracefulStop
 
 
 def add_env_arguments(p: argparse.ArgumentParser) -> None:
@@ -104,6 +111,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the episodes already in --csv (after an interruption)",
+    )
+    p.add_argument(
         "--gui", action="store_true", help="watch the episodes in sumo-gui (the same episodes)"
     )
     p.add_argument(
@@ -123,11 +135,12 @@ class Summary:
     speed: float = 0.0
 
     def add(self, row: dict) -> None:
+        """Add a row (as recorded, or as read back from the CSV by ``--resume``)."""
         self.episodes += 1
-        self.collisions += row["collision"]
-        self.arrivals += row["arrived"]
-        self.reward += row["reward"]
-        self.speed += row["avg_speed_mps"]
+        self.collisions += int(row["collision"])
+        self.arrivals += int(row["arrived"])
+        self.reward += float(row["reward"])
+        self.speed += float(row["avg_speed_mps"])
 
     def rate(self, k: int) -> float:
         return 100.0 * k / self.episodes if self.episodes else math.nan
@@ -154,19 +167,35 @@ def check_policy(name: str) -> None:
         )
 
 
-def make_policy(name: str, seed: int, n_actions: int = 5) -> tuple[str, Callable | None, dict]:
-    """(label, act(obs, env) -> action or None, extra env kwargs) for a policy name or checkpoint."""
+def make_policy(
+    name: str, seed: int, n_actions: int = 5, steps_done: int = 0
+) -> tuple[str, Callable | None, dict, Callable[[object], None]]:
+    """(label, act(obs, env) -> action or None, extra env kwargs, check(env)) for a policy name
+    or checkpoint; ``check(env)`` refuses a checkpoint that does not fit the environment.
+
+    ``steps_done``: actions already taken by the episodes a resumed run keeps; the ``random``
+    policy draws them from its generator first, so that it continues the same sequence.
+    """
     check_policy(name)
+
+    def fits_any(env: object) -> None:
+        return None
+
     if name == "idm":
-        return "idm", None, {"ego_driver": "sumo"}
+        return "idm", None, {"ego_driver": "sumo"}, fits_any
     if name == "random":
         rng = np.random.default_rng(seed)
-        return "random", lambda obs, env: int(rng.integers(n_actions)), {}
+        for _ in range(steps_done):  # one draw per action, exactly as act() below
+            rng.integers(n_actions)
+        return "random", lambda obs, env: int(rng.integers(n_actions)), {}, fits_any
     if name in CONSTANT_POLICIES:
         action = CONSTANT_POLICIES[name]
-        return name, lambda obs, env: action, {}
+        return name, lambda obs, env: action, {}, fits_any
     path = Path(name)
-    from kdqn_sumo.evaluate import load_policy
+    if path.is_dir():
+        raise UserError(f"--policy {name}: is a directory, expected a checkpoint file")
+    from kdqn_sumo import ENV_ID
+    from kdqn_sumo.evaluate import check_fits, load_policy
 
     policy = load_policy(path)
 
@@ -178,7 +207,12 @@ def make_policy(name: str, seed: int, n_actions: int = 5) -> tuple[str, Callable
             return int(np.argmax(values))
         return int(policy.act(obs))
 
-    return getattr(policy, "algo", "checkpoint"), act, {}
+    return (
+        getattr(policy, "algo", "checkpoint"),
+        act,
+        {},
+        lambda env: check_fits(policy, ENV_ID, env),
+    )
 
 
 def run_episodes(
@@ -189,8 +223,13 @@ def run_episodes(
     csv_path: Path,
     progress: bool = True,
     phase: str = "eval",
-) -> Summary:
-    """Run ``episodes`` episodes and write the CSV (atomically after each episode)."""
+    resume: bool = False,
+) -> tuple[Summary, GracefulStop]:
+    """Run ``episodes`` episodes and write the CSV (atomically after each episode).
+
+    With ``resume`` the episodes already in the CSV are kept and the run continues after them.
+    Returns the summary of all rows and the stop flag (set if a signal ended the run early).
+    """
     import gymnasium as gym
 
     import kdqn_sumo  # noqa: F401  (registers the environment)
@@ -199,48 +238,78 @@ def run_episodes(
     if episodes < 0:
         raise UserError(f"--episodes must be >= 0, got {episodes}")
     check_writable_file(csv_path)
-    label, act, extra = make_policy(policy, seed)
+    rows = []
+    if resume:
+        if env_kw.get("sumo_output_dir"):
+            raise UserError("--resume cannot continue --sumo-output (its files are per process)")
+        label = policy if policy in NAMED_POLICIES else None
+        expect = {"mode": env_kw["mode"], "seed": seed, "phase": phase}
+        rows = resumable_rows(csv_path, **expect, **({"algo": label} if label else {}))
+        if len(rows) > episodes:
+            raise UserError(
+                f"--resume: {csv_path} already has {len(rows)} episodes, more than "
+                f"--episodes {episodes}"
+            )
+    steps_done = sum(int(r["steps"]) for r in rows)
+    label, act, extra, check = make_policy(policy, seed, steps_done=steps_done)
     env = gym.make(ENV_ID, **{**env_kw, **extra})
-    csv = EpisodeCsv(csv_path)
     summary = Summary()
+    stop = GracefulStop("run", "writing the CSV")
     bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=episodes, desc=f"{label} {env_kw['mode']}", unit="ep", dynamic_ncols=True)
     try:
-        for i in range(episodes):
-            obs, info = env.reset(seed=episode_seed(seed, i, held_out=True))
-            rec = EpisodeRecorder(label, env_kw["mode"], seed, i, phase)
-            rec.start(info)
-            decisions = DecisionLog.for_episode(info)  # beside SUMO's outputs, when kept
-            done = False
-            while not done:
-                action = 1 if act is None else act(obs, env)
-                obs, reward, terminated, truncated, info = env.step(action)
-                rec.step(reward, terminated, truncated, info)
-                if decisions is not None:
-                    decisions.step(reward, info)
-                done = terminated or truncated
-            if decisions is not None:
-                decisions.write()
-            row = rec.row()
-            csv.append(row)
+        check(env)
+        if rows and rows[0]["algo"] != label:
+            raise UserError(
+                f"--resume: {csv_path} holds algo={rows[0]['algo']}, the policy is {label}"
+            )
+        csv = EpisodeCsv(csv_path, rows)
+        for row in rows:
             summary.add(row)
-            if bar is not None:
-                bar.set_postfix(
-                    coll=f"{summary.rate(summary.collisions):.0f}%",
-                    arr=f"{summary.rate(summary.arrivals):.0f}%",
-                    v=f"{summary.speed / summary.episodes:.1f}",
-                )
-                bar.update()
-        if episodes == 0:
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=episodes,
+                initial=len(rows),
+                desc=f"{label} {env_kw['mode']}",
+                unit="ep",
+                dynamic_ncols=True,
+            )
+        with stop.installed():
+            for i in range(len(rows), episodes):
+                obs, info = env.reset(seed=episode_seed(seed, i, held_out=True))
+                rec = EpisodeRecorder(label, env_kw["mode"], seed, i, phase)
+                rec.start(info)
+                decisions = DecisionLog.for_episode(info)  # beside SUMO's outputs, when kept
+                done = False
+                while not done:
+                    action = 1 if act is None else act(obs, env)
+                    obs, reward, terminated, truncated, info = env.step(action)
+                    rec.step(reward, terminated, truncated, info)
+                    if decisions is not None:
+                        decisions.step(reward, info)
+                    done = terminated or truncated
+                if decisions is not None:
+                    decisions.write()
+                row = rec.row()
+                csv.append(row)
+                summary.add(row)
+                if bar is not None:
+                    bar.set_postfix(
+                        coll=f"{summary.rate(summary.collisions):.0f}%",
+                        arr=f"{summary.rate(summary.arrivals):.0f}%",
+                        v=f"{summary.speed / summary.episodes:.1f}",
+                    )
+                    bar.update()
+                if stop:
+                    break
+        if not csv.rows:
             csv.flush()
     finally:
         if bar is not None:
             bar.close()
         env.close()
-    return summary
+    return summary, stop
 
 
 def main(args: argparse.Namespace) -> int:
@@ -251,14 +320,23 @@ def main(args: argparse.Namespace) -> int:
         if args.gui_delay < 0:
             raise UserError(f"--gui-delay must be >= 0 ms, got {args.gui_delay}")
         kw.update(gui=True, gui_delay_ms=args.gui_delay)
-    summary = run_episodes(
-        kw, args.policy, args.episodes, args.seed, args.csv, not args.no_progress
+    summary, stop = run_episodes(
+        kw,
+        args.policy,
+        args.episodes,
+        args.seed,
+        args.csv,
+        not args.no_progress,
+        resume=args.resume,
     )
     meta = record_run(
         args.csv, kw, {"policy": args.policy, "episodes": args.episodes, "seed": args.seed}
     )
     print(f"{args.policy} {args.mode}: {summary.line()}")
     print(f"wrote {args.csv} and {meta}")
+    if stop:
+        print(f"interrupted by {stop.name}: continue with --resume", file=sys.stderr)
+        return stop.status
     return 0
 
 

@@ -249,7 +249,7 @@ def test_eval_greedy_held_out_rows_and_load_policy(cli, tmp_path: Path, fast_con
     code, _, stderr = cli(
         "eval", "--checkpoint", ckpt, "--mode", "hard", "--csv", tmp_path / "e3.csv"
     )
-    assert code == 2 and "applies to the roundabout" in stderr
+    assert code == 2 and "does not fit the roundabout" in stderr
 
 
 def test_no_planner_reaches_the_env_the_checkpoint_and_resume(cli, tmp_path):
