@@ -26,7 +26,19 @@ def ensure_writable_dir(path: Path) -> Path:
         raise UserError(f"cannot create directory {path}: {exc.strerror or exc}") from None
     if not os.access(path, os.W_OK):
         raise UserError(f"directory {path} is not writable")
+    _probe_write(path, path)
     return path
+
+
+def _probe_write(directory: Path, target: Path) -> None:
+    """Create and remove a temporary file in ``directory``: the one writability check that also
+    holds for root (for whom ``os.access`` says yes everywhere) and on read-only file systems."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".probe.", dir=directory)
+    except OSError as exc:
+        raise UserError(f"cannot write {target}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def check_writable_file(path: Path) -> Path:
@@ -41,6 +53,7 @@ def check_writable_file(path: Path) -> Path:
         raise UserError(f"cannot write {path}: directory {parent} is not writable")
     if path.exists() and not os.access(path, os.W_OK):
         raise UserError(f"cannot write {path}: file is not writable")
+    _probe_write(parent, path)
     return path
 
 

@@ -304,7 +304,10 @@ def _apply_overrides(base: Any, text: str) -> Any:
             merged[key] = {**merged[key], **value}
         else:
             merged[key] = value
-    return config_from_dict(type(base), merged)
+    try:
+        return config_from_dict(type(base), merged)
+    except UserError as exc:
+        raise UserError(f"--config: {exc}") from None
 
 
 def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
