@@ -358,6 +358,9 @@ def _start(
 ) -> int:
     """A new or resumed run in ``out``, which this process holds (checked again under the lock:
     another process may have written it meanwhile)."""
+    for name in (CHECKPOINT_NAME, CSV_NAME, CONFIG_NAME):  # left by a process killed mid-write
+        for tmp in out.glob(f".{name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
     rows: list[dict[str, Any]] = []
     agent_state: dict[str, Any] | None = None
     if args.resume:
