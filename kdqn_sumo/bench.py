@@ -12,6 +12,10 @@ Every number is measured in the run that prints it; nothing is cached or typed i
 * ``study``: cells per minute of one 8-cell run-only study (:data:`STUDY_BENCH_SPEC`) with one
   local worker, with two, and on a local Ray instance with two CPUs (Ray's start-up, about 3 s,
   is not counted; its workers' start is). Each study starts from an empty folder.
+* ``soak``: ``--soak-resets`` resets and ``--soak-steps`` steps (default 10,000 and 100,000) of
+  one environment (full stack, random policy) in this process, and the growth of its resident
+  memory from after a warm-up to the end (``soak.rss_growth_mb``): a leak per reset or per step
+  (SUMO, the controllers, our caches) shows there long before a study runs out of memory.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ import numpy as np
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
-PARTS = ("env", "kan", "mpc", "study")
+PARTS = ("env", "kan", "mpc", "study", "soak")
+SOAK_WARMUP_RESETS = 50  # resets before the baseline RSS (lazy imports, SUMO's first load)
 # The study of `bench study`: 8 cells of 10 random-policy episodes with the full stack.
 STUDY_BENCH_SPEC = """kind = "run"
 episodes = 10
@@ -61,6 +66,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"first record N MPC scenes from random-policy SUMO episodes into {MPC_SCENES}",
     )
+    p.add_argument("--soak-resets", type=int, default=10_000, help="soak: resets (default 10000)")
+    p.add_argument("--soak-steps", type=int, default=100_000, help="soak: steps (default 100000)")
 
 
 def bench_env_mode(
@@ -277,11 +284,62 @@ def bench_study() -> dict[str, float]:
     return out
 
 
+def _rss_mb() -> float:
+    """This process's resident memory now [MB] (not the peak: growth is what a leak shows)."""
+    import os
+
+    with open("/proc/self/statm", encoding="ascii") as fh:
+        pages = int(fh.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def bench_soak(resets: int, steps: int, seed: int) -> dict[str, float]:
+    """``resets`` resets and ``steps`` steps of one full-stack environment, random actions; the
+    episodes are cut so that both counts are reached together (an episode that ends early is
+    simply followed by the next reset). RSS is read after :data:`SOAK_WARMUP_RESETS` resets."""
+    from kdqn_sumo.env import RoundaboutEnv
+
+    rng = np.random.default_rng(seed)
+    env = RoundaboutEnv(mode="normal")
+    done_resets = done_steps = 0
+    rss0 = math.nan
+    t0 = time.perf_counter()
+    try:
+        while done_resets < resets or done_steps < steps:
+            if done_resets == min(SOAK_WARMUP_RESETS, resets):
+                rss0 = _rss_mb() if math.isnan(rss0) else rss0
+            env.reset(seed=seed * 1_000_003 + done_resets)
+            done_resets += 1
+            left = max(1, resets - done_resets + 1)
+            quota = math.ceil(max(0, steps - done_steps) / left)
+            for _ in range(quota):
+                _, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
+                done_steps += 1
+                if terminated or truncated:
+                    break
+    finally:
+        env.close()
+    rss1 = _rss_mb()
+    return {
+        "soak.resets": float(done_resets),
+        "soak.steps": float(done_steps),
+        "soak.seconds": time.perf_counter() - t0,
+        "soak.rss_start_mb": rss0,
+        "soak.rss_end_mb": rss1,
+        "soak.rss_growth_mb": rss1 - rss0,
+    }
+
+
 def main(args: argparse.Namespace) -> int:
     if args.sim_seconds <= 0:
         raise UserError(f"--sim-seconds must be positive, got {args.sim_seconds}")
     if args.json is not None:
         check_writable_file(args.json)
+    if args.soak_resets < 1 or args.soak_steps < 0:
+        raise UserError(
+            f"--soak-resets must be >= 1 and --soak-steps >= 0, got {args.soak_resets} and "
+            f"{args.soak_steps}"
+        )
     if args.record_scenes < 0:
         raise UserError(f"--record-scenes must be >= 0, got {args.record_scenes}")
     if args.record_scenes:
@@ -299,6 +357,8 @@ def main(args: argparse.Namespace) -> int:
             results.update(bench_mpc(args.seed))
         elif part == "study":
             results.update(bench_study())
+        elif part == "soak":
+            results.update(bench_soak(args.soak_resets, args.soak_steps, args.seed))
     width = max(len(k) for k in results) if results else 0
     for key, value in results.items():
         print(

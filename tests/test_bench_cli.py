@@ -45,3 +45,17 @@ def test_bench_bad_input_one_line_exit_2(cli, tmp_path, args, message):
     code, _, err = cli("bench", "env", *args, "--json", out)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_bench_soak_counts_resets_steps_and_rss_growth(cli, tmp_path):
+    """A short soak (the full one, 10,000 resets and 100,000 steps, is `kdqn-sumo bench soak`)."""
+    out = tmp_path / "soak.json"
+    code, stdout, _ = cli(
+        "bench", "soak", "--soak-resets", "60", "--soak-steps", "300", "--json", out
+    )
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert data["soak.resets"] == 60 and data["soak.steps"] == 300
+    assert data["soak.rss_end_mb"] > 0 and abs(data["soak.rss_growth_mb"]) < 30
+    code, _, err = cli("bench", "soak", "--soak-resets", "0", "--json", out)
+    assert code == 2 and "--soak-resets" in err
