@@ -49,10 +49,10 @@ MPC_SCENES = Path(__file__).resolve().parent / "data" / "mpc_scenes.json"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "part",
-        nargs="?",
-        default="all",
+        nargs="*",
+        default=["all"],
         choices=[*PARTS, "all"],
-        help="what to measure (default all)",
+        help="what to measure, one part or several (default all)",
     )
     p.add_argument("--json", type=Path, default=None, help="write the figures as a JSON object")
     p.add_argument(
@@ -346,7 +346,7 @@ def main(args: argparse.Namespace) -> int:
         MPC_SCENES.parent.mkdir(parents=True, exist_ok=True)
         n = record_mpc_scenes(MPC_SCENES, args.record_scenes, args.seed)
         print(f"recorded {n} MPC scenes into {MPC_SCENES}")
-    parts = PARTS if args.part == "all" else (args.part,)
+    parts = PARTS if "all" in args.part else tuple(dict.fromkeys(args.part))
     results: dict[str, Any] = {}
     for part in parts:
         if part == "env":

@@ -59,3 +59,14 @@ def test_bench_soak_counts_resets_steps_and_rss_growth(cli, tmp_path):
     assert data["soak.rss_end_mb"] > 0 and abs(data["soak.rss_growth_mb"]) < 30
     code, _, err = cli("bench", "soak", "--soak-resets", "0", "--json", out)
     assert code == 2 and "--soak-resets" in err
+
+
+def test_bench_takes_several_parts_and_measures_only_those(cli, tmp_path):
+    out = tmp_path / "bench.json"
+    code, _, err = cli("bench", "mpc", "mpc", "--json", out)
+    assert code == 0, err
+    data = json.loads(out.read_text())
+    assert "mpc.median_ms" in data and not any(
+        k.startswith(("env.", "kan.", "study.")) for k in data
+    )
+    assert cli("bench", "mpc", "warp")[0] == 2
