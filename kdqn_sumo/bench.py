@@ -11,7 +11,9 @@ Every number is measured in the run that prints it; nothing is cached or typed i
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
 * ``study``: cells per minute of one 8-cell run-only study (:data:`STUDY_BENCH_SPEC`) with one
   local worker, with two, and on a local Ray instance with two CPUs (Ray's start-up, about 3 s,
-  is not counted; its workers' start is). Each study starts from an empty folder.
+  and its two worker processes are not counted; the aggregation at the end, a constant, is not
+  run).
+  Each study starts from an empty folder.
 * ``soak``: ``--soak-resets`` resets and ``--soak-steps`` steps (default 10,000 and 100,000) of
   one environment (full stack, random policy) in this process, and the growth of its resident
   memory from after a warm-up to the end (``soak.rss_growth_mb``): a leak per reset or per step
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import time
 from pathlib import Path
@@ -35,9 +38,10 @@ from kdqn_sumo.io import atomic_write_text, check_writable_file
 
 PARTS = ("env", "kan", "mpc", "study", "soak")
 SOAK_WARMUP_RESETS = 50  # resets before the baseline RSS (lazy imports, SUMO's first load)
-# The study of `bench study`: 8 cells of 10 random-policy episodes with the full stack.
+# The study of `bench study`: 8 cells of 20 random-policy episodes with the full stack (a real
+# cell has 50-200; a process start, about 2 s of imports, is part of every cell's cost).
 STUDY_BENCH_SPEC = """kind = "run"
-episodes = 10
+episodes = 20
 [grid]
 policy = ["random"]
 mode = ["normal"]
@@ -254,7 +258,7 @@ def bench_study() -> dict[str, float]:
     def timed(tmp: Path, name: str, **kw: Any) -> float:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
             t0 = time.perf_counter()
-            code = run_study(tmp / "spec.toml", tmp / name, progress=False, **kw)
+            code = run_study(tmp / "spec.toml", tmp / name, progress=False, aggregate=False, **kw)
             wall = time.perf_counter() - t0
         if code != 0:
             raise RuntimeError(f"bench study {name}: exit status {code}")
@@ -275,6 +279,10 @@ def bench_study() -> dict[str, float]:
             return out
         ray.init(num_cpus=2, log_to_driver=False, include_dashboard=False)
         try:
+            # Ray's start-up includes its worker processes: start both (and import the cell
+            # runner in them) before the clock starts, as a running cluster would have them.
+            warm = ray.remote(num_cpus=1)(_warm_worker)
+            ray.get([warm.remote() for _ in range(2)])
             out["study.ray2.cells_per_minute"] = timed(tmp, "ray2", workers=2, backend="ray")
         finally:
             ray.shutdown()
@@ -328,6 +336,13 @@ def bench_soak(resets: int, steps: int, seed: int) -> dict[str, float]:
         "soak.rss_end_mb": rss1,
         "soak.rss_growth_mb": rss1 - rss0,
     }
+
+
+def _warm_worker() -> int:
+    import kdqn_sumo.study  # noqa: F401
+
+    time.sleep(0.5)  # hold the CPU so that the two calls land on two workers
+    return os.getpid()
 
 
 def main(args: argparse.Namespace) -> int:

@@ -77,6 +77,7 @@ RESULT_NEUTRAL = tuple(
 )
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
+STOP_POLL_S = 3.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -670,9 +671,9 @@ def _ray_cell(cell: Cell, files: dict[str, bytes], flag: Any) -> CellResult:
 
     last = [0.0, False]
 
-    def stop() -> bool:  # ask the driver's flag at most once a second
+    def stop() -> bool:  # ask the driver's flag at most every STOP_POLL_S
         now = time.monotonic()
-        if not last[1] and now - last[0] >= 1.0:
+        if not last[1] and now - last[0] >= STOP_POLL_S:
             last[0], last[1] = now, bool(ray.get(flag.is_set.remote()))
         return last[1]
 
@@ -712,8 +713,10 @@ def run_study(
     backend: str = "local",
     ray_address: str | None = None,
     progress: bool = True,
+    aggregate: bool = True,
 ) -> int:
-    """Run every unfinished cell of the study; the exit status of ``kdqn-sumo study``."""
+    """Run every unfinished cell of the study; the exit status of ``kdqn-sumo study``.
+    ``aggregate=False`` skips the summary at the end (``bench study`` times the cells alone)."""
     spec = load_spec(spec_path)
     workers = _cores() if workers is None else workers
     if workers < 1:
@@ -770,10 +773,11 @@ def run_study(
             file=sys.stderr,
         )
         return 128 + stop.signum
-    from kdqn_sumo.aggregate import aggregate_study
+    if aggregate:
+        from kdqn_sumo.aggregate import aggregate_study
 
-    written = aggregate_study(state.out)
-    print(f"wrote {', '.join(str(p) for p in written)}")
+        written = aggregate_study(state.out)
+        print(f"wrote {', '.join(str(p) for p in written)}")
     if failed:
         errors = "; ".join(f"{c} ({state.records[c]['error']})" for c in failed)
         print(f"kdqn-sumo study: {len(failed)} cell(s) failed: {errors}", file=sys.stderr)
