@@ -77,7 +77,7 @@ RESULT_NEUTRAL = tuple(
 )
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
-STOP_POLL_S = 3.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
+STOP_POLL_S = 1.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -548,19 +548,26 @@ class _Stop:
     def __call__(self) -> bool:
         return self.event.is_set()
 
+    def _handler(self, signum: int, frame: Any) -> None:
+        if not self.event.is_set():
+            print(
+                f"\nkdqn-sumo study: {signal.Signals(signum).name}: stopping the cells "
+                "(training cells save a checkpoint); finished cells are kept",
+                file=sys.stderr,
+            )
+        self.signum = self.signum or signum
+        self.event.set()
+
+    def install(self) -> None:
+        """(Re)install the handlers: ``ray.init`` puts a SIGTERM handler of its own in place
+        (one that ends the driver at once), so the Ray backend installs these again after it."""
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._handler)
+
     @contextlib.contextmanager
     def installed(self) -> Iterator[None]:
-        def handler(signum: int, frame: Any) -> None:
-            if not self.event.is_set():
-                print(
-                    f"\nkdqn-sumo study: {signal.Signals(signum).name}: stopping the cells "
-                    "(training cells save a checkpoint); finished cells are kept",
-                    file=sys.stderr,
-                )
-            self.signum = self.signum or signum
-            self.event.set()
-
-        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.install()
         try:
             yield
         finally:
@@ -616,6 +623,7 @@ def run_ray(
                 ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise UserError(f"cannot start or reach Ray ({address or 'local'}): {exc}") from None
+        stop.install()  # ray.init replaced the SIGTERM handler with its own
     try:
         flag = ray.remote(num_cpus=0)(_StopFlag).remote()
         task = ray.remote(num_cpus=1, max_retries=0)(_ray_cell)
@@ -633,12 +641,16 @@ def run_ray(
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
             if stop() and not told:
-                ray.get(flag.set.remote())
+                ray.get(flag.set.remote())  # running tasks stop their cell (and checkpoint)
+                for ref in pending:  # tasks not started yet are not started at all
+                    ray.cancel(ref, force=False)
                 told = True
             for ref in ready:
                 cell = refs[ref]
                 try:
                     result = ray.get(ref)
+                except ray.exceptions.TaskCancelledError:
+                    result = CellResult(cell.id, "pending", 0.0, "", "interrupted")
                 except ray.exceptions.RayError as exc:
                     msg = str(exc).strip().splitlines()
                     result = CellResult(
