@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import sys
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -71,11 +72,9 @@ class GracefulStop:
     @contextlib.contextmanager
     def installed(self) -> Iterator[GracefulStop]:
         old: dict[signal.Signals, Any] = {}
-        try:
+        if threading.current_thread() is threading.main_thread():  # only it may set handlers
             for s in STOP_SIGNALS:
                 old[s] = signal.signal(s, self._handler)
-        except ValueError:  # not the main thread
-            pass
         try:
             yield self
         finally:
