@@ -13,7 +13,9 @@ evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mo
 A folder written by ``kdqn-sumo study`` (it holds ``study.json``) is aggregated over its seeds
 instead (:mod:`kdqn_sumo.aggregate`: ``summary.csv`` in long form with 95 % intervals,
 ``summary.md``, plots), into ``--out`` or, without it, into the study's folder; a warning names
-cells made by older code than the checkout's.
+cells made by older code than the checkout's. With ``--against REFERENCE`` (another study, e.g.
+the floors) every policy is also compared with every reference policy on the same held-out
+episodes (:mod:`kdqn_sumo.paired`: ``paired.csv``, ``paired.md``).
 """
 
 from __future__ import annotations
@@ -38,6 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         help="folder for summary.csv, summary.md, *.png (a study: default its own folder)",
+    )
+    p.add_argument(
+        "--against",
+        type=Path,
+        default=None,
+        metavar="STUDY",
+        help="a reference study (e.g. results/floors): also write paired.csv and paired.md, "
+        "every policy minus every reference policy on the same held-out episodes",
     )
 
 
@@ -196,7 +206,9 @@ def main(args: argparse.Namespace) -> int:
     dirs = list(args.dirs)
     studies = [d for d in dirs if (d / "study.json").is_file()]
     if studies:
-        return _report_studies(dirs, studies, args.out)
+        return _report_studies(dirs, studies, args.out, args.against)
+    if args.against is not None:
+        raise UserError("--against compares studies: give a study folder (with study.json)")
     if args.out is None:
         raise UserError("--out is required unless every folder is a study")
     runs = find_runs(dirs)
@@ -217,8 +229,14 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _report_studies(dirs: list[Path], studies: list[Path], out: Path | None) -> int:
+def _report_studies(
+    dirs: list[Path], studies: list[Path], out: Path | None, against: Path | None = None
+) -> int:
     from kdqn_sumo.aggregate import aggregate_study
+    from kdqn_sumo.paired import write_paired
+
+    if against is not None and not (against / "study.json").is_file():
+        raise UserError(f"--against {against}: not a study folder (no study.json)")
 
     if len(studies) != len(dirs):
         others = ", ".join(str(d) for d in dirs if d not in studies)
@@ -229,6 +247,9 @@ def _report_studies(dirs: list[Path], studies: list[Path], out: Path | None) -> 
         dest = ensure_writable_dir(out) if out is not None else study
         paths = aggregate_study(study, dest)
         print((dest / "summary.md").read_text(encoding="utf-8"), end="")
+        if against is not None:
+            paths += write_paired(study, against, dest)
+            print((dest / "paired.md").read_text(encoding="utf-8"), end="")
         print(f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 

@@ -74,7 +74,7 @@ CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what ma
 # make a finished cell stale (git pathspecs).
 RESULT_NEUTRAL = tuple(
     f":(exclude)kdqn_sumo/{m}.py"
-    for m in ("study", "aggregate", "report", "bench", "render", "signals")
+    for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")
 )
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
