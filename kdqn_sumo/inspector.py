@@ -123,6 +123,13 @@ class InspectorConfig:
     # exploratory action then never leads (the Q-argmax outscores it), which takes exploration
     # away from a learner that passes its Q-values. Which one learns better is for a study.
     policy_leads: bool = True
+    # True: on an approach, short of a yield line it can still stop at, an unsafe action is not
+    # replaced by one that lowers the target speed (SLOWER, or IDLE after a lower target): the
+    # ego yields instead, i.e. IDM following up to the line, waiting there for a gap and
+    # entering when it is clear (as the HDVs' entry rule, Sec. IV-A). Alg. 2 read literally
+    # (False) ratchets the target speed down to 0 m/s metres before the line, where the ego then
+    # stands until a gap opens that a start from rest at that distance can use.
+    yield_at_line: bool = True
     # [m/s^2] an HDV that would end up behind the ego may brake this hard (IDM, Sec. IV-A) before
     # the ego's action counts as unsafe: MOBIL's b_safe, below the IDM comfortable 4.5 m/s^2.
     follower_max_decel: float = 3.0
@@ -1024,12 +1031,19 @@ def inspect(
             ov = scene.overlap[i].any(axis=0)
             first_overlap[a] = float(scene.t[np.argmax(ov)]) if ov.any() else math.inf
             margin[a] = _angle_margin(scene, i, cfg.margin_radius)
-    rest = sorted(
-        candidates[1:],
-        key=lambda a: (-round(scores[a], 9), -first_overlap[a], -margin[a], a),
-    )
-    order = (policy_action, *rest)
+    def rank(a: int) -> tuple:
+        return (-round(scores[a], 9), -first_overlap[a], -margin[a], a)
+
+    if cfg.policy_leads:
+        order = (policy_action, *sorted(candidates[1:], key=rank))
+    else:  # Alg. 1 as written: every feasible action by its score (an infeasible one last)
+        order = tuple(sorted(candidates, key=rank))
     lane_now = current_lane(ego, geometry)
+    # Short of a yield line it can still stop at, the ego does not slow down for good (SLOWER
+    # lowers the target speed until a FASTER is let through): every prediction assumes it
+    # enters, none that it waits at the line as the HDVs do (Sec. IV-A). It yields instead.
+    yielding = cfg.yield_at_line and can_stop_at_line(ego, geometry, cfg)
+    v_policy = target_speed_after(target_speed, policy_action, cfg)
 
     def assess(a: int) -> ActionAssessment:
         """Alg. 2 lines 3-10 for one action: the worst outcome over its neighbours."""
@@ -1062,6 +1076,13 @@ def inspect(
     for a in order:
         st = assess(a)
         tried.append(st)
+        if st.status is Status.SAFE and yielding and a != policy_action and (
+            target_speed_after(target_speed, a, cfg) < min(v_policy, target_speed)
+        ):
+            return InspectorDecision(
+                int(Action.IDLE), True, True, min_ttc, st.safety_margin,
+                f"yield at the line ({why(tried[0])}): IDM following", order, tuple(tried),
+            )  # fmt: skip
         if st.status is Status.SAFE:
             reason = (
                 "pass" if a == policy_action else f"replaced ({why(tried[0])}) by {Action(a).name}"
@@ -1107,6 +1128,23 @@ def stop_line_gap(
     ux, uy = math.cos(ego.heading), math.sin(ego.heading)
     gap = (ex - cx) * ux + (ey - cy) * uy - 0.5 * ego.length
     return gap if gap >= -cfg.stop_line_tolerance else None
+
+
+def can_stop_at_line(
+    ego: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig | None = None
+) -> bool:
+    """Whether the ego, on an approach, can still stop at its yield line with IDM (eq. 18)
+    braking short of the emergency deceleration: the condition under which
+    :func:`idm_follow_command` waits there for a gap."""
+    cfg = cfg or _DEFAULT_CFG
+    gap = stop_line_gap(ego, geometry, cfg)
+    if gap is None:
+        return False
+    v_des = max(min(cfg.follow_desired_speed, geometry.speed_limit), 0.1)
+    a_line = idm_acceleration(
+        max(ego.speed, 0.0), v_des, max(gap + cfg.idm.min_gap, 0.1), 0.0, cfg.idm
+    )
+    return a_line > -cfg.idm.emergency_decel
 
 
 def idm_follow_command(

@@ -26,6 +26,7 @@ from kdqn_sumo.inspector import (
     inspect,
     port_lane_offset,
     priority_list,
+    can_stop_at_line,
     stop_line_gap,
     target_speed_after,
     time_to_collision,
@@ -123,12 +124,33 @@ def test_entry_conflict_is_not_let_through() -> None:
     assert idm_follow_command(ego, [hdv], G) < -1.0
 
 
-def test_entry_conflict_slower_replaces_faster_when_that_lets_the_hdv_pass() -> None:
-    dec = decide(entering_ego(), [on_ring("h", -175.0, 0, 20.0)], FASTER, 10.0)
+def test_entry_conflict_alg2_literal_slower_replaces_faster_to_let_the_hdv_pass() -> None:
+    literal = replace(CFG, yield_at_line=False)
+    dec = decide(entering_ego(), [on_ring("h", -175.0, 0, 20.0)], FASTER, 10.0, cfg=literal)
     assert dec.overridden and not dec.follow_idm
     assert dec.action == SLOWER
     assert dec.assessments[0].kind == "behind"  # the HDV would close on the ego after merging
     assert executed_is_safe(dec)
+
+
+def test_entry_conflict_the_ego_yields_at_the_line_instead_of_lowering_its_target() -> None:
+    ego, hdv = entering_ego(), on_ring("h", -175.0, 0, 20.0)
+    assert can_stop_at_line(ego, G)
+    dec = decide(ego, [hdv], FASTER, 10.0)
+    # SLOWER would be safe, but it lowers the target speed for good: the ego yields instead
+    assert dec.overridden and dec.follow_idm and dec.action == IDLE
+    assert dec.reason.startswith("yield at the line (FASTER behind h)")
+    assert [a.action for a in dec.assessments][-1] == SLOWER
+    assert dec.assessments[-1].status is Status.SAFE
+    # following decides each step: here IDM's own acceleration (2.8 m/s^2 towards 20 m/s, more
+    # than the prediction's 3 m/s^2 up to FASTER's 15) takes the gap ahead of the HDV
+    assert idm_follow_command(ego, [hdv], G) == pytest.approx(3.0 * (1 - (10 / 20) ** 4))
+    # IDLE keeps the target speed: when it is safe it is taken, as Alg. 2 says
+    far = on_ring("h", -120.0, 0, 20.0)
+    assert decide(ego, [far], FASTER, 10.0).action == FASTER
+    # committed (too close to stop at the line): Alg. 2's replacement stands
+    close = on_approach("ego", 0, 0, CFG.port_end_distance + 2.0, 12.0, exit_arm=2)
+    assert not can_stop_at_line(close, G)
 
 
 def test_entry_with_a_far_hdv_is_let_through() -> None:
@@ -370,3 +392,17 @@ def test_port_geometry_matches_the_network() -> None:
                 CFG.entry_join_deg[lane], abs=0.1
             )
             assert (end + 180.0) % 360.0 - 180.0 == pytest.approx(CFG.exit_split_deg[lane], abs=0.1)
+
+
+def test_alg1_literal_lets_the_planners_lane_lead_when_the_q_values_are_close() -> None:
+    ego = entering_ego()
+    q = [0.9, 0.0, 0.0, 1.0, 0.0]  # LANE_LEFT nearly as good as FASTER for the policy
+    leads = decide(ego, [], FASTER, 10.0, q_values=q, planner_lane=1)
+    assert leads.priority[0] == FASTER and leads.action == FASTER and not leads.overridden
+    literal = replace(CFG, policy_leads=False)
+    dec = decide(ego, [], FASTER, 10.0, q_values=q, planner_lane=1, cfg=literal)
+    # score: LANE_LEFT 0.9 + 0.5 (planner's lane) + 0.3 * 10 / 25 - 0.2 = 1.32 > FASTER's 1.18
+    assert dec.priority[0] == LL and dec.action == LL and dec.overridden
+    assert dec.priority == priority_list(
+        ego, G, literal, policy_action=FASTER, target_speed=10.0, q_values=q, planner_lane=1
+    )
