@@ -451,6 +451,44 @@ def stale_warnings(study: dict[str, Any]) -> list[str]:
     return out
 
 
+def collision_table(out: Path) -> pd.DataFrame:
+    """Every evaluation episode of the study's finished cells that ended in an ego collision,
+    counted per group, SUMO's role of the ego (``collider`` / ``victim``) and SUMO's collision
+    type (``collision`` on a lane, ``side``, ``junction``...); empty roles (CSVs made before the
+    columns existed) read ``unknown``."""
+    cells, keys, study = cell_table(out)
+    name = "run.csv" if study["spec"]["kind"] == "run" else "eval.csv"
+    frames = []
+    for _, row in cells.iterrows():
+        df = _read_csv(Path(out) / "cells" / row["cell"] / name)
+        hit = df[df["collision"].astype(int) == 1]
+        if hit.empty:
+            continue
+        role = hit.get("collision_role", pd.Series("", index=hit.index)).fillna("")
+        kind = hit.get("collision_type", pd.Series("", index=hit.index)).fillna("")
+        frames.append(pd.DataFrame({**{k: row[k] for k in keys}, "seed": row["seed"],
+                                    "collision_role": role.replace("", "unknown"),
+                                    "collision_type": kind.replace("", "unknown")}))  # fmt: skip
+    cols = [*keys, "collision_role", "collision_type"]
+    if not frames:
+        return pd.DataFrame(columns=[*cols, "episodes"])
+    hits = pd.concat(frames, ignore_index=True)
+    return hits.groupby(cols, sort=False, dropna=False).size().reset_index(name="episodes")
+
+
+def collision_markdown(table: pd.DataFrame, keys: list[str]) -> list[str]:
+    """The summary's "Ego collisions" section: one line per group, role and type."""
+    lines = ["## Ego collisions (SUMO's record)", ""]
+    if table.empty:
+        return [*lines, "No evaluation episode ended in a collision of the ego.", ""]
+    head = [*keys, "role", "SUMO type", "episodes"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for _, r in table.iterrows():
+        lines.append("| " + " | ".join(str(r[k]) for k in [*keys, "collision_role",
+                                                             "collision_type", "episodes"]) + " |")  # fmt: skip
+    return [*lines, ""]
+
+
 def aggregate_study(out: Path, dest: Path | None = None) -> list[Path]:
     """Write ``summary.csv``, ``summary.md`` and the plots of the study in ``out`` into ``dest``
     (default ``out``); returns the paths written."""
@@ -466,7 +504,12 @@ def aggregate_study(out: Path, dest: Path | None = None) -> list[Path]:
     warnings = stale_warnings(study)
     for w in warnings:
         print(f"warning: {out}: {w}", file=sys.stderr)
-    atomic_write_text(paths[1], summary_markdown(long, keys, study, warnings))
+    collisions = collision_table(out)
+    paths.append(dest / "collisions.csv")
+    with atomic_open(paths[-1], "w", encoding="utf-8", newline="") as fh:
+        collisions.to_csv(fh, index=False)
+    md = summary_markdown(long, keys, study, warnings)
+    atomic_write_text(paths[1], md + "\n".join(["", *collision_markdown(collisions, keys)]))
     paths += plot_metrics(long, keys, dest)
     paths += plot_density(long, keys, dest)
     if study["spec"]["kind"] == "train":

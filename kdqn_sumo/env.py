@@ -436,6 +436,7 @@ class RoundaboutEnv(gym.Env):
         self._sim_time = 0.0
         self._low_speed_time = 0.0
         self._done = False
+        self._collision = ("", "", "")  # (role, type, lane) of the ego's collision
         self._hdv_caps: dict[str, float] = {}
         self._step_count = 0
         self._preferences = None
@@ -533,9 +534,10 @@ class RoundaboutEnv(gym.Env):
                 self.adapter.step()
                 self._sim_time += self.dt
                 self._step_count += 1
-                pairs = self.adapter.colliding_pairs()
-                for c, vic in pairs:
+                for c, vic, kind, lane in self.adapter.colliding_pairs():
                     if EGO_ID in (c, vic):
+                        if not collision:  # the first one the ego is in: who, what, where
+                            self._collision = ("collider" if c == EGO_ID else "victim", kind, lane)
                         collision = True
                     else:
                         hdv_collisions += 1
@@ -628,6 +630,10 @@ class RoundaboutEnv(gym.Env):
             "target_speed": v_target,
             "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
             "hdv_collisions": hdv_collisions,
+            # SUMO's record of the ego's collision: "collider" or "victim", its type, its lane
+            "collision_role": self._collision[0] if collision else "",
+            "collision_type": self._collision[1] if collision else "",
+            "collision_lane": self._collision[2] if collision else "",
             "sim_time_s": self._sim_time,
             "end_reason": end_reason,
             "entry_arm": self.entry_arm,

@@ -52,6 +52,12 @@ CSV_COLUMNS: tuple[str, ...] = (
     "ring_flow_veh_per_h",
     "ring_speed_mps",
     "entry_wait_s",
+    # SUMO's record of the ego's collision (collision output): "collider" (SUMO holds the ego
+    # responsible) or "victim", SUMO's type ("collision" on a lane, "junction" inside one...)
+    # and the lane; empty without a collision
+    "collision_role",
+    "collision_type",
+    "collision_lane",
 )
 
 
@@ -85,6 +91,9 @@ class EpisodeRecorder:
     distance_m: float = 0.0  # [m] the ego's ground distance (sum of info["distance_m"])
     episode_seed: int | str = ""  # the seed SUMO and the scene were reset with
     traffic: dict[str, float] | None = None  # SUMO's measures at the episode's end, if asked
+    collision_role: str = ""  # SUMO's record of the ego's collision (see CSV_COLUMNS)
+    collision_type: str = ""
+    collision_lane: str = ""
     _speed_sum: float = 0.0
     _speed_sq_sum: float = 0.0
     _speed_n: int = 0
@@ -111,6 +120,10 @@ class EpisodeRecorder:
         self.distance_m += float(info.get("distance_m", 0.0))
         if info.get("traffic") is not None:
             self.traffic = dict(info["traffic"])
+        if info.get("collision_role") and not self.collision_role:
+            self.collision_role = str(info["collision_role"])
+            self.collision_type = str(info.get("collision_type", ""))
+            self.collision_lane = str(info.get("collision_lane", ""))
         ttc = info.get("min_ttc_s")
         if ttc is not None:
             self.min_ttc_s = min(self.min_ttc_s, float(ttc))
@@ -174,6 +187,9 @@ class EpisodeRecorder:
                 else round(v, 4)
                 for k in TRAFFIC_COLUMNS
             },
+            "collision_role": self.collision_role,
+            "collision_type": self.collision_type,
+            "collision_lane": self.collision_lane,
         }
 
 

@@ -399,11 +399,14 @@ class SumoAdapter:
         self.time += self.step_length
         self._steps += 1
 
-    def colliding_pairs(self) -> list[tuple[str, str]]:
-        """(collider, victim) of every collision SUMO detected in the last step."""
+    def colliding_pairs(self) -> list[tuple[str, str, str, str]]:
+        """(collider, victim, type, lane) of every collision SUMO detected in the last step:
+        SUMO's own record (its collision output's fields), the collider being the vehicle SUMO
+        holds (more) responsible, ``type`` SUMO's word for it (``collision`` on a lane,
+        ``junction`` inside one, ...), ``lane`` where it happened."""
         if self._sim.simulation.getCollidingVehiclesNumber() == 0:
             return []
-        return [(c.collider, c.victim) for c in self._sim.simulation.getCollisions()]
+        return [(c.collider, c.victim, c.type, c.lane) for c in self._sim.simulation.getCollisions()]
 
     # --- vehicles --------------------------------------------------------------------------
 

@@ -183,3 +183,27 @@ def test_the_constant_floors_and_the_distance_driven(cli, tmp_path):
 def test_an_unknown_policy_names_the_choices(cli, tmp_path):
     code, _, err = cli("run", "--policy", "fastest", "--csv", tmp_path / "x.csv")
     assert code == 2 and "faster, idle" in err and not (tmp_path / "x.csv").exists()
+
+
+def test_every_ego_collision_has_sumos_role_type_and_lane(cli, tmp_path):
+    """The CSV says who hit whom (SUMO's collider / victim), SUMO's type and the lane; nothing
+    for an episode without a collision. Seed 0 of random hard without the inspector: episode 0
+    is a junction collision the ego causes, 2 a lateral one (its lane change), 4 a rear-end
+    collision in which an HDV hits the ego."""
+    csv = tmp_path / "c.csv"
+    code, _, _ = cli(
+        "run", "--mode", "hard", "--policy", "random", "--episodes", "5", "--seed", "0",
+        "--csv", csv, "--no-progress", "--no-inspector",
+    )  # fmt: skip
+    assert code == 0
+    df = pd.read_csv(csv, keep_default_na=False)
+    hit, clear = df[df["collision"] == 1], df[df["collision"] == 0]
+    assert len(hit) >= 3 and not clear.empty
+    assert set(hit["collision_role"]) <= {"collider", "victim"}
+    assert (hit["collision_type"] != "").all() and (hit["collision_lane"] != "").all()
+    assert (clear[["collision_role", "collision_type", "collision_lane"]] == "").all().all()
+    rows = df.set_index("episode")
+    assert tuple(rows.loc[0, ["collision_role", "collision_type"]]) == ("collider", "junction")
+    assert rows.loc[0, "collision_lane"].startswith(":")  # inside a junction
+    assert tuple(rows.loc[2, ["collision_role", "collision_type"]]) == ("collider", "side")
+    assert tuple(rows.loc[4, ["collision_role", "collision_type"]]) == ("victim", "collision")

@@ -392,3 +392,21 @@ def test_traffic_measures_are_aggregated_and_drawn_against_density(tmp_path):
     assert s.loc["ring_flow_veh_per_h", "mean"] == pytest.approx(2000.0)
     assert s.loc["entry_wait_s", "mean"] == pytest.approx(4.0)
     assert out / "density.png" in paths and (out / "density.png").stat().st_size > 0
+
+
+def test_the_summary_counts_the_ego_collisions_by_sumos_role_and_type(tmp_path):
+    out = _fake_study(tmp_path, code_version())
+    # seed 0: one collision (episode 3), seed 1: two (episodes 1, 2), seed 2: none
+    for cid, roles in (("policy-faster__mode-hard__seed-0", ["", "", "", "victim"]),
+                       ("policy-faster__mode-hard__seed-1", ["", "collider", "victim", ""])):  # fmt: skip
+        path = out / "cells" / cid / "run.csv"
+        df = pd.read_csv(path)
+        df["collision_role"] = roles
+        df["collision_type"] = [("collision" if r == "victim" else "side") if r else "" for r in roles]
+        df.to_csv(path, index=False)
+    aggregate_study(out)
+    table = pd.read_csv(out / "collisions.csv")
+    got = {(r.collision_role, r.collision_type): r.episodes for r in table.itertuples()}
+    assert got == {("victim", "collision"): 2, ("collider", "side"): 1}
+    md = (out / "summary.md").read_text()
+    assert "## Ego collisions (SUMO's record)" in md and "| faster | hard | victim | collision | 2 |" in md
