@@ -19,12 +19,18 @@ GEO = RoundaboutGeometry()
 
 @pytest.fixture(scope="module")
 def measured(tmp_path_factory):
-    """Three hard-mode episodes with SUMO's edge data and fcd kept: (sumo dir, CSV frame)."""
+    """Three hard-mode episodes with SUMO's edge data and fcd kept: (sumo dir, CSV frame).
+
+    SUMO drives the ego (``idm``): with the layered ``idle`` ego, episode 1 of this seed is a
+    gridlock since the inspector yields at the line (2e40496): the ego stops inside the merge
+    junction, the ring's HDVs stop behind it for 45 s, and with vehicles standing across edge
+    ends SUMO's edge density (65.3 veh/km) and the count of fronts on the ring edges in the fcd
+    output (78.7) no longer agree. Issue 14 owns that gridlock."""
     from kdqn_sumo.cli import main
 
     root = tmp_path_factory.mktemp("traffic")
     code = main([
-        "run", "--mode", "hard", "--policy", "idle", "--episodes", "3", "--seed", "4",
+        "run", "--mode", "hard", "--policy", "idm", "--episodes", "3", "--seed", "4",
         "--traffic-measures", "--sumo-output", str(root / "sumo"), "--csv", str(root / "run.csv"),
         "--no-progress",
     ])  # fmt: skip
