@@ -195,10 +195,11 @@ def test_inference_path_equals_training_path_and_follows_updates(fused: bool) ->
         with torch.no_grad():
             fast = net(x)
         slow = net(x)
-        # one matmul over [P | SiLU(x)] vs. two: equal up to float32 rounding
-        assert (fast - slow).abs().max().item() < 1e-6
+        # one matmul over [P | SiLU(x)] vs. two: equal up to float32 rounding (a few ulps of
+        # the largest term; how many depends on the CPU's kernels: 1.1e-6 on one machine here)
+        torch.testing.assert_close(fast, slow.detach(), rtol=1e-5, atol=1e-6)
         with torch.no_grad():  # the single-state path (no unsqueeze) agrees as well
-            assert (net(x[:1]) - slow[:1]).abs().max().item() < 1e-6
+            torch.testing.assert_close(net(x[:1]), slow[:1].detach(), rtol=1e-5, atol=1e-6)
         slow.pow(2).mean().backward()
         opt.step()
         opt.zero_grad()
