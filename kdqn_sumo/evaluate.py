@@ -24,6 +24,7 @@ import numpy as np
 
 from kdqn_sumo import ENV_ID, baselines
 from kdqn_sumo.config import config_from_dict
+from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file
 from kdqn_sumo.learner import (
@@ -37,8 +38,9 @@ from kdqn_sumo.learner import (
 )
 from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
-from kdqn_sumo.train import MODES, _non_negative_int, make_env, space_dims
+from kdqn_sumo.train import _non_negative_int
 
 
 def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:

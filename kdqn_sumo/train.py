@@ -49,6 +49,7 @@ import torch
 
 from kdqn_sumo import ENV_ID, baselines
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
+from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
 from kdqn_sumo.learner import (
@@ -62,9 +63,9 @@ from kdqn_sumo.learner import (
 from kdqn_sumo.learner import preset as learner_preset
 from kdqn_sumo.metrics import EpisodeCsv
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
 
-MODES: tuple[str, ...] = ("normal", "hard")
 ALL_ALGOS: tuple[str, ...] = (*ALGOS, *baselines.ALGOS)  # kdqn dqn ppo a2c acktr (INTERFACE.md)
 PRESET_NAMES: tuple[str, ...] = tuple(sorted(set(PRESETS) | set(baselines.PRESETS)))
 DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action inspector
@@ -106,45 +107,6 @@ class RunConfig:
             **{k: v for k, v in (("world", self.world), ("hdvs", self.hdvs),
                                  ("merge_rate_veh_h", self.merge_rate_veh_h)) if v is not None},
         }  # fmt: skip
-
-
-# ------------------------------------------------------------------------------------------------
-# Environment factory (shared with evaluation)
-
-
-def make_env(env_id: str, seed: int, **kwargs: Any) -> gym.Env:
-    """Build ``env_id`` as training and evaluation both do (CleanRL's ``make_env``).
-
-    The observation is flattened to 1-D if needed; ``seed`` seeds the spaces' own samplers (the
-    episodes themselves are seeded by ``reset(seed=...)``).
-
-    Raises:
-        UserError: unknown id, environment that cannot be built, or unsupported spaces.
-    """
-    try:
-        env = gym.make(env_id, **kwargs)
-    except gym.error.Error as exc:
-        raise UserError(f"cannot make environment {env_id!r}: {exc}") from None
-    except ModuleNotFoundError as exc:
-        raise UserError(f"cannot make environment {env_id!r}: missing module {exc.name}") from None
-    if not isinstance(env.action_space, gym.spaces.Discrete):
-        env.close()
-        raise UserError(f"{env_id}: the action space must be Discrete, got {env.action_space}")
-    if not isinstance(env.observation_space, gym.spaces.Box):
-        env.close()
-        raise UserError(
-            f"{env_id}: the observation space must be a Box, got {env.observation_space}"
-        )
-    if len(env.observation_space.shape) != 1:
-        env = gym.wrappers.FlattenObservation(env)
-    env.action_space.seed(seed)
-    env.observation_space.seed(seed)
-    return env
-
-
-def space_dims(env: gym.Env) -> tuple[int, int]:
-    """(observation size, number of actions)."""
-    return int(np.prod(env.observation_space.shape)), int(env.action_space.n)
 
 
 # ------------------------------------------------------------------------------------------------
