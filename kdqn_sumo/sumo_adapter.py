@@ -430,9 +430,6 @@ class SumoAdapter:
     def set_speed_factor(self, veh_id: str, factor: float) -> None:
         self._sim.vehicle.setSpeedFactor(veh_id, factor)
 
-    def pending(self) -> tuple[str, ...]:
-        return tuple(self._sim.simulation.getPendingVehicles())
-
     def vehicle_ids(self) -> tuple[str, ...]:
         return tuple(self._sim.vehicle.getIDList())
 
@@ -445,13 +442,6 @@ class SumoAdapter:
         return [
             (v, self._sim.vehicle.getLanePosition(v))
             for v in self._sim.edge.getLastStepVehicleIDs(edge_id)
-        ]
-
-    def vehicles_on_lane(self, lane_id: str) -> list[tuple[str, float]]:
-        """(id, lane position) of the vehicles on a lane."""
-        return [
-            (v, self._sim.vehicle.getLanePosition(v))
-            for v in self._sim.lane.getLastStepVehicleIDs(lane_id)
         ]
 
     def ring_circuits(self, n_arms: int) -> dict[int, list[list[tuple[str, float]]]]:
