@@ -18,32 +18,27 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kdqn_sumo import ENV_ID, baselines
+from kdqn_sumo import ENV_ID
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file
-from kdqn_sumo.learner import (
-    ALGOS,
-    GreedyPolicy,
-    LearnerConfig,
-    episode_seed,
-    load_checkpoint,
-    make_q_network,
-    run_episode,
-)
 from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
 from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
 from kdqn_sumo.train import _non_negative_int
 
+if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported where used, not for the parser
+    from kdqn_sumo.baselines import GreedyActorCritic
+    from kdqn_sumo.learner import GreedyPolicy
 
-def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
+
+def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
     """The greedy policy of a checkpoint written by ``kdqn-sumo train``.
 
     The returned object has ``act(obs) -> int``, ``q_values(obs) -> np.ndarray`` (shape
@@ -54,6 +49,15 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
     Raises:
         UserError: missing, truncated or corrupt checkpoint, or one of another kind.
     """
+    from kdqn_sumo import baselines
+    from kdqn_sumo.learner import (
+        ALGOS,
+        GreedyPolicy,
+        LearnerConfig,
+        load_checkpoint,
+        make_q_network,
+    )
+
     ckpt = load_checkpoint(path)
     try:
         run = ckpt["run"]
@@ -93,7 +97,7 @@ def load_policy(path: Path) -> GreedyPolicy | baselines.GreedyActorCritic:
     return GreedyPolicy(net, n_actions, info)
 
 
-def check_fits(policy: GreedyPolicy | baselines.GreedyActorCritic, env_id: str, env: Any) -> None:
+def check_fits(policy: GreedyPolicy | GreedyActorCritic, env_id: str, env: Any) -> None:
     """Refuse a checkpoint whose network does not fit ``env`` (trained on another environment,
     or on the roundabout with another observation), before it is asked for an action.
 
@@ -128,7 +132,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def evaluate(
-    policy: GreedyPolicy | baselines.GreedyActorCritic,
+    policy: GreedyPolicy | GreedyActorCritic,
     *,
     mode: str | None,
     episodes: int,
@@ -142,6 +146,8 @@ def evaluate(
     With ``csv`` the episodes continue after its rows (a resumed evaluation) and each row is
     written as soon as its episode ends; ``stop`` (a signal) ends the loop after an episode.
     """
+    from kdqn_sumo.learner import episode_seed, run_episode
+
     info = policy.info
     kwargs = dict(info["env_kwargs"])
     label = info["mode"]

@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text, ensure_writable_dir
@@ -31,6 +30,9 @@ from kdqn_sumo.metrics import CSV_COLUMNS
 
 REQUIRED = {"algo", "mode", "phase", "episode", "collision", "arrived", "avg_speed_mps", "reward"}
 ROLLING = 100  # [episodes] window of the training curves
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where used: `kdqn-sumo --help` needs no pandas
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -53,6 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def find_runs(dirs: list[Path]) -> dict[str, pd.DataFrame]:
     """``{run name: per-episode frame}`` for every per-episode CSV under ``dirs``."""
+    import pandas as pd
+
     runs: dict[str, pd.DataFrame] = {}
     for d in dirs:
         if not d.exists():
@@ -94,6 +98,8 @@ def summarise(name: str, df: pd.DataFrame) -> dict:
         else float("nan"),
     }
     if "travel_time_s" in df:
+        import pandas as pd
+
         row["mean_travel_time_s"] = pd.to_numeric(df["travel_time_s"], errors="coerce").mean()
     train = df[df["phase"] == "train"].sort_values("episode").tail(ROLLING)
     if len(train):
@@ -203,6 +209,8 @@ def plot_comparisons(runs: dict[str, pd.DataFrame], out: Path) -> list[Path]:
 
 
 def main(args: argparse.Namespace) -> int:
+    import pandas as pd
+
     dirs = list(args.dirs)
     studies = [d for d in dirs if (d / "study.json").is_file()]
     if studies:

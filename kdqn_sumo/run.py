@@ -29,10 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from kdqn_sumo.decision_log import DecisionLog
-from kdqn_sumo.env import FASTER, IDLE
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
-from kdqn_sumo.learner import episode_seed
 from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
@@ -203,8 +201,10 @@ class Summary:
         )
 
 
-# The fixed policies by name (a checkpoint path is the other kind of policy).
-CONSTANT_POLICIES: dict[str, int] = {"faster": FASTER, "idle": IDLE}
+# The fixed policies by name (a checkpoint path is the other kind of policy); "faster" and
+# "idle" always take that action (resolved in make_policy: the env module is not imported to
+# build the command line).
+CONSTANT_POLICIES: tuple[str, ...] = ("faster", "idle")
 NAMED_POLICIES: tuple[str, ...] = ("idm", "random", *CONSTANT_POLICIES)
 
 
@@ -238,7 +238,9 @@ def make_policy(
             rng.integers(n_actions)
         return "random", lambda obs, env: int(rng.integers(n_actions)), {}, fits_any
     if name in CONSTANT_POLICIES:
-        action = CONSTANT_POLICIES[name]
+        from kdqn_sumo.env import FASTER, IDLE
+
+        action = {"faster": FASTER, "idle": IDLE}[name]
         return name, lambda obs, env: action, {}, fits_any
     path = Path(name)
     if path.is_dir():
@@ -283,6 +285,7 @@ def run_episodes(
 
     import kdqn_sumo  # noqa: F401  (registers the environment)
     from kdqn_sumo import ENV_ID
+    from kdqn_sumo.learner import episode_seed
 
     if episodes < 0:
         raise UserError(f"--episodes must be >= 0, got {episodes}")

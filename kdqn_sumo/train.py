@@ -41,33 +41,29 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import gymnasium as gym
 import numpy as np
-import torch
 
-from kdqn_sumo import ENV_ID, baselines
+from kdqn_sumo import ENV_ID
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
-from kdqn_sumo.learner import (
-    ALGOS,
-    PRESETS,
-    DQNAgent,
-    load_checkpoint,
-    save_checkpoint,
-    train_episodes,
-)
-from kdqn_sumo.learner import preset as learner_preset
 from kdqn_sumo.metrics import EpisodeCsv
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
 from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
 
-ALL_ALGOS: tuple[str, ...] = (*ALGOS, *baselines.ALGOS)  # kdqn dqn ppo a2c acktr (INTERFACE.md)
-PRESET_NAMES: tuple[str, ...] = tuple(sorted(set(PRESETS) | set(baselines.PRESETS)))
+if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported by the run, not by the parser
+    import gymnasium as gym
+
+    from kdqn_sumo.baselines import OnPolicyAgent
+    from kdqn_sumo.learner import DQNAgent
+
+# The --algo names (INTERFACE.md): learner.ALGOS, then baselines.ALGOS (a test holds them equal),
+# written out so that building the command line imports neither torch nor Stable-Baselines3.
+ALL_ALGOS: tuple[str, ...] = ("kdqn", "dqn", "dqn-wide", "ppo", "a2c", "acktr")
 DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action inspector
 CONFIG_NAME = "config.json"
 CSV_NAME = "episodes.csv"
@@ -169,9 +165,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--preset",
-        choices=("auto", *PRESET_NAMES),
         default="auto",
-        help="learner hyper-parameters (auto: cartpole for CartPole-*, else paper)",
+        help="learner hyper-parameters: a preset of learner.PRESETS (kdqn, dqn, dqn-wide) or "
+        "baselines.PRESETS (ppo, a2c, acktr), e.g. paper or cartpole (default auto: cartpole "
+        "for CartPole-*, else paper)",
     )
     parser.add_argument(
         "--config",
@@ -242,10 +239,18 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
 
 def algo_preset(name: str, algo: str) -> Any:
     """The hyper-parameters of preset ``name`` for ``algo``: a :class:`LearnerConfig` for
-    kdqn/dqn, a :mod:`kdqn_sumo.baselines` config for ppo/a2c/acktr."""
-    if algo in baselines.ALGOS:
-        return baselines.preset(name, algo)
-    return learner_preset(name, algo)
+    kdqn/dqn, a :mod:`kdqn_sumo.baselines` config for ppo/a2c/acktr.
+
+    Raises:
+        UserError: no preset ``name`` for ``algo`` (the message lists the ones there are).
+    """
+    from kdqn_sumo import baselines, learner
+
+    presets = baselines.PRESETS if algo in baselines.ALGOS else learner.PRESETS
+    if algo not in presets.get(name, {}):
+        known = ", ".join(sorted(p for p, by_algo in presets.items() if algo in by_algo))
+        raise UserError(f"--preset {name}: no such preset for {algo} (expected one of: {known})")
+    return presets[name][algo]
 
 
 def read_overrides(text: str) -> dict[str, Any]:
@@ -340,6 +345,11 @@ def _start(
     for name in (CHECKPOINT_NAME, CSV_NAME, CONFIG_NAME):  # left by a process killed mid-write
         for tmp in out.glob(f".{name}.*.tmp"):
             tmp.unlink(missing_ok=True)
+    import torch
+
+    from kdqn_sumo import baselines
+    from kdqn_sumo.learner import DQNAgent, load_checkpoint
+
     rows: list[dict[str, Any]] = []
     agent_state: dict[str, Any] | None = None
     if args.resume:
@@ -358,7 +368,7 @@ def _start(
     torch.set_num_threads(run.torch_threads)
     torch.manual_seed(run.seed)
     obs_dim, n_actions = space_dims(env)
-    agent: DQNAgent | baselines.OnPolicyAgent
+    agent: DQNAgent | OnPolicyAgent
     if run.algo in baselines.ALGOS:
         agent = baselines.OnPolicyAgent(obs_dim, n_actions, run.algo, learner_cfg, run.seed)
     else:
@@ -376,7 +386,7 @@ def _start(
 
 def _train(
     env: gym.Env,
-    agent: DQNAgent | baselines.OnPolicyAgent,
+    agent: DQNAgent | OnPolicyAgent,
     run: RunConfig,
     learner_cfg: Any,
     csv: EpisodeCsv,
@@ -385,6 +395,9 @@ def _train(
     n_actions: int,
 ) -> int:
     from tqdm import tqdm
+
+    from kdqn_sumo import baselines
+    from kdqn_sumo.learner import DQNAgent, save_checkpoint, train_episodes
 
     def checkpoint() -> None:
         csv.flush()  # the CSV on disk has the rows the checkpoint has

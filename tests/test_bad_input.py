@@ -148,6 +148,7 @@ CASES: list[tuple[str, tuple[str, ...], str]] = [
     ("train-threads-zero", (*TRAIN, "--out", "{out}", "--threads", "0"), "--threads"),
     ("train-horizon-negative", (*TRAIN_RA, "--out", "{out}", "--horizon", "-1"), "--horizon"),
     ("train-algo-unknown", ("train", "--algo", "sac", "--out", "{out}"), "--algo"),
+    ("train-preset-unknown", (*TRAIN, "--out", "{out}", "--preset", "fast"), "--preset fast"),
     ("train-mode-unknown", (*TRAIN_RA, "--out", "{out}", "--mode", "extreme"), "--mode"),
     ("train-mode-with-env", (*TRAIN, "--out", "{out}", "--mode", "hard"), "--mode"),
     # train: the run folder
