@@ -22,8 +22,6 @@ import copy
 import dataclasses
 import io
 import math
-import statistics
-import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -590,99 +588,3 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         raise UserError(f"{path} is not a kdqn_sumo checkpoint")
     return data
-
-
-# ------------------------------------------------------------------------------------------------
-# Benchmark of the two Q-networks (`kdqn-sumo bench kan`)
-
-
-def _median_us(fn: Any, repeats: int, warmup: int, flush: np.ndarray | None = None) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for i in range(repeats):
-        if flush is not None:
-            flush.fill(i)  # evict the caches, as the environment step between updates does
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
-
-
-def bench_networks(
-    obs_dim: int = 35,
-    n_actions: int = 5,
-    hidden: tuple[int, ...] = (64,),
-    batch: int = 64,
-    repeats: int = 1000,
-    *,
-    threads: int | None = 1,
-    cfg: LearnerConfig | None = None,
-) -> dict[str, float]:
-    """Time the K-DQN Q-network against the MLP of the same layer widths.
-
-    A *train step* is exactly :meth:`DQNAgent.gradient_step` on a fixed batch of ``batch``
-    transitions: target-network forward, TD target, forward, loss (+ R(theta) if configured),
-    backward, gradient clipping, Adam step. *Inference* is one state through the Q-network
-    under ``torch.no_grad``. Medians over ``repeats`` calls after a warm-up, the two networks
-    alternating in 5 rounds (ratios: median of the per-round ratios), with
-    ``torch.set_num_threads(threads)`` (restored afterwards). ``*_cold`` figures evict the
-    CPU caches (an 8 MB write) before each call, as the simulator does in a real run.
-    """
-    cfg = dataclasses.replace(cfg or LearnerConfig(), hidden=tuple(hidden), batch_size=batch)
-    old_threads = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(threads)
-    try:
-        gen = torch.Generator().manual_seed(0)
-        fixed = ReplayBatch(
-            obs=torch.randn(batch, obs_dim, generator=gen),
-            actions=torch.randint(0, n_actions, (batch,), generator=gen),
-            rewards=torch.randn(batch, generator=gen),
-            next_obs=torch.randn(batch, obs_dim, generator=gen),
-            dones=(torch.rand(batch, generator=gen) < 0.1).float(),
-        )
-        state = torch.randn(1, obs_dim, generator=gen)
-        flush = np.zeros(2 * 1024 * 1024, dtype=np.float32)  # 8 MB
-        out: dict[str, float] = {"torch_threads": float(torch.get_num_threads())}
-        agents = {
-            key: DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
-            for algo, key in (("kdqn", "kan"), ("dqn", "mlp"))
-        }
-        figures = ("train_step_ms", "train_step_ms_cold", "inference_us")
-        # The two networks are timed alternately, in rounds, so that a change of machine load
-        # (other processes) hits both: a figure is the median over the rounds, a ratio the
-        # median of the per-round ratios.
-        rounds = 5
-        per_round = max(1, repeats // rounds)
-        samples: dict[str, list[float]] = {f"{key}.{fig}": [] for key in agents for fig in figures}
-        for r in range(rounds):
-            for key, agent in agents.items():
-
-                def infer(net: nn.Module = agent.q_net) -> None:
-                    with torch.no_grad():
-                        net(state)
-
-                def step(agent: DQNAgent = agent) -> None:
-                    agent.gradient_step(fixed)
-
-                warm = max(20, repeats // 10) if r == 0 else max(20, per_round // 10)
-                samples[f"{key}.train_step_ms"].append(_median_us(step, per_round, warm) / 1e3)
-                samples[f"{key}.train_step_ms_cold"].append(
-                    _median_us(step, max(10, per_round // 5), warm, flush) / 1e3
-                )
-                samples[f"{key}.inference_us"].append(_median_us(infer, 5 * per_round, warm))
-        for key, agent in agents.items():
-            for fig in figures:
-                out[f"{key}.{fig}"] = statistics.median(samples[f"{key}.{fig}"])
-            out[f"{key}.params"] = float(sum(p.numel() for p in agent.q_net.parameters()))
-        for fig, name in (
-            ("train_step_ms", "train_step"),
-            ("train_step_ms_cold", "train_step_cold"),
-            ("inference_us", "inference"),
-        ):
-            ratios = zip(samples[f"kan.{fig}"], samples[f"mlp.{fig}"], strict=True)
-            out[f"kan_over_mlp.{name}"] = statistics.median(a / b for a, b in ratios)
-        return out
-    finally:
-        torch.set_num_threads(old_threads)

@@ -6,6 +6,8 @@ import json
 
 import pytest
 
+from kdqn_sumo.bench import bench_networks
+
 
 def test_bench_env_writes_the_interface_keys(cli, tmp_path):
     out = tmp_path / "bench.json"
@@ -70,3 +72,10 @@ def test_bench_takes_several_parts_and_measures_only_those(cli, tmp_path):
         k.startswith(("env.", "kan.", "study.")) for k in data
     )
     assert cli("bench", "mpc", "warp")[0] == 2
+
+
+def test_bench_networks_reports_the_interface_keys() -> None:
+    out = bench_networks(obs_dim=8, n_actions=3, hidden=(16,), batch=16, repeats=20)
+    for key in ("kan.train_step_ms", "kan.inference_us", "mlp.train_step_ms", "mlp.inference_us"):
+        assert out[key] > 0
+    assert out["torch_threads"] == 1

@@ -19,7 +19,6 @@ from kdqn_sumo.learner import (
     LearnerConfig,
     ReplayBatch,
     ReplayMemory,
-    bench_networks,
     episode_seed,
     hard_update,
     linear_schedule,
@@ -225,13 +224,6 @@ def test_action_preferences_get_the_q_values_before_each_step() -> None:
     assert env.prefs[0].shape == (5,)
     assert np.allclose(env.prefs[0], agent.q_values(np.zeros(3)))
     assert np.allclose(env.prefs[1], agent.q_values(np.full(3, 1 / 3)))
-
-
-def test_bench_networks_reports_the_interface_keys() -> None:
-    out = bench_networks(obs_dim=8, n_actions=3, hidden=(16,), batch=16, repeats=20)
-    for key in ("kan.train_step_ms", "kan.inference_us", "mlp.train_step_ms", "mlp.inference_us"):
-        assert out[key] > 0
-    assert out["torch_threads"] == 1
 
 
 def _solve_cartpole(algo: str, seed: int, budget: int) -> tuple[bool, int, float, float]:
