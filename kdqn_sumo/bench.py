@@ -1,4 +1,5 @@
-"""``kdqn-sumo bench [env|kan|mpc|all] [--json PATH]``: the performance figures of INTERFACE.md.
+"""``kdqn-sumo bench [env|kan|mpc|train|study|soak|all] [--json PATH]``: the performance figures
+of INTERFACE.md.
 
 Every number is measured in the run that prints it; nothing is cached or typed in.
 
@@ -9,6 +10,9 @@ Every number is measured in the run that prints it; nothing is cached or typed i
   installed, its ``roundabout-v0`` with a random policy. Resets are timed in all of ours.
 * ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP.
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
+* ``train``: decisions per second of the training loop of ``train --algo kdqn`` and
+  ``--algo dqn`` (normal mode, the full stack, the ``paper`` preset) on the same episodes, the two
+  timed alternately, and their ratio (:func:`bench_train`).
 * ``study``: cells per minute of one 8-cell run-only study (:data:`STUDY_BENCH_SPEC`) with one
   local worker, with two, and on a local Ray instance with two CPUs (Ray's start-up, about 3 s,
   and its two worker processes are not counted; the aggregation at the end, a constant, is not
@@ -41,7 +45,9 @@ from kdqn_sumo.io import atomic_write_text, check_writable_file
 if TYPE_CHECKING:
     from kdqn_sumo.learner import LearnerConfig
 
-PARTS = ("env", "kan", "mpc", "study", "soak")
+PARTS = ("env", "kan", "mpc", "train", "study", "soak")
+TRAIN_ALGOS = ("kdqn", "dqn")  # the two learners of `bench train`: the KAN and the same-width MLP
+TRAIN_WARMUP_STEPS = 64  # [decisions] past learning_starts before `bench train`'s clock starts
 SOAK_WARMUP_RESETS = 50  # resets before the baseline RSS (lazy imports, SUMO's first load)
 # The study of `bench study`: 8 cells of 20 random-policy episodes with the full stack (a real
 # cell has 50-200; a process start, about 2 s of imports, is part of every cell's cost).
@@ -74,6 +80,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0,
         metavar="N",
         help=f"first record N MPC scenes from random-policy SUMO episodes into {MPC_SCENES}",
+    )
+    p.add_argument(
+        "--train-episodes",
+        type=int,
+        default=4,
+        metavar="N",
+        help="train: timed episodes per learner and round (default 4)",
+    )
+    p.add_argument(
+        "--train-rounds", type=int, default=3, metavar="N", help="train: rounds (default 3)"
+    )
+    p.add_argument(
+        "--train-config",
+        metavar="JSON",
+        default=None,
+        help="train: overrides of the learner config, as `train --config` (e.g. "
+        "'{\"learning_starts\": 200}' for a shorter warm-up)",
     )
     p.add_argument("--soak-resets", type=int, default=10_000, help="soak: resets (default 10000)")
     p.add_argument("--soak-steps", type=int, default=100_000, help="soak: steps (default 100000)")
@@ -343,6 +366,105 @@ def bench_mpc(seed: int) -> dict[str, float]:
     return out
 
 
+def bench_train(
+    seed: int, episodes: int = 4, rounds: int = 3, config: str | None = None
+) -> dict[str, float]:
+    """Decisions per second of the training loop of ``kdqn-sumo train --algo kdqn`` and
+    ``--algo dqn`` with ``--seed seed`` (and ``--config config``): normal mode, the full stack
+    (planner, inspector with T_n = 8, MPC), the ``paper`` preset, torch with 1 thread.
+
+    Both learners train on one environment, on the same episodes (episode ``e`` seeded from
+    (seed, e), as in ``train``). Each first trains untimed until it is
+    :data:`TRAIN_WARMUP_STEPS` decisions past its ``learning_starts`` (SUMO and the MPC started,
+    the replay memory filled, the first gradient steps taken), so that every timed decision
+    carries its gradient step, as in the bulk of a real run. Then ``rounds`` rounds, each timing
+    the next ``episodes`` episodes of each learner, in alternating order (kdqn, dqn; dqn, kdqn;
+    ...) so that a change of machine load hits both. A rate is timed decisions over timed wall
+    time; ``train.kdqn_over_dqn_wall`` the wall time per decision of K-DQN over DQN's. The
+    per-episode CSV and the progress bar of ``train`` are left out (buffered, a small cost).
+    """
+    import torch
+
+    from kdqn_sumo.env_factory import make_env, space_dims
+    from kdqn_sumo.learner import DQNAgent, train_episodes
+
+    setups = _train_setups(seed, config)
+    run = setups[TRAIN_ALGOS[0]][0]
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(run.torch_threads)
+    torch.manual_seed(run.seed)
+    env = make_env(run.env_id, run.seed, **run.env_kwargs())
+    try:
+        obs_dim, n_actions = space_dims(env)
+        agents = {
+            algo: DQNAgent(obs_dim, n_actions, algo, cfg, seed=r.seed)
+            for algo, (r, cfg) in setups.items()
+        }
+
+        def play(agent: DQNAgent, first: int, n: int) -> None:
+            for _ in train_episodes(
+                env, agent, episodes=first + n, run_seed=run.seed, mode=run.mode,
+                start_episode=first,
+            ):  # fmt: skip
+                pass
+
+        start = 0  # the first timed episode: after every learner's warm-up
+        for agent in agents.values():
+            e = 0
+            while agent.env_steps < agent.cfg.learning_starts + TRAIN_WARMUP_STEPS:
+                play(agent, e, 1)
+                e += 1
+            start = max(start, e)
+        wall = dict.fromkeys(agents, 0.0)
+        decisions = dict.fromkeys(agents, 0)
+        grad_steps = dict.fromkeys(agents, 0)
+        for r in range(rounds):
+            first = start + r * episodes
+            for algo in TRAIN_ALGOS if r % 2 == 0 else TRAIN_ALGOS[::-1]:
+                agent = agents[algo]
+                steps0, grads0 = agent.env_steps, agent.grad_steps
+                t0 = time.perf_counter()
+                play(agent, first, episodes)
+                wall[algo] += time.perf_counter() - t0
+                decisions[algo] += agent.env_steps - steps0
+                grad_steps[algo] += agent.grad_steps - grads0
+    finally:
+        env.close()
+        torch.set_num_threads(old_threads)
+    out: dict[str, float] = {"train.episodes": float(rounds * episodes)}
+    for algo in TRAIN_ALGOS:
+        out[f"train.{algo}.decisions_per_second"] = decisions[algo] / wall[algo]
+        out[f"train.{algo}.decisions"] = float(decisions[algo])
+        out[f"train.{algo}.gradient_steps"] = float(grad_steps[algo])
+    out["train.kdqn_over_dqn_wall"] = (
+        out["train.dqn.decisions_per_second"] / out["train.kdqn.decisions_per_second"]
+    )
+    return out
+
+
+def _train_setups(seed: int, config: str | None) -> dict[str, tuple[Any, Any]]:
+    """{algo: (run config, learner config)} of ``kdqn-sumo train --algo <algo> --mode normal
+    --seed <seed> [--config <config>]``, resolved by ``train`` itself.
+
+    Raises:
+        UserError: a bad ``config`` (named ``--train-config``).
+    """
+    from kdqn_sumo import train
+
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    setups = {}
+    for algo in TRAIN_ALGOS:
+        argv = ["--algo", algo, "--mode", "normal", "--seed", str(seed), "--out", "unused"]
+        if config is not None:
+            argv += ["--config", config]
+        try:
+            setups[algo] = train._resolve(parser.parse_args(argv))
+        except UserError as exc:
+            raise UserError(str(exc).replace("--config", "--train-config", 1)) from None
+    return setups
+
+
 def bench_study() -> dict[str, float]:
     """Cells per minute of :data:`STUDY_BENCH_SPEC` on 1 and 2 local workers and on Ray with 2."""
     import contextlib
@@ -451,13 +573,20 @@ def main(args: argparse.Namespace) -> int:
             f"--soak-resets must be >= 1 and --soak-steps >= 0, got {args.soak_resets} and "
             f"{args.soak_steps}"
         )
+    if args.train_episodes < 1 or args.train_rounds < 1:
+        raise UserError(
+            f"--train-episodes and --train-rounds must be >= 1, got {args.train_episodes} and "
+            f"{args.train_rounds}"
+        )
     if args.record_scenes < 0:
         raise UserError(f"--record-scenes must be >= 0, got {args.record_scenes}")
+    parts = PARTS if "all" in args.part else tuple(dict.fromkeys(args.part))
+    if "train" in parts:
+        _train_setups(args.seed, args.train_config)  # a bad --train-config: before any work
     if args.record_scenes:
         MPC_SCENES.parent.mkdir(parents=True, exist_ok=True)
         n = record_mpc_scenes(MPC_SCENES, args.record_scenes, args.seed)
         print(f"recorded {n} MPC scenes into {MPC_SCENES}")
-    parts = PARTS if "all" in args.part else tuple(dict.fromkeys(args.part))
     results: dict[str, Any] = {}
     for part in parts:
         if part == "env":
@@ -466,6 +595,10 @@ def main(args: argparse.Namespace) -> int:
             results.update(bench_networks())
         elif part == "mpc":
             results.update(bench_mpc(args.seed))
+        elif part == "train":
+            results.update(
+                bench_train(args.seed, args.train_episodes, args.train_rounds, args.train_config)
+            )
         elif part == "study":
             results.update(bench_study())
         elif part == "soak":

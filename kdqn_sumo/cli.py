@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("kdqn_sumo.train", "train an agent and write checkpoints, config and CSV"),
     "eval": ("kdqn_sumo.evaluate", "greedy evaluation of a checkpoint on held-out seeds"),
     "report": ("kdqn_sumo.report", "tables and plots from run folders"),
-    "bench": ("kdqn_sumo.bench", "performance figures (env, kan, mpc, study)"),
+    "bench": ("kdqn_sumo.bench", "performance figures (env, kan, mpc, train, study, soak)"),
     "study": ("kdqn_sumo.study", "run every cell of a study spec, resumably, then aggregate it"),
     "render": ("kdqn_sumo.render", "a picture (PNG, GIF) of one episode from SUMO's fcd output"),
 }

@@ -1,4 +1,4 @@
-"""`kdqn-sumo bench env`: the keys INTERFACE.md promises, measured, and bad input."""
+"""`kdqn-sumo bench`: the keys INTERFACE.md promises, measured, and bad input."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from kdqn_sumo.bench import bench_networks
+from kdqn_sumo.bench import PARTS, bench_networks
 
 
 def test_bench_env_writes_the_interface_keys(cli, tmp_path):
@@ -40,11 +40,15 @@ def test_bench_env_writes_the_interface_keys(cli, tmp_path):
     [
         (("--sim-seconds", "0"), "--sim-seconds must be positive"),
         (("--record-scenes", "-1"), "--record-scenes must be >= 0"),
+        (("--train-episodes", "0"), "--train-episodes and --train-rounds must be >= 1"),
+        (("--train-rounds", "0"), "--train-episodes and --train-rounds must be >= 1"),
+        (("--train-config", '{"lr": -1}'), "--train-config"),
+        (("--train-config", '{"nope": 1}'), "--train-config"),
     ],
 )
 def test_bench_bad_input_one_line_exit_2(cli, tmp_path, args, message):
     out = tmp_path / "bench.json"
-    code, _, err = cli("bench", "env", *args, "--json", out)
+    code, _, err = cli("bench", "train", *args, "--json", out)
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
 
@@ -61,6 +65,33 @@ def test_bench_soak_counts_resets_steps_and_rss_growth(cli, tmp_path):
     assert data["soak.rss_end_mb"] > 0 and abs(data["soak.rss_growth_mb"]) < 30
     code, _, err = cli("bench", "soak", "--soak-resets", "0", "--json", out)
     assert code == 2 and "--soak-resets" in err
+
+
+def test_bench_train_times_kdqn_and_dqn_on_the_same_episodes(cli, tmp_path):
+    """A tiny run (the learners' warm-up shortened by --train-config); `bench all` includes it."""
+    out = tmp_path / "bench.json"
+    fast = '{"learning_starts": 10}'
+    code, _, err = cli(
+        "bench", "train", "--train-episodes", "1", "--train-rounds", "2", "--train-config", fast,
+        "--json", out,
+    )  # fmt: skip
+    assert code == 0, err
+    data = json.loads(out.read_text())
+    for key in (
+        "train.kdqn.decisions_per_second",
+        "train.dqn.decisions_per_second",
+        "train.kdqn_over_dqn_wall",
+    ):
+        assert isinstance(data[key], float) and data[key] > 0, key
+    assert data["train.kdqn_over_dqn_wall"] == pytest.approx(
+        data["train.dqn.decisions_per_second"] / data["train.kdqn.decisions_per_second"]
+    )
+    assert data["train.episodes"] == 2
+    for algo in ("kdqn", "dqn"):  # every timed decision is past learning_starts
+        assert data[f"train.{algo}.decisions"] >= 2
+        assert data[f"train.{algo}.gradient_steps"] == data[f"train.{algo}.decisions"]
+    assert not any(k.startswith(("env.", "kan.", "mpc.", "study.", "soak.")) for k in data)
+    assert "train" in PARTS
 
 
 def test_bench_takes_several_parts_and_measures_only_those(cli, tmp_path):
