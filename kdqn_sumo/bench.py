@@ -1,4 +1,5 @@
-"""``kdqn-sumo bench [env|kan|mpc|all] [--json PATH]``: the performance figures of INTERFACE.md.
+"""``kdqn-sumo bench [env|kan|mpc|train|study|soak|all] [--json PATH]``: the performance figures
+of INTERFACE.md.
 
 Every number is measured in the run that prints it; nothing is cached or typed in.
 
@@ -9,6 +10,9 @@ Every number is measured in the run that prints it; nothing is cached or typed i
   installed, its ``roundabout-v0`` with a random policy. Resets are timed in all of ours.
 * ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP.
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
+* ``train``: decisions per second of the training loop of ``train --algo kdqn`` and
+  ``--algo dqn`` (normal mode, the full stack, the ``paper`` preset) on the same episodes, the two
+  timed alternately, and their ratio (:func:`bench_train`).
 * ``study``: cells per minute of one 8-cell run-only study (:data:`STUDY_BENCH_SPEC`) with one
   local worker, with two, and on a local Ray instance with two CPUs (Ray's start-up, about 3 s,
   and its two worker processes are not counted; the aggregation at the end, a constant, is not
@@ -23,20 +27,27 @@ Every number is measured in the run that prints it; nothing is cached or typed i
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
 import platform
+import statistics
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
-PARTS = ("env", "kan", "mpc", "study", "soak")
+if TYPE_CHECKING:
+    from kdqn_sumo.learner import LearnerConfig
+
+PARTS = ("env", "kan", "mpc", "train", "study", "soak")
+TRAIN_ALGOS = ("kdqn", "dqn")  # the two learners of `bench train`: the KAN and the same-width MLP
+TRAIN_WARMUP_STEPS = 64  # [decisions] past learning_starts before `bench train`'s clock starts
 SOAK_WARMUP_RESETS = 50  # resets before the baseline RSS (lazy imports, SUMO's first load)
 # The study of `bench study`: 8 cells of 20 random-policy episodes with the full stack (a real
 # cell has 50-200; a process start, about 2 s of imports, is part of every cell's cost).
@@ -69,6 +80,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0,
         metavar="N",
         help=f"first record N MPC scenes from random-policy SUMO episodes into {MPC_SCENES}",
+    )
+    p.add_argument(
+        "--train-episodes",
+        type=int,
+        default=4,
+        metavar="N",
+        help="train: timed episodes per learner and round (default 4)",
+    )
+    p.add_argument(
+        "--train-rounds", type=int, default=3, metavar="N", help="train: rounds (default 3)"
+    )
+    p.add_argument(
+        "--train-config",
+        metavar="JSON",
+        default=None,
+        help="train: overrides of the learner config, as `train --config` (e.g. "
+        "'{\"learning_starts\": 200}' for a shorter warm-up)",
     )
     p.add_argument("--soak-resets", type=int, default=10_000, help="soak: resets (default 10000)")
     p.add_argument("--soak-steps", type=int, default=100_000, help="soak: steps (default 100000)")
@@ -181,10 +209,101 @@ def bench_env(sim_seconds: float, seed: int) -> dict[str, float]:
     return out
 
 
-def bench_kan() -> dict[str, float]:
-    from kdqn_sumo.learner import bench_networks
+def _median_us(fn: Any, repeats: int, warmup: int, flush: np.ndarray | None = None) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for i in range(repeats):
+        if flush is not None:
+            flush.fill(i)  # evict the caches, as the environment step between updates does
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e6
 
-    return bench_networks()
+
+def bench_networks(
+    obs_dim: int = 35,
+    n_actions: int = 5,
+    hidden: tuple[int, ...] = (64,),
+    batch: int = 64,
+    repeats: int = 1000,
+    *,
+    threads: int | None = 1,
+    cfg: LearnerConfig | None = None,
+) -> dict[str, float]:
+    """Time the K-DQN Q-network against the MLP of the same layer widths.
+
+    A *train step* is exactly :meth:`DQNAgent.gradient_step` on a fixed batch of ``batch``
+    transitions: target-network forward, TD target, forward, loss (+ R(theta) if configured),
+    backward, gradient clipping, Adam step. *Inference* is one state through the Q-network
+    under ``torch.no_grad``. Medians over ``repeats`` calls after a warm-up, the two networks
+    alternating in 5 rounds (ratios: median of the per-round ratios), with
+    ``torch.set_num_threads(threads)`` (restored afterwards). ``*_cold`` figures evict the
+    CPU caches (an 8 MB write) before each call, as the simulator does in a real run.
+    """
+    import torch
+    from torch import nn
+
+    from kdqn_sumo.learner import DQNAgent, LearnerConfig, ReplayBatch
+
+    cfg = dataclasses.replace(cfg or LearnerConfig(), hidden=tuple(hidden), batch_size=batch)
+    old_threads = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        gen = torch.Generator().manual_seed(0)
+        fixed = ReplayBatch(
+            obs=torch.randn(batch, obs_dim, generator=gen),
+            actions=torch.randint(0, n_actions, (batch,), generator=gen),
+            rewards=torch.randn(batch, generator=gen),
+            next_obs=torch.randn(batch, obs_dim, generator=gen),
+            dones=(torch.rand(batch, generator=gen) < 0.1).float(),
+        )
+        state = torch.randn(1, obs_dim, generator=gen)
+        flush = np.zeros(2 * 1024 * 1024, dtype=np.float32)  # 8 MB
+        out: dict[str, float] = {"torch_threads": float(torch.get_num_threads())}
+        agents = {
+            key: DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
+            for algo, key in (("kdqn", "kan"), ("dqn", "mlp"))
+        }
+        figures = ("train_step_ms", "train_step_ms_cold", "inference_us")
+        # The two networks are timed alternately, in rounds, so that a change of machine load
+        # (other processes) hits both: a figure is the median over the rounds, a ratio the
+        # median of the per-round ratios.
+        rounds = 5
+        per_round = max(1, repeats // rounds)
+        samples: dict[str, list[float]] = {f"{key}.{fig}": [] for key in agents for fig in figures}
+        for r in range(rounds):
+            for key, agent in agents.items():
+
+                def infer(net: nn.Module = agent.q_net) -> None:
+                    with torch.no_grad():
+                        net(state)
+
+                def step(agent: DQNAgent = agent) -> None:
+                    agent.gradient_step(fixed)
+
+                warm = max(20, repeats // 10) if r == 0 else max(20, per_round // 10)
+                samples[f"{key}.train_step_ms"].append(_median_us(step, per_round, warm) / 1e3)
+                samples[f"{key}.train_step_ms_cold"].append(
+                    _median_us(step, max(10, per_round // 5), warm, flush) / 1e3
+                )
+                samples[f"{key}.inference_us"].append(_median_us(infer, 5 * per_round, warm))
+        for key, agent in agents.items():
+            for fig in figures:
+                out[f"{key}.{fig}"] = statistics.median(samples[f"{key}.{fig}"])
+            out[f"{key}.params"] = float(sum(p.numel() for p in agent.q_net.parameters()))
+        for fig, name in (
+            ("train_step_ms", "train_step"),
+            ("train_step_ms_cold", "train_step_cold"),
+            ("inference_us", "inference"),
+        ):
+            ratios = zip(samples[f"kan.{fig}"], samples[f"mlp.{fig}"], strict=True)
+            out[f"kan_over_mlp.{name}"] = statistics.median(a / b for a, b in ratios)
+        return out
+    finally:
+        torch.set_num_threads(old_threads)
 
 
 class _SceneRecorder:
@@ -245,6 +364,105 @@ def bench_mpc(seed: int) -> dict[str, float]:
     out = mpc.bench_mpc(scenes)
     out["mpc.scenes_recorded"] = recorded  # 1: recorded in SUMO (kdqn_sumo/data), 0: synthetic
     return out
+
+
+def bench_train(
+    seed: int, episodes: int = 4, rounds: int = 3, config: str | None = None
+) -> dict[str, float]:
+    """Decisions per second of the training loop of ``kdqn-sumo train --algo kdqn`` and
+    ``--algo dqn`` with ``--seed seed`` (and ``--config config``): normal mode, the full stack
+    (planner, inspector with T_n = 8, MPC), the ``paper`` preset, torch with 1 thread.
+
+    Both learners train on one environment, on the same episodes (episode ``e`` seeded from
+    (seed, e), as in ``train``). Each first trains untimed until it is
+    :data:`TRAIN_WARMUP_STEPS` decisions past its ``learning_starts`` (SUMO and the MPC started,
+    the replay memory filled, the first gradient steps taken), so that every timed decision
+    carries its gradient step, as in the bulk of a real run. Then ``rounds`` rounds, each timing
+    the next ``episodes`` episodes of each learner, in alternating order (kdqn, dqn; dqn, kdqn;
+    ...) so that a change of machine load hits both. A rate is timed decisions over timed wall
+    time; ``train.kdqn_over_dqn_wall`` the wall time per decision of K-DQN over DQN's. The
+    per-episode CSV and the progress bar of ``train`` are left out (buffered, a small cost).
+    """
+    import torch
+
+    from kdqn_sumo.env_factory import make_env, space_dims
+    from kdqn_sumo.learner import DQNAgent, train_episodes
+
+    setups = _train_setups(seed, config)
+    run = setups[TRAIN_ALGOS[0]][0]
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(run.torch_threads)
+    torch.manual_seed(run.seed)
+    env = make_env(run.env_id, run.seed, **run.env_kwargs())
+    try:
+        obs_dim, n_actions = space_dims(env)
+        agents = {
+            algo: DQNAgent(obs_dim, n_actions, algo, cfg, seed=r.seed)
+            for algo, (r, cfg) in setups.items()
+        }
+
+        def play(agent: DQNAgent, first: int, n: int) -> None:
+            for _ in train_episodes(
+                env, agent, episodes=first + n, run_seed=run.seed, mode=run.mode,
+                start_episode=first,
+            ):  # fmt: skip
+                pass
+
+        start = 0  # the first timed episode: after every learner's warm-up
+        for agent in agents.values():
+            e = 0
+            while agent.env_steps < agent.cfg.learning_starts + TRAIN_WARMUP_STEPS:
+                play(agent, e, 1)
+                e += 1
+            start = max(start, e)
+        wall = dict.fromkeys(agents, 0.0)
+        decisions = dict.fromkeys(agents, 0)
+        grad_steps = dict.fromkeys(agents, 0)
+        for r in range(rounds):
+            first = start + r * episodes
+            for algo in TRAIN_ALGOS if r % 2 == 0 else TRAIN_ALGOS[::-1]:
+                agent = agents[algo]
+                steps0, grads0 = agent.env_steps, agent.grad_steps
+                t0 = time.perf_counter()
+                play(agent, first, episodes)
+                wall[algo] += time.perf_counter() - t0
+                decisions[algo] += agent.env_steps - steps0
+                grad_steps[algo] += agent.grad_steps - grads0
+    finally:
+        env.close()
+        torch.set_num_threads(old_threads)
+    out: dict[str, float] = {"train.episodes": float(rounds * episodes)}
+    for algo in TRAIN_ALGOS:
+        out[f"train.{algo}.decisions_per_second"] = decisions[algo] / wall[algo]
+        out[f"train.{algo}.decisions"] = float(decisions[algo])
+        out[f"train.{algo}.gradient_steps"] = float(grad_steps[algo])
+    out["train.kdqn_over_dqn_wall"] = (
+        out["train.dqn.decisions_per_second"] / out["train.kdqn.decisions_per_second"]
+    )
+    return out
+
+
+def _train_setups(seed: int, config: str | None) -> dict[str, tuple[Any, Any]]:
+    """{algo: (run config, learner config)} of ``kdqn-sumo train --algo <algo> --mode normal
+    --seed <seed> [--config <config>]``, resolved by ``train`` itself.
+
+    Raises:
+        UserError: a bad ``config`` (named ``--train-config``).
+    """
+    from kdqn_sumo import train
+
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    setups = {}
+    for algo in TRAIN_ALGOS:
+        argv = ["--algo", algo, "--mode", "normal", "--seed", str(seed), "--out", "unused"]
+        if config is not None:
+            argv += ["--config", config]
+        try:
+            setups[algo] = train._resolve(parser.parse_args(argv))
+        except UserError as exc:
+            raise UserError(str(exc).replace("--config", "--train-config", 1)) from None
+    return setups
 
 
 def bench_study() -> dict[str, float]:
@@ -355,21 +573,32 @@ def main(args: argparse.Namespace) -> int:
             f"--soak-resets must be >= 1 and --soak-steps >= 0, got {args.soak_resets} and "
             f"{args.soak_steps}"
         )
+    if args.train_episodes < 1 or args.train_rounds < 1:
+        raise UserError(
+            f"--train-episodes and --train-rounds must be >= 1, got {args.train_episodes} and "
+            f"{args.train_rounds}"
+        )
     if args.record_scenes < 0:
         raise UserError(f"--record-scenes must be >= 0, got {args.record_scenes}")
+    parts = PARTS if "all" in args.part else tuple(dict.fromkeys(args.part))
+    if "train" in parts:
+        _train_setups(args.seed, args.train_config)  # a bad --train-config: before any work
     if args.record_scenes:
         MPC_SCENES.parent.mkdir(parents=True, exist_ok=True)
         n = record_mpc_scenes(MPC_SCENES, args.record_scenes, args.seed)
         print(f"recorded {n} MPC scenes into {MPC_SCENES}")
-    parts = PARTS if "all" in args.part else tuple(dict.fromkeys(args.part))
     results: dict[str, Any] = {}
     for part in parts:
         if part == "env":
             results.update(bench_env(args.sim_seconds, args.seed))
         elif part == "kan":
-            results.update(bench_kan())
+            results.update(bench_networks())
         elif part == "mpc":
             results.update(bench_mpc(args.seed))
+        elif part == "train":
+            results.update(
+                bench_train(args.seed, args.train_episodes, args.train_rounds, args.train_config)
+            )
         elif part == "study":
             results.update(bench_study())
         elif part == "soak":
