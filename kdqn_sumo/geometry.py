@@ -15,6 +15,17 @@ import math
 from dataclasses import dataclass
 
 TWO_PI = 2.0 * math.pi
+# The range of ring the network generator builds faithfully (``kdqn-sumo net`` refuses the rest;
+# tests/test_net.py sweeps it). Lanes narrower than MIN_LANE_WIDTH leave the paper's 2.1 m car
+# less than 0.2 m a side; wider than MAX_LANE_WIDTH a lane holds two cars abreast, which SUMO's
+# one-car-per-lane model cannot show. With a central island smaller than the carriageway
+# (inner radius < 2 lane widths) an arm's diverge and merge junctions overlap on the ring and the
+# lanes between them leave the circles (0.39 m at 5 / 13 m with 4 m lanes). Above
+# MAX_INNER_RADIUS nothing breaks, but nothing is measured either.
+MIN_LANE_WIDTH = 2.5  # [m]
+MAX_LANE_WIDTH = 6.0  # [m]
+MIN_ISLAND_LANES = 2.0  # [-] inner radius over lane width, at least
+MAX_INNER_RADIUS = 200.0  # [m]
 
 
 def wrap_angle(a: float) -> float:
@@ -60,6 +71,16 @@ class RoundaboutGeometry:
             raise ValueError(
                 f"the ring ({self.outer_radius} - {self.inner_radius} m) must hold exactly two "
                 f"lanes of {self.lane_width} m"
+            )
+        if not MIN_LANE_WIDTH <= self.lane_width <= MAX_LANE_WIDTH:
+            raise ValueError(
+                f"lane width must be {MIN_LANE_WIDTH:g}-{MAX_LANE_WIDTH:g} m, got {self.lane_width} m"
+            )
+        min_inner = MIN_ISLAND_LANES * self.lane_width
+        if not min_inner - 1e-9 <= self.inner_radius <= MAX_INNER_RADIUS:
+            raise ValueError(
+                f"inner radius must be {min_inner:g}-{MAX_INNER_RADIUS:g} m "
+                f"({MIN_ISLAND_LANES:g} lane widths at least), got {self.inner_radius} m"
             )
         if self.n_arms < 2:
             raise ValueError(f"need at least 2 arms, got {self.n_arms}")

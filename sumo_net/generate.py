@@ -22,8 +22,14 @@ road's width where the kerbs cross the ring: 38.8 % of the outer lane and 40.9 %
 lie inside junctions, leaving 25.0 m / 20.4 m of plain ring per quarter (``ring_figures``, printed
 by ``kdqn-sumo net``). ``ring_a<i>`` is what is left between the two junctions, a 0.15 m stub. A
 road 8 m wide whose kerbs are parallel lines cannot cross the 20-28 m ring in much less, so this
-is close to the floor for this geometry. The ring-through lanes inside the junctions stay within
-0.2 m of the lane circles.
+is close to the floor for this geometry.
+
+The ring-through lanes inside the junctions follow the lane circles: netconvert's own curves
+(0.19 m off for the default ring) are kept where they stray at most ``THROUGH_CURVE_TOLERANCE``
+(0.25 m), and replaced by the circle's arcs where they stray more (up to 0.58 m, for wide lanes
+on small rings). Over the whole range ``kdqn-sumo net`` accepts (lanes 2.5-6 m wide, an inner
+radius of 2 lane widths to 200 m; ``kdqn_sumo.geometry``) no ring-through junction lane is more
+than 0.25 m off its circle (tests/test_net.py sweeps it).
 """
 
 from __future__ import annotations
@@ -37,7 +43,14 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
+from kdqn_sumo.geometry import (
+    MAX_INNER_RADIUS,
+    MAX_LANE_WIDTH,
+    MIN_ISLAND_LANES,
+    MIN_LANE_WIDTH,
+    RoundaboutGeometry,
+    ccw_delta,
+)
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_NET = PACKAGE_DIR / "roundabout.net.xml"
@@ -51,6 +64,16 @@ ARC_STEP_DEG = 3.0  # [deg] spacing of the shape points on ring arcs
 # [m] turning radius of the diverge/merge junctions: 0 cuts the ring right where the arm road's
 # kerbs cross it (netconvert's default of 4 m adds about 4 m of junction on either side).
 JUNCTION_RADIUS = 0.0
+# [m] how far netconvert's own curve for a ring-through lane inside a junction may stray from the
+# lane's circle before the generator replaces it by the circle's arc (:func:`generate`). Its
+# curve is fitted to the lane ends' directions, and on small rings the 0.15 m ring_a stub's
+# direction is several degrees off the tangent: 0.19 m off for the default ring, up to 0.58 m
+# for wide lanes on small rings (more than 0.5 m with 5.5-6 m lanes and a 15-18 m inner
+# radius). The committed nets stay netconvert's own, byte for byte.
+THROUGH_CURVE_TOLERANCE = 0.25
+
+# (from edge, to edge, lane) of a ring-through connection -> the shape of its junction lane
+ThroughShapes = dict[tuple[str, str, int], list[tuple[float, float]]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,9 +104,19 @@ def ring_lane_speeds(geo: RoundaboutGeometry, lateral_accel: float) -> tuple[flo
     )  # type: ignore[return-value]
 
 
-def plain_xml(geo: RoundaboutGeometry, lateral_accel: float | None = None) -> NetFiles:
+def _shape_attr(shape: list[tuple[float, float]]) -> str:
+    return " shape=" + quoteattr(" ".join(f"{_fmt(x)},{_fmt(y)}" for x, y in shape))
+
+
+def plain_xml(
+    geo: RoundaboutGeometry,
+    lateral_accel: float | None = None,
+    through_shapes: ThroughShapes | None = None,
+) -> NetFiles:
     """The plain-XML inputs of netconvert for ``geo``; with ``lateral_accel`` [m/s^2] the ring
-    lanes' speeds are capped by it (:func:`ring_lane_speeds`)."""
+    lanes' speeds are capped by it (:func:`ring_lane_speeds`); ``through_shapes`` gives
+    ring-through connections their junction lane's shape (:func:`through_arcs`)."""
+    through_shapes = through_shapes or {}
     rc = geo.centre_radius
     n = geo.n_arms
     node_lines: list[str] = []
@@ -102,9 +135,7 @@ def plain_xml(geo: RoundaboutGeometry, lateral_accel: float | None = None) -> Ne
         )
 
     def edge(eid: str, frm: str, to: str, shape: list[tuple[float, float]] | None = None) -> None:
-        shape_attr = ""
-        if shape:
-            shape_attr = " shape=" + quoteattr(" ".join(f"{_fmt(x)},{_fmt(y)}" for x, y in shape))
+        shape_attr = _shape_attr(shape) if shape else ""
         head = (
             f'    <edge id="{eid}" from="{frm}" to="{to}" priority="{2 if eid.startswith("ring") else 1}" '
             f'numLanes="2" width="{_fmt(geo.lane_width)}" speed="{_fmt(geo.speed_limit)}" '
@@ -149,14 +180,22 @@ def plain_xml(geo: RoundaboutGeometry, lateral_accel: float | None = None) -> Ne
         edge(f"in{i}", f"in_end{i}", f"m{i}")
         edge(f"out{i}", f"d{i}", f"out_end{i}")
 
+    def connection(frm: str, to: str, lane: int) -> str:
+        shape = through_shapes.get((frm, to, lane))
+        shape_attr = _shape_attr(shape) if shape else ""
+        return (
+            f'    <connection from="{frm}" to="{to}" fromLane="{lane}" toLane="{lane}"'
+            f"{shape_attr}/>"
+        )
+
     for i in range(n):
         prev = f"ring_m{(i - 1) % n}"
         for lane in (0, 1):
             con_lines += [
-                f'    <connection from="{prev}" to="ring_a{i}" fromLane="{lane}" toLane="{lane}"/>',
-                f'    <connection from="{prev}" to="out{i}" fromLane="{lane}" toLane="{lane}"/>',
-                f'    <connection from="ring_a{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>',
-                f'    <connection from="in{i}" to="ring_m{i}" fromLane="{lane}" toLane="{lane}"/>',
+                connection(prev, f"ring_a{i}", lane),
+                connection(prev, f"out{i}", lane),
+                connection(f"ring_a{i}", f"ring_m{i}", lane),
+                connection(f"in{i}", f"ring_m{i}", lane),
             ]
 
     ring_nodes = " ".join(f"d{i} m{i}" for i in range(n))
@@ -181,72 +220,142 @@ def netconvert_binary() -> str:
     return sumolib.checkBinary("netconvert")
 
 
+def _netconvert(files: NetFiles, folder: Path, lateral: float | None) -> Path:
+    """Compile ``files`` in ``folder`` into ``folder/rb.net.xml``; a failure is a UserError."""
+    (folder / "rb.nod.xml").write_text(files.nodes)
+    (folder / "rb.edg.xml").write_text(files.edges)
+    (folder / "rb.con.xml").write_text(files.connections)
+    net = folder / "rb.net.xml"
+    cmd = [
+        netconvert_binary(),
+        "--node-files",
+        str(folder / "rb.nod.xml"),
+        "--edge-files",
+        str(folder / "rb.edg.xml"),
+        "--connection-files",
+        str(folder / "rb.con.xml"),
+        "--output-file",
+        str(net),
+        "--offset.disable-normalization",
+        "true",
+        "--no-turnarounds",
+        "true",
+        # The paper's world keeps its 20 m/s speed scale reachable on the ring: no curvature
+        # speed cap (netconvert's default of 5.5 m/s^2 allows ~11.5 m/s at r = 24 m); the
+        # physical world keeps netconvert's cap on the junction lanes.
+        "--junctions.limit-turn-speed",
+        "-1" if lateral is None else f"{lateral:g}",
+        "--no-internal-links",
+        "false",
+        "--output.street-names",
+        "false",
+        "--geometry.avoid-overlap",
+        "false",
+        "--junctions.corner-detail",
+        "0",
+        "--junctions.internal-link-detail",
+        "5",
+        "--no-warnings",
+        "true",
+        "--write-license",
+        "false",
+        "--output.original-names",
+        "false",
+        "--precision",
+        "3",
+        "--xml-validation",
+        "never",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        msg = (proc.stderr or proc.stdout).strip().splitlines()
+        raise UserError(f"netconvert failed: {msg[-1] if msg else proc.returncode}")
+    return net
+
+
 def generate(geo: RoundaboutGeometry, out: Path, world: str = "paper") -> Path:
     """Write ``out`` (a ``.net.xml``) for ``geo`` with netconvert, atomically; ``world`` is
     "paper" (no curve-speed cap) or "physical" (every lane capped at
     :data:`PHYSICAL_LATERAL_ACCEL`: the ring lanes by :func:`ring_lane_speeds`, the junction
-    lanes by netconvert's own curvature cap)."""
+    lanes by netconvert's own curvature cap).
+
+    Where netconvert's curve for a ring-through lane inside a junction strays more than
+    :data:`THROUGH_CURVE_TOLERANCE` from the lane's circle, a second pass gives those
+    connections the circle's arc between the same lane ends (:func:`through_arcs`)."""
+    import sumolib
+
     if world not in WORLDS:
         raise UserError(f"unknown world {world!r} (expected one of: {', '.join(WORLDS)})")
     out = Path(out)
     lateral = PHYSICAL_LATERAL_ACCEL if world == "physical" else None
-    files = plain_xml(geo, lateral)
     with tempfile.TemporaryDirectory(prefix="kdqn_net_") as tmp:
-        t = Path(tmp)
-        (t / "rb.nod.xml").write_text(files.nodes)
-        (t / "rb.edg.xml").write_text(files.edges)
-        (t / "rb.con.xml").write_text(files.connections)
-        tmp_net = t / "rb.net.xml"
-        cmd = [
-            netconvert_binary(),
-            "--node-files",
-            str(t / "rb.nod.xml"),
-            "--edge-files",
-            str(t / "rb.edg.xml"),
-            "--connection-files",
-            str(t / "rb.con.xml"),
-            "--output-file",
-            str(tmp_net),
-            "--offset.disable-normalization",
-            "true",
-            "--no-turnarounds",
-            "true",
-            # The paper's world keeps its 20 m/s speed scale reachable on the ring: no curvature
-            # speed cap (netconvert's default of 5.5 m/s^2 allows ~11.5 m/s at r = 24 m); the
-            # physical world keeps netconvert's cap on the junction lanes.
-            "--junctions.limit-turn-speed",
-            "-1" if lateral is None else f"{lateral:g}",
-            "--no-internal-links",
-            "false",
-            "--output.street-names",
-            "false",
-            "--geometry.avoid-overlap",
-            "false",
-            "--junctions.corner-detail",
-            "0",
-            "--junctions.internal-link-detail",
-            "5",
-            "--no-warnings",
-            "true",
-            "--write-license",
-            "false",
-            "--output.original-names",
-            "false",
-            "--precision",
-            "3",
-            "--xml-validation",
-            "never",
-        ]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            msg = (proc.stderr or proc.stdout).strip().splitlines()
-            raise UserError(f"netconvert failed: {msg[-1] if msg else proc.returncode}")
+        tmp_net = _netconvert(plain_xml(geo, lateral), Path(tmp), lateral)
+        net = sumolib.net.readNet(str(tmp_net), withInternal=True)
+        if through_deviation(net, geo) > THROUGH_CURVE_TOLERANCE:
+            arcs = through_arcs(net, geo)
+            tmp_net = _netconvert(plain_xml(geo, lateral, arcs), Path(tmp), lateral)
         text = _strip_header_comment(tmp_net.read_text())
         from kdqn_sumo.io import atomic_write_text, check_writable_file
 
         check_writable_file(out)
         atomic_write_text(out, text)
     return out
+
+
+def _ring_through(net) -> list[tuple[object, object, list[object]]]:
+    """Every ring-through connection of a sumolib net read ``withInternal``: (ring lane, next
+    ring lane of the same index, the junction lanes between them in driving order; an internal
+    lane may be split at an internal junction)."""
+    found = []
+    for e in net.getEdges(withInternal=False):
+        if not e.getID().startswith("ring_"):
+            continue
+        for lane in e.getLanes():
+            for con in lane.getOutgoing():
+                to = con.getToLane()
+                if not (
+                    to.getEdge().getID().startswith("ring_") and to.getIndex() == lane.getIndex()
+                ):
+                    continue
+                chain = [net.getLane(con.getViaLaneID())]
+                while True:
+                    nxt = [c.getToLane() for c in chain[-1].getOutgoing()]
+                    if not nxt or not nxt[0].getID().startswith(":"):
+                        break
+                    chain.append(nxt[0])
+                found.append((lane, to, chain))
+    return found
+
+
+def through_deviation(net, geo: RoundaboutGeometry) -> float:
+    """The largest distance [m] of a shape point of a ring-through junction lane from its ring
+    lane's circle, in a sumolib net read ``withInternal``."""
+    worst = 0.0
+    for lane, _, chain in _ring_through(net):
+        r = geo.lane_radius(lane.getIndex())
+        for via in chain:
+            worst = max(worst, *(abs(math.hypot(x, y) - r) for x, y in via.getShape()))
+    return worst
+
+
+def through_arcs(net, geo: RoundaboutGeometry) -> ThroughShapes:
+    """For every ring-through connection of ``net``, the shape of its junction lane on its ring
+    lane's circle: from where the incoming lane ends to where the outgoing one starts (both kept
+    as netconvert cut them, so the lanes still join), points every :data:`ARC_STEP_DEG` between."""
+    shapes: ThroughShapes = {}
+    for lane, to, _ in _ring_through(net):
+        r = geo.lane_radius(lane.getIndex())
+        start, end = lane.getShape()[-1], to.getShape()[0]
+        a0, a1 = math.atan2(start[1], start[0]), math.atan2(end[1], end[0])
+        span = ccw_delta(a0, a1)
+        k = max(2, int(math.ceil(math.degrees(span) / ARC_STEP_DEG)))
+        inner = [_xy(r, a0 + span * j / k) for j in range(1, k)]
+        shapes[(lane.getEdge().getID(), to.getEdge().getID(), lane.getIndex())] = [
+            start,
+            *inner,
+            end,
+        ]
+    return shapes
 
 
 def _strip_header_comment(text: str) -> str:
@@ -269,6 +378,7 @@ class RingFigures:
     plain_per_quarter: tuple[float, float]  # [m] plain edge per quarter (lane changes allowed)
     radius_range: tuple[tuple[float, float], tuple[float, float]]  # [m] of the plain ring lanes
     entrance_length: float  # [m] of an entrance's lanes
+    through_deviation: float  # [m] ring-through junction lanes' largest distance from the circles
 
     def summary(self) -> str:
         (o_lo, o_hi), (i_lo, i_hi) = self.radius_range
@@ -277,8 +387,8 @@ class RingFigures:
             f"{100 * self.junction_fraction[1]:.1f} % (inner); plain ring per quarter "
             f"{self.plain_per_quarter[0]:.1f} / {self.plain_per_quarter[1]:.1f} m of "
             f"{self.lap_length[0] / 4:.1f} / {self.lap_length[1] / 4:.1f} m; lane radii "
-            f"{o_lo:.3f}-{o_hi:.3f} / {i_lo:.3f}-{i_hi:.3f} m; entrances "
-            f"{self.entrance_length:.1f} m"
+            f"{o_lo:.3f}-{o_hi:.3f} / {i_lo:.3f}-{i_hi:.3f} m; junction lanes within "
+            f"{self.through_deviation:.3f} m of the circles; entrances {self.entrance_length:.1f} m"
         )
 
 
@@ -293,6 +403,7 @@ def ring_figures(net_file: Path, geo: RoundaboutGeometry) -> RingFigures:
 
     net = sumolib.net.readNet(str(net_file), withInternal=True)
     ring = [e for e in net.getEdges(withInternal=False) if e.getID().startswith("ring_")]
+    through = _ring_through(net)
     fraction, lap, plain, radii = [], [], [], []
     for lane_index in (0, 1):
         plain_len = inside = 0.0
@@ -301,17 +412,9 @@ def ring_figures(net_file: Path, geo: RoundaboutGeometry) -> RingFigures:
             lane = e.getLanes()[lane_index]
             plain_len += _ground_length(lane.getShape())
             rad += [math.hypot(x, y) for x, y in lane.getShape()]
-            for con in lane.getOutgoing():
-                to = con.getToLane()
-                if not (to.getEdge().getID().startswith("ring_") and to.getIndex() == lane_index):
-                    continue
-                via = net.getLane(con.getViaLaneID())
-                while True:  # an internal lane may be split at an internal junction
-                    inside += _ground_length(via.getShape())
-                    nxt = [c.getToLane() for c in via.getOutgoing()]
-                    if not nxt or not nxt[0].getID().startswith(":"):
-                        break
-                    via = nxt[0]
+        for lane, _, chain in through:
+            if lane.getIndex() == lane_index:
+                inside += sum(_ground_length(via.getShape()) for via in chain)
         fraction.append(inside / (inside + plain_len))
         lap.append(inside + plain_len)
         plain.append(plain_len / geo.n_arms)
@@ -323,6 +426,7 @@ def ring_figures(net_file: Path, geo: RoundaboutGeometry) -> RingFigures:
         (plain[0], plain[1]),
         (radii[0], radii[1]),
         _ground_length(entrance.getShape()),
+        through_deviation(net, geo),
     )
 
 
@@ -341,13 +445,20 @@ _ARG_FIELDS = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     d = RoundaboutGeometry()
     units = {"port_half_angle_deg": "deg", "speed_limit": "m/s"}
+    ranges = {
+        "inner_radius": f"{MIN_ISLAND_LANES:g} lane widths to {MAX_INNER_RADIUS:g} m; ",
+        "outer_radius": "inner radius + 2 lane widths; ",
+        "lane_width": f"{MIN_LANE_WIDTH:g}-{MAX_LANE_WIDTH:g} m; ",
+        "arm_length": "at least 10 m; ",
+    }
     for f in fields(RoundaboutGeometry):
         if f.name in _ARG_FIELDS:
             p.add_argument(
                 "--" + f.name.replace("_", "-"),
                 type=float,
                 default=getattr(d, f.name),
-                help=f"[{units.get(f.name, 'm')}] (default {getattr(d, f.name)})",
+                help=f"[{units.get(f.name, 'm')}] ({ranges.get(f.name, '')}"
+                f"default {getattr(d, f.name)})",
             )
     p.add_argument(
         "--world",
