@@ -20,8 +20,10 @@ Every number is measured in the run that prints it; nothing is cached or typed i
   Each study starts from an empty folder.
 * ``soak``: ``--soak-resets`` resets and ``--soak-steps`` steps (default 10,000 and 100,000) of
   one environment (full stack, random policy) in this process, and the growth of its resident
-  memory from after a warm-up to the end (``soak.rss_growth_mb``): a leak per reset or per step
-  (SUMO, the controllers, our caches) shows there long before a study runs out of memory.
+  memory from after a warm-up of 500 resets to the end (``soak.rss_growth_mb``; from the first
+  reset, ``soak.rss_growth_from_first_mb``; a sample every 1,000 resets,
+  ``soak.rss_trace_mb``): a leak per reset or per step (SUMO, the controllers, our caches) shows
+  there long before a study runs out of memory.
 """
 
 from __future__ import annotations
@@ -48,7 +50,10 @@ if TYPE_CHECKING:
 PARTS = ("env", "kan", "mpc", "train", "study", "soak")
 TRAIN_ALGOS = ("kdqn", "dqn")  # the two learners of `bench train`: the KAN and the same-width MLP
 TRAIN_WARMUP_STEPS = 64  # [decisions] past learning_starts before `bench train`'s clock starts
-SOAK_WARMUP_RESETS = 50  # resets before the baseline RSS (lazy imports, SUMO's first load)
+# resets before the baseline RSS: lazy imports, SUMO's first loads, the allocator's arenas and
+# the controllers' caches filling
+SOAK_WARMUP_RESETS = 500
+SOAK_TRACE_EVERY = 1000  # [resets] between the RSS samples of ``soak.rss_trace_mb``
 # The study of `bench study`: 8 cells of 20 random-policy episodes with the full stack (a real
 # cell has 50-200; a process start, about 2 s of imports, is part of every cell's cost).
 STUDY_BENCH_SPEC = """kind = "run"
@@ -519,23 +524,32 @@ def _rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def bench_soak(resets: int, steps: int, seed: int) -> dict[str, float]:
+def bench_soak(resets: int, steps: int, seed: int) -> dict[str, Any]:
     """``resets`` resets and ``steps`` steps of one full-stack environment, random actions; the
     episodes are cut so that both counts are reached together (an episode that ends early is
-    simply followed by the next reset). RSS is read after :data:`SOAK_WARMUP_RESETS` resets."""
+    simply followed by the next reset). RSS is read after the first reset (``rss_first_mb``),
+    after :data:`SOAK_WARMUP_RESETS` resets or half of them (``rss_start_mb``, the baseline of
+    the growth), every :data:`SOAK_TRACE_EVERY` resets (``rss_trace_mb``: [resets, MB] pairs)
+    and at the end."""
     from kdqn_sumo.env import RoundaboutEnv
 
     rng = np.random.default_rng(seed)
     env = RoundaboutEnv(mode="normal")
+    warmup = min(SOAK_WARMUP_RESETS, resets // 2)  # a short soak still has a baseline
     done_resets = done_steps = 0
-    rss0 = math.nan
+    rss_first = rss0 = math.nan
+    trace: list[list[float]] = []
     t0 = time.perf_counter()
     try:
         while done_resets < resets or done_steps < steps:
-            if done_resets == min(SOAK_WARMUP_RESETS, resets):
-                rss0 = _rss_mb() if math.isnan(rss0) else rss0
+            if done_resets == warmup and math.isnan(rss0):
+                rss0 = _rss_mb()
+            if done_resets and done_resets % SOAK_TRACE_EVERY == 0:
+                trace.append([float(done_resets), round(_rss_mb(), 2)])
             env.reset(seed=seed * 1_000_003 + done_resets)
             done_resets += 1
+            if done_resets == 1:
+                rss_first = _rss_mb()
             left = max(1, resets - done_resets + 1)
             quota = math.ceil(max(0, steps - done_steps) / left)
             for _ in range(quota):
@@ -550,9 +564,13 @@ def bench_soak(resets: int, steps: int, seed: int) -> dict[str, float]:
         "soak.resets": float(done_resets),
         "soak.steps": float(done_steps),
         "soak.seconds": time.perf_counter() - t0,
+        "soak.warmup_resets": float(warmup),
+        "soak.rss_first_mb": rss_first,
         "soak.rss_start_mb": rss0,
         "soak.rss_end_mb": rss1,
         "soak.rss_growth_mb": rss1 - rss0,
+        "soak.rss_growth_from_first_mb": rss1 - rss_first,
+        "soak.rss_trace_mb": trace,
     }
 
 
