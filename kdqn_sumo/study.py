@@ -72,9 +72,14 @@ CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED":
 CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what makes the results
 # ... except the modules that only run, aggregate, time or draw cells: a change to them does not
 # make a finished cell stale (git pathspecs).
-RESULT_NEUTRAL = tuple(
-    f":(exclude)kdqn_sumo/{m}.py"
-    for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")
+RESULT_NEUTRAL = (
+    *(
+        f":(exclude)kdqn_sumo/{m}.py"
+        for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")
+    ),
+    # the generator makes the committed networks, which are what the cells read: a change to it
+    # that leaves them byte-identical changes no number
+    ":(exclude)sumo_net/generate.py",
 )
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
