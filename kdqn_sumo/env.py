@@ -498,7 +498,7 @@ class RoundaboutEnv(gym.Env):
                     self._sim_time, ego.x, ego.y, chosen, action, follow_idm
                 )
         elif self._ego is not None:
-            from kdqn_sumo.inspector import time_to_collision
+            from kdqn_sumo.metrics import time_to_collision
 
             min_ttc = time_to_collision(
                 self._ego_record(), self._neigh, self.geo, self.inspector_config
@@ -913,7 +913,7 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         fell_back = 0
         if follow_idm:  # the inspector's IDM following mode (Alg. 2)
-            from kdqn_sumo.inspector import idm_follow_command
+            from kdqn_sumo.control import idm_follow_command
 
             if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
                 self._neigh = self.adapter.neighbours()

@@ -82,7 +82,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
@@ -90,6 +90,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from kdqn_sumo.control import PidSpeedController, target_speed_acceleration
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.idm import IdmConfig, idm_acceleration
@@ -936,53 +937,6 @@ def constant_profiles(speed: float, accels: np.ndarray, cfg: MpcConfig) -> np.nd
         out[:, k] = u
         v = v + u * cfg.dt
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# PID fallback
-# --------------------------------------------------------------------------------------------
-
-
-@dataclass
-class PidSpeedController:
-    """Speed PID of Alg. 3's fallback: u = kp e + ki int(e) + kd de/dt, e = v* - v [m/s].
-
-    The output is clipped to [a_min, a_max]; the integral only grows while the output is not
-    saturated (anti-windup). ``dt`` [s] is the period between calls.
-    """
-
-    kp: float  # [1/s]
-    ki: float  # [1/s^2]
-    kd: float  # [-]
-    a_min: float  # [m/s^2]
-    a_max: float  # [m/s^2]
-    dt: float  # [s]
-    _integral: float = field(default=0.0, repr=False)  # [m]
-    _prev_error: float | None = field(default=None, repr=False)  # [m/s]
-
-    @classmethod
-    def from_config(cls, cfg: MpcConfig) -> PidSpeedController:
-        return cls(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.a_min, cfg.a_max, cfg.dt)
-
-    def reset(self) -> None:
-        self._integral = 0.0
-        self._prev_error = None
-
-    def __call__(self, speed: float, v_target: float) -> float:
-        """Acceleration command [m/s^2] for this period."""
-        e = v_target - speed
-        de = 0.0 if self._prev_error is None else (e - self._prev_error) / self.dt
-        self._prev_error = e
-        raw = self.kp * e + self.ki * (self._integral + e * self.dt) + self.kd * de
-        u = min(self.a_max, max(self.a_min, raw))
-        if u == raw:  # not saturated: integrate
-            self._integral += e * self.dt
-        return u
-
-
-def target_speed_acceleration(speed: float, v_target: float, cfg: MpcConfig, step: float) -> float:
-    """The ``--no-mpc`` command [m/s^2]: reach v* in one step of ``step`` [s], within the limits."""
-    return min(cfg.a_max, max(cfg.a_min, (v_target - speed) / step))
 
 
 # --------------------------------------------------------------------------------------------

@@ -16,20 +16,19 @@ import pytest
 from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
+from kdqn_sumo.control import idm_follow_command, stop_line_gap
 from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.inspector import (
     Action,
     InspectorConfig,
     Status,
     feasible_actions,
-    idm_follow_command,
     inspect,
     port_lane_offset,
     priority_list,
-    stop_line_gap,
     target_speed_after,
-    time_to_collision,
 )
+from kdqn_sumo.metrics import time_to_collision
 from kdqn_sumo.records import VehicleState
 
 G = RoundaboutGeometry()
