@@ -52,7 +52,7 @@ states are the rollout of eq. 36), which leaves 5 variables and at most 5 + 10 +
 It is solved by CasADi's ``sqpmethod`` with the dense active-set QP solver DAQP, exact Hessian
 (eigenvalues clipped to keep the QPs convex), ``expand=True``, quiet, warm-started from the
 shifted previous solution (primal and dual) and evaluated through ``Function.buffer`` on
-preallocated arrays. Measured with ``bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on
+preallocated arrays. Measured with ``mpc_scenes.bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on
 this 2-core machine: the whole ``solve()`` call median 0.20 ms, p99 1.1 ms (the solver alone
 0.14 / 0.93 ms; cold starts 0.20 / 1.1 ms), 2.6 SQP iterations on average, success 96 %; IPOPT
 with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, success 97 %. On
@@ -60,10 +60,10 @@ with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, succ
 qpOASES is as good as DAQP but prints a licence banner that cannot be switched off; qrqp has
 50-400 ms outliers; OSQP is inexact (more SQP iterations, 93 %). The failures are infeasible
 scenes, IPOPT agreeing. The rest of ``solve()`` (neighbour selection and prediction, initial
-guess, check: median 0.05 ms, a third of what the numpy version took) runs in plain floats and
-small CasADi functions (:func:`_select_fast`, :func:`_slots_function`,
-:func:`_distance_functions`, :func:`_candidates_function`); it gives the numpy version's
-neighbours, predictions and solutions bit for bit (on 46 000 random scenes and 10 000 solves;
+guess, check: median 0.05 ms, a third of what numpy took) runs in plain floats and
+small CasADi functions (:func:`select_neighbours`, :func:`_slots_function`,
+:func:`_distance_functions`, :func:`_candidates_function`); it gives the plain numpy
+reference's (tests/mpc_reference.py) neighbours, predictions and solutions bit for bit (on 46 000 random scenes and 10 000 solves;
 the tests pin it).
 
 The function from ``to_function`` never raises on failure: the solver status is read on every
@@ -76,25 +76,19 @@ puts it in ``info["mpc_fallback"]``).
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import functools
-import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from enum import StrEnum
-from pathlib import Path
 from typing import Any, Literal
 
 import casadi as ca
 import numpy as np
 
 from kdqn_sumo.control import PidSpeedController, target_speed_acceleration
-from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
-from kdqn_sumo.idm import IdmConfig, idm_acceleration
-from kdqn_sumo.io import atomic_write_text
+from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
@@ -414,8 +408,8 @@ def _slots_function(cfg: MpcConfig, ring: int) -> ca.Function:
 
     Slot j, when bit j of ``ring`` is set, holds the ring vehicle of q[7 j : 7 j + 7] =
     (-, th, r, v0, ha, v_end, t_clip): its positions at k = 1..n_p as
-    :func:`predict_neighbours` computes them (the same operations; polar angle th and radius
-    r, and as :func:`_travel`: speed v0 clipped, half acceleration ha, v_end reached at
+    the numpy reference computes them (the same operations; polar angle th and radius
+    r, and as :func:`_travel_at`: speed v0 clipped, half acceleration ha, v_end reached at
     t_clip), weight 1; else it is empty: far away (the ego's x, y in q[7 M:] + _FAR), weight 0.
     """
     M, n_p = cfg.max_neighbours, cfg.n_p
@@ -441,7 +435,7 @@ def _slots_function(cfg: MpcConfig, ring: int) -> ca.Function:
 
 def _slot_parameters(nv: VehicleState, th: float, cfg: MpcConfig) -> tuple[float, ...]:
     """A used slot's parameters in :func:`_slots_function` for ring vehicle ``nv`` at polar
-    angle ``th`` (numpy's atan2): as in predict_neighbours and _travel."""
+    angle ``th`` (numpy's atan2): as in :func:`_tracks` and :func:`_travel_at`."""
     a = nv.accel if cfg.neighbour_model == "constant_accel" else 0.0
     v0 = min(max(nv.speed, 0.0), cfg.v_max)
     v_end = 0.0 if a < 0.0 else cfg.v_max
@@ -500,29 +494,8 @@ def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
 
 
 # --------------------------------------------------------------------------------------------
-# Neighbour prediction and selection (numpy)
+# Neighbour prediction and selection
 # --------------------------------------------------------------------------------------------
-
-
-def _travel(v0: np.ndarray, a: np.ndarray, t: np.ndarray, v_cap: float) -> np.ndarray:
-    """Distance [m] covered at times ``t`` (T,) from speeds ``v0`` (n,) with constant
-    accelerations ``a`` (n,), the speed clipped to [0, v_cap]: shape (n, T)."""
-    v0 = np.clip(v0, 0.0, v_cap)
-    v_end = np.where(a < 0.0, 0.0, v_cap)
-    t_clip = np.divide(v_end - v0, a, out=np.full(a.shape, np.inf), where=a != 0.0)[:, None]
-    tc = np.minimum(t[None, :], t_clip)  # (n, T) time spent accelerating
-    v0, a, v_end = v0[:, None], a[:, None], v_end[:, None]
-    return v0 * tc + 0.5 * a * tc**2 + v_end * (t[None, :] - tc)
-
-
-def _entry_distance(x: np.ndarray, y: np.ndarray, h: np.ndarray, radius: float) -> np.ndarray:
-    """Distance [m] along heading ``h`` from (x, y) to the circle of ``radius`` about (0, 0),
-    entering it from outside; ``inf`` when the line does not enter it (all shapes (n,))."""
-    pd = x * np.cos(h) + y * np.sin(h)  # [m] p . d, negative when heading inwards
-    disc = pd * pd - (x * x + y * y - radius * radius)
-    outside = x * x + y * y > radius * radius
-    ok = outside & (pd < 0.0) & (disc >= 0.0)
-    return np.where(ok, -pd - np.sqrt(np.maximum(disc, 0.0)), np.inf)
 
 
 @functools.lru_cache(maxsize=8)
@@ -537,110 +510,28 @@ def _times_list(dt: float, n_p: int) -> tuple[float, ...]:
     return tuple(_times(dt, n_p).tolist())
 
 
-def predict_neighbours(
-    neighbours: Sequence[VehicleState], cfg: MpcConfig, v_cap: float | None = None
-) -> np.ndarray:
-    """Positions (n, n_p + 1, 2) [m] of the neighbours at k = 0 .. n_p, along their lanes.
-
-    Ring vehicles (``road`` RING) move counter-clockwise on the circle through their position;
-    approaching vehicles straight along their heading until they reach the ring
-    (``ring_entry_radius``), then counter-clockwise on it; outlet vehicles straight. Speed:
-    constant acceleration (``constant_accel``, speed clipped to [0, v_cap], default v_max) or
-    constant (``constant_speed``).
-    """
-    n = len(neighbours)
-    out = np.empty((n, cfg.n_p + 1, 2))
-    if n == 0:
-        return out
-    st = np.array([(nv.x, nv.y, nv.speed, nv.heading, nv.accel) for nv in neighbours])  # (n, 5)
-    acc = st[:, 4] if cfg.neighbour_model == "constant_accel" else np.zeros(n)
-    s = _travel(st[:, 2], acc, _times(cfg.dt, cfg.n_p), cfg.v_max if v_cap is None else v_cap)
-    on_ring = np.array([nv.road is Road.RING for nv in neighbours])
-    if on_ring.any():  # on the circle through the current position
-        x, y = st[on_ring, 0], st[on_ring, 1]
-        r = np.maximum(np.hypot(x, y), 1.0)[:, None]
-        ang = np.arctan2(y, x)[:, None] + s[on_ring] / r  # (m, T)
-        out[on_ring, :, 0] = r * np.cos(ang)
-        out[on_ring, :, 1] = r * np.sin(ang)
-    if not on_ring.all():  # straight along the heading ...
-        off = np.flatnonzero(~on_ring)
-        x, y, h, so = st[off, 0], st[off, 1], st[off, 3], s[off]
-        c, sn = np.cos(h), np.sin(h)
-        out[off, :, 0] = x[:, None] + so * c[:, None]
-        out[off, :, 1] = y[:, None] + so * sn[:, None]
-        approach = np.array([neighbours[i].road is Road.APPROACH for i in off])
-        re = cfg.ring_entry_radius
-        s_in = np.where(approach, _entry_distance(x, y, h, re), np.inf)  # (m,)
-        rows, cols = np.nonzero(so > s_in[:, None])
-        if rows.size:  # ... and, having reached the ring, counter-clockwise along it
-            # (only rows that reach it: s_in is finite there, inf * 0 elsewhere would be NaN)
-            s_r, c_r, sn_r = s_in[rows], c[rows], sn[rows]
-            ang_in = np.arctan2(y[rows] + s_r * sn_r, x[rows] + s_r * c_r)
-            ang = ang_in + (so[rows, cols] - s_r) / re
-            out[off[rows], cols, 0] = re * np.cos(ang)
-            out[off[rows], cols, 1] = re * np.sin(ang)
-    return out
-
-
-def _ego_reach(speed: float, cfg: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(s_min, s_max) (n_p + 1,) [m]: the least and most the ego can travel by each k."""
-    v0, acc = np.array([speed, speed]), np.array([cfg.a_min, cfg.a_max])
-    s = _travel(v0, acc, _times(cfg.dt, cfg.n_p), cfg.v_max)
-    return s[0], s[1]
-
-
-def select_neighbours(
-    ego: VehicleState, path: PathSpec, neighbours: Sequence[VehicleState], cfg: MpcConfig
-) -> tuple[list[int], np.ndarray]:
-    """Indices of the neighbours that matter (nearest first, at most ``max_neighbours``) and
-    all predicted positions (n, n_p + 1, 2).
-
-    A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor (laterally
-    between the ego's current offset and the path, widened by half the two widths and a margin),
-    ahead of the least the ego can travel and within the most it can travel plus the comfort
-    distance; and it is not behind the ego in its corridor now.
-    """
-    pred = predict_neighbours(neighbours, cfg)
-    if not neighbours:
-        return [], pred
-    origin = (ego.x, ego.y)
-    s, lat = path.frenet(pred, origin)  # (n, T) each
-    _, ego_lat = path.frenet(np.array([ego.x, ego.y]), origin)
-    lo, hi = min(0.0, float(ego_lat)), max(0.0, float(ego_lat))
-    widths = np.array([nv.width for nv in neighbours])[:, None]  # (n, 1) [m]
-    half = 0.5 * (ego.width + widths) + cfg.corridor_margin
-    in_corridor = (lat >= lo - half) & (lat <= hi + half)  # (n, T)
-    s_min, s_max = _ego_reach(ego.speed, cfg)
-    reach = s_max + cfg.d_safe + cfg.time_gap * cfg.v_max
-    ahead = (s > s_min[None, :]) & (s <= reach[None, :])
-    behind_now = in_corridor[:, 0] & (s[:, 0] <= 0.0)
-    relevant = np.any((in_corridor & ahead)[:, 1:], axis=1) & ~behind_now
-    idx = np.flatnonzero(relevant)
-    dist = np.hypot(pred[idx, 0, 0] - ego.x, pred[idx, 0, 1] - ego.y)
-    chosen = [int(i) for i in idx[np.argsort(dist, kind="stable")][: cfg.max_neighbours]]
-    return chosen, pred
-
-
-# The choice of select_neighbours without predicting every neighbour (MpcController.solve
-# uses it): plain floats instead of numpy, whose per-call overhead dominates at n <= ~15, and a
-# pre-filter that drops the neighbours that cannot matter, from bounds on where each can be
-# over the horizon (within its maximal travel of where it is; a ring vehicle on a ring path at
+# The one neighbour selector (select_neighbours), in plain floats: numpy's per-call overhead
+# dominates at n <= ~15. It gives the choice and the predictions of the plain numpy version
+# (tests/mpc_reference.py: predict every neighbour, then select) without predicting every
+# neighbour: a pre-filter drops the neighbours that cannot matter, from bounds on where each can
+# be over the horizon (within its maximal travel of where it is; a ring vehicle on a ring path at
 # a constant offset and an angle that only grows, tested at each k without its track). The
 # bounds only decide with a margin (_SKIP_M, _SKIP_RAD) far above the rounding of either
-# computation; the other neighbours are predicted (_tracks: predict_neighbours's operations in
-# the same order, bit for bit) and tested as in select_neighbours, but with math's atan2, which
-# may differ from numpy's in the last bit (only a tie to ~1e-14 m would tell). Pinned by
+# computation; the other neighbours are predicted (_tracks: the reference's operations in the
+# same order, bit for bit) and tested as the reference does, but with math's atan2, which may
+# differ from numpy's in the last bit (only a tie to ~1e-14 m would tell). Pinned by
 # tests/test_mpc.py::test_fast_selection_matches_the_full_one.
 _SKIP_M = 1e-6  # [m]
 _SKIP_RAD = 1e-9  # [rad]
-_TIE_M = 1e-9  # [m] nearer than this, two distances are compared as select_neighbours does
+_TIE_M = 1e-9  # [m] nearer than this, two distances are compared as the numpy reference does
 _HALF_PI = 0.5 * math.pi
 _TWO_PI = 2.0 * math.pi
 
 
 def _travel_at(v0: float, a: float, ts: Sequence[float], v_cap: float) -> list[float]:
-    """:func:`_travel` of one vehicle at the (increasing) times ``ts``, in plain floats: the
-    same operations (``v_end (t - tc)`` is 0 while ``tc = t``)."""
+    """Distance [m] covered at the (increasing) times ``ts`` from speed ``v0`` with constant
+    acceleration ``a``, the speed clipped to [0, v_cap], in plain floats: the reference
+    ``_travel``'s operations (``v_end (t - tc)`` is 0 while ``tc = t``)."""
     v0 = min(max(v0, 0.0), v_cap)
     ha = 0.5 * a
     if a == 0.0:
@@ -652,11 +543,24 @@ def _travel_at(v0: float, a: float, ts: Sequence[float], v_cap: float) -> list[f
     return [v0 * t + ha * (t * t) for t in ts[:n]] + [s_clip + v_end * (t - t_clip) for t in ts[n:]]
 
 
+def _entry_distance_at(x: float, y: float, c: float, sn: float, radius: float) -> float:
+    """Distance [m] along the unit direction (c, sn) from (x, y) to the circle of ``radius``
+    about (0, 0), entering it from outside; ``inf`` when the line does not enter it."""
+    pd = x * c + y * sn  # [m] p . d, negative when heading inwards
+    disc = pd * pd - (x * x + y * y - radius * radius)
+    if x * x + y * y > radius * radius and pd < 0.0 and disc >= 0.0:
+        return -pd - math.sqrt(max(disc, 0.0))
+    return math.inf
+
+
 def _tracks(
     vehicles: Sequence[VehicleState], cfg: MpcConfig, ts: Sequence[float]
 ) -> list[tuple[list[float], list[float]]]:
-    """:func:`predict_neighbours` at the times ``ts`` as (xs, ys) per vehicle, in plain floats,
-    the same operations in the same order. numpy's hypot is the C library's, as the modulus
+    """Positions of ``vehicles`` along their lanes at the times ``ts``, as (xs, ys) per vehicle:
+    ring vehicles counter-clockwise on the circle through their position; approaching ones
+    straight along their heading until they reach the ring (``ring_entry_radius``), then on it;
+    outlet ones straight. Plain floats, the reference ``predict_neighbours``'s operations in
+    the same order. numpy's hypot is the C library's, as the modulus
     of a complex number (math.hypot is not), and numpy's atan2 is its own (SIMD; math's is
     the C library's): the polar angles come from one numpy call."""
     cos, sin, inf = math.cos, math.sin, math.inf
@@ -686,12 +590,7 @@ def _tracks(
             ax.append(nv.x)
             continue
         x, y, c, sn = nv.x, nv.y, cos(nv.heading), sin(nv.heading)
-        s_in = inf
-        if nv.road is Road.APPROACH:  # _entry_distance
-            pd = x * c + y * sn
-            disc = pd * pd - (x * x + y * y - re * re)
-            if x * x + y * y > re * re and pd < 0.0 and disc >= 0.0:
-                s_in = -pd - math.sqrt(max(disc, 0.0))
+        s_in = _entry_distance_at(x, y, c, sn, re) if nv.road is Road.APPROACH else inf
         geo.append((c, sn, s_in))
     n_ring = len(ay)
     for nv, s, g in zip(vehicles, travel, geo, strict=True):
@@ -744,16 +643,23 @@ def _ego_reach_at(speed: float, cfg: MpcConfig, ts: Sequence[float]) -> tuple[li
     ] + [s_hi + cap * (t - t_hi) + d_safe + d_gap for t in ts[n_hi:]]
 
 
-def _select_fast(
+def select_neighbours(
     ego: VehicleState,
     path: PathSpec,
     neighbours: Sequence[VehicleState],
     cfg: MpcConfig,
     ts: Sequence[float],
 ) -> tuple[list[int], list[tuple[list[float], list[float]] | None]]:
-    """:func:`select_neighbours`'s choice and the chosen neighbours' predicted positions
-    (xs, ys) at k = 1 .. n_p (``ts`` the prediction instants k dt, k = 0 .. n_p) where they
-    have been predicted, else None: ring vehicles, for :func:`_slots_function`."""
+    """Indices of the neighbours that matter (nearest first, at most ``max_neighbours``) and
+    the chosen ones' predicted positions (xs, ys) at k = 1 .. n_p (``ts`` the prediction
+    instants k dt, k = 0 .. n_p) where they have been predicted, else None (ring vehicles: their
+    tracks come from :func:`_slots_function`).
+
+    A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor
+    (laterally between the ego's current offset and the path, widened by half the two widths
+    and a margin), ahead of the least the ego can travel and within the most it can travel plus
+    the comfort distance; and it is not behind the ego in its corridor now.
+    """
     if not neighbours:
         return [], []
     atan2, hypot = math.atan2, math.hypot
@@ -895,7 +801,7 @@ def _select_fast(
     m = cfg.max_neighbours
     head = relevant[: m + 1]
     if any(b[0] - a[0] < _TIE_M for a, b in zip(head, head[1:], strict=False)):
-        # the order rests on rounding: the distances exactly as select_neighbours's
+        # the order rests on rounding: the distances exactly as the numpy reference's
         todo = [r[2] for r in relevant if r[3] is None]
         new = iter(_tracks(todo, cfg, ts) if todo else [])
         relevant = [r if r[3] is not None else (*r[:3], next(new)) for r in relevant]
@@ -1239,10 +1145,10 @@ class MpcController:
     ) -> list[int]:
         """Set the solver's inputs but the initial guess: x0, v*, path, gains and, for the
         neighbours :func:`select_neighbours` chooses (returned), nb and w: the ring vehicles'
-        tracks and the empty slots by :func:`_slots_function`, then the tracks
-        :func:`_select_fast` has predicted already."""
+        tracks and the empty slots by :func:`_slots_function`, then the tracks it has
+        predicted already."""
         cfg = self.cfg
-        chosen, tracks = _select_fast(ego, path, neighbours, cfg, _times_list(cfg.dt, cfg.n_p))
+        chosen, tracks = select_neighbours(ego, path, neighbours, cfg, _times_list(cfg.dt, cfg.n_p))
         if path.kind is PathKind.RING:  # path.as_parameter()
             p = (1.0, path.radius, 0.0, 0.0, 0.0)
         else:
@@ -1435,280 +1341,3 @@ def _as_held(r: MpcResult) -> MpcResult:
         iterations=r.iterations,
         held=True,
     )
-
-
-# --------------------------------------------------------------------------------------------
-# Recorded scenes and the benchmark (``kdqn-sumo bench mpc``)
-# --------------------------------------------------------------------------------------------
-
-_SCENE_FORMAT = 1
-# The synthetic ego's IDM: the HDVs' textbook values with a standstill gap that keeps D_safe
-# (4.7 m car + 4 m gap > 8 m centre to centre) and a longer time gap.
-_SCENE_IDM = IdmConfig(min_gap=4.0, time_gap=1.5)
-
-
-@dataclass(frozen=True, slots=True)
-class MpcScene:
-    """One MPC call as the env makes it: consecutive scenes of one episode share ``episode``
-    (the benchmark resets the warm start between episodes)."""
-
-    ego: VehicleState
-    v_target: float  # [m/s] v* of the high-level action
-    neighbours: tuple[VehicleState, ...]
-    path: PathSpec
-    episode: int = 0
-
-
-def _state_to_dict(v: VehicleState) -> dict[str, Any]:
-    d = asdict(v)
-    d["road"] = v.road.value
-    return d
-
-
-def _state_from_dict(d: dict[str, Any]) -> VehicleState:
-    names = {f.name for f in fields(VehicleState)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise UserError(f"vehicle state: unknown key(s) {', '.join(unknown)}")
-    d = dict(d)
-    d["road"] = Road(d.get("road", Road.RING.value))
-    return VehicleState(**d)
-
-
-def save_scenes(path: Path | str, scenes: Sequence[MpcScene]) -> None:
-    """Write scenes as JSON ``{"format": 1, "scenes": [...]}``, atomically."""
-    rows = [
-        {
-            "episode": sc.episode,
-            "v_target": sc.v_target,
-            "ego": _state_to_dict(sc.ego),
-            "neighbours": [_state_to_dict(nv) for nv in sc.neighbours],
-            "path": {
-                "kind": sc.path.kind.value,
-                "radius": sc.path.radius,
-                "x0": sc.path.x0,
-                "y0": sc.path.y0,
-                "heading": sc.path.heading,
-            },
-        }
-        for sc in scenes
-    ]
-    atomic_write_text(Path(path), json.dumps({"format": _SCENE_FORMAT, "scenes": rows}) + "\n")
-
-
-def load_scenes(path: Path | str) -> list[MpcScene]:
-    """Read scenes written by :func:`save_scenes`.
-
-    Raises:
-        UserError: on a missing, unreadable or malformed file.
-    """
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UserError(f"cannot read MPC scenes {path}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(data, dict) or data.get("format") != _SCENE_FORMAT:
-        raise UserError(f"{path}: not an MPC scene file of format {_SCENE_FORMAT}")
-    try:
-        return [
-            MpcScene(
-                ego=_state_from_dict(row["ego"]),
-                v_target=float(row["v_target"]),
-                neighbours=tuple(_state_from_dict(nv) for nv in row["neighbours"]),
-                path=PathSpec(
-                    PathKind(row["path"]["kind"]),
-                    float(row["path"]["radius"]),
-                    float(row["path"]["x0"]),
-                    float(row["path"]["y0"]),
-                    float(row["path"]["heading"]),
-                ),
-                episode=int(row.get("episode", 0)),
-            )
-            for row in data["scenes"]
-        ]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise UserError(f"{path}: malformed MPC scene ({exc})") from None
-
-
-def _advance(v: VehicleState, dt: float, accel: float, cfg: MpcConfig) -> VehicleState:
-    """``v`` moved ``dt`` [s] along its lane with ``accel`` [m/s^2] (speed clipped to
-    [0, v_max]): counter-clockwise on the ring, straight elsewhere; an approaching vehicle that
-    reaches ``ring_entry_radius`` goes on on the outer lane (as :func:`predict_neighbours`)."""
-    s = float(_travel(np.array([v.speed]), np.array([accel]), np.array([dt]), cfg.v_max)[0, 0])
-    speed = min(cfg.v_max, max(0.0, v.speed + accel * dt))
-    road, lane = v.road, v.ring_lane
-    if v.road is Road.APPROACH:
-        xyh = np.array([[v.x], [v.y], [v.heading]])
-        s_in = float(_entry_distance(*xyh, cfg.ring_entry_radius)[0])
-        if s >= s_in:
-            v = dataclasses.replace(
-                v, x=v.x + s_in * math.cos(v.heading), y=v.y + s_in * math.sin(v.heading)
-            )
-            s -= s_in
-            road, lane = Road.RING, 0
-    if road is Road.RING:
-        r = max(v.radius, 1.0)
-        ang = math.atan2(v.y, v.x) + s / r
-        x, y, h = r * math.cos(ang), r * math.sin(ang), ang + 0.5 * math.pi
-    else:
-        x, y, h = v.x + s * math.cos(v.heading), v.y + s * math.sin(v.heading), v.heading
-    h = math.atan2(math.sin(h), math.cos(h))
-    return dataclasses.replace(
-        v, x=x, y=y, speed=speed, heading=h, accel=accel, road=road, ring_lane=lane
-    )
-
-
-def _ring_vehicle(
-    vid: str, geo: RoundaboutGeometry, ring_lane: int, angle: float, speed: float
-) -> VehicleState:
-    """A vehicle on a ring lane's centre line at polar ``angle`` [rad], driving CCW."""
-    r = geo.lane_radius(ring_lane)
-    x, y, h = r * math.cos(angle), r * math.sin(angle), wrap_angle(angle + 0.5 * math.pi)
-    return VehicleState(vid, x, y, speed, h, Road.RING, ring_lane)
-
-
-def _hdv_accel(nv: VehicleState, ego: VehicleState) -> float:
-    """The synthetic HDVs keep their acceleration, except the follower ``hdv9``, which drives
-    by the IDM behind the ego (a follower that drove through the ego would be no scene)."""
-    if nv.id != "hdv9":
-        return nv.accel
-    gap = max(0.1, nv.distance_to(ego) - 0.5 * (nv.length + ego.length))
-    return idm_acceleration(nv.speed, 20.0, gap, ego.speed)
-
-
-def synthetic_scenes(
-    n: int,
-    seed: int,
-    cfg: MpcConfig | None = None,
-    geometry: RoundaboutGeometry | None = None,
-    episode_len: int = 20,
-) -> list[MpcScene]:
-    """``n`` scenes of roundabout traffic for the benchmark and tests, seeded by ``seed``.
-
-    Episodes of up to ``episode_len`` consecutive MPC periods (dt apart), of four kinds: open
-    road (neighbours only on the other lane or behind), following a leader, a leader that starts
-    braking (2-6 m/s^2, to a stop), and an approach arm towards the ring (until the ego reaches
-    it). HDV speeds are N(20, 3) m/s (paper: 20 m/s +- 15 %). The ego moves by the IDM
-    (``kdqn_sumo.idm``) towards v*, which changes like the FASTER/SLOWER actions; the HDVs at
-    constant acceleration. As in real traffic, some scenes end up closer than D_safe (a leader
-    braking harder than the ego's IDM expects, HDVs crossing the approach at the ring), which
-    makes their MPC problem infeasible: the fallback is part of what is measured.
-    """
-    cfg = cfg or MpcConfig()
-    geo = geometry or RoundaboutGeometry()
-    rng = np.random.default_rng(seed)
-    scenes: list[MpcScene] = []
-    episode = 0
-    while len(scenes) < n:
-        kind = rng.choice(["open", "follow", "braking", "approach"], p=[0.25, 0.3, 0.3, 0.15])
-        lane = int(rng.integers(0, 2))
-        phi = float(rng.uniform(-math.pi, math.pi))  # [rad] the ego's polar angle
-        r_lane = geo.lane_radius(lane)
-        v_ego = float(rng.uniform(8.0, 22.0))
-        v_target = float(rng.choice([10.0, 15.0, 20.0, 25.0]))
-        nbs = []
-        for i in range(int(rng.integers(1, 5))):  # traffic on the other lane, within 60 m
-            ang = phi + float(rng.uniform(-60.0, 60.0)) / r_lane
-            nbs.append(_ring_vehicle(f"hdv{i}", geo, 1 - lane, ang, float(rng.normal(20.0, 3.0))))
-        if kind == "approach":
-            arm = int(rng.integers(0, geo.n_arms))
-            ang = geo.merge_angle(arm)
-            r0 = geo.outer_radius + float(rng.uniform(15.0, 60.0))
-            heading = wrap_angle(ang + math.pi)  # radially inwards (the arm's axis, roughly)
-            x0, y0 = r0 * math.cos(ang), r0 * math.sin(ang)
-            ego = VehicleState("ego", x0, y0, v_ego, heading, Road.APPROACH, None, 0, arm)
-            path = PathSpec.straight(x0, y0, heading)
-            ahead = float(rng.uniform(12.0, 40.0))  # a slower vehicle ahead on the approach
-            x1, y1 = x0 + ahead * math.cos(heading), y0 + ahead * math.sin(heading)
-            speed = float(rng.uniform(3.0, 15.0))
-            nbs.append(VehicleState("hdv7", x1, y1, speed, heading, Road.APPROACH, None, 0, arm))
-        else:
-            ego = _ring_vehicle("ego", geo, lane, phi, v_ego)
-            path = PathSpec.ring(r_lane)
-        if kind in ("open", "approach"):  # a follower
-            ang = phi - float(rng.uniform(12.0, 40.0)) / r_lane
-            nbs.append(_ring_vehicle("hdv9", geo, lane, ang, float(rng.normal(20.0, 3.0))))
-        brake_at, brake_acc = -1, 0.0
-        if kind in ("follow", "braking"):  # a leader
-            ang = phi + float(rng.uniform(12.0, 45.0)) / r_lane
-            speed = float(np.clip(rng.normal(16.0, 4.0), 3.0, 24.0))
-            nbs.append(_ring_vehicle("hdv8", geo, lane, ang, speed))
-        if kind == "braking":
-            brake_at = int(rng.integers(0, episode_len // 2))
-            brake_acc = float(rng.uniform(-6.0, -2.0))
-        for step in range(episode_len):
-            if len(scenes) >= n or (kind == "approach" and ego.radius < geo.outer_radius):
-                break
-            if rng.random() < 0.1:  # a FASTER / SLOWER action
-                v_target = float(np.clip(v_target + rng.choice([-5.0, 5.0]), 5.0, 25.0))
-            scenes.append(MpcScene(ego, v_target, tuple(nbs), path, episode))
-            if step == brake_at:
-                nbs = [
-                    dataclasses.replace(nv, accel=brake_acc) if nv.id == "hdv8" else nv
-                    for nv in nbs
-                ]
-            # the ego: IDM towards v* behind the nearest vehicle that matters
-            chosen, _ = select_neighbours(ego, path, nbs, cfg)
-            gap, v_lead = None, None
-            if chosen:
-                lead = nbs[chosen[0]]
-                gap = max(0.1, ego.distance_to(lead) - 0.5 * (ego.length + lead.length))
-                v_lead = lead.speed
-            acc = idm_acceleration(ego.speed, max(v_target, 1.0), gap, v_lead, _SCENE_IDM)
-            ego = _advance(ego, cfg.dt, min(cfg.a_max, max(cfg.a_min, acc)), cfg)
-            nbs = [_advance(nv, cfg.dt, _hdv_accel(nv, ego), cfg) for nv in nbs]
-        episode += 1
-    return scenes
-
-
-def bench_mpc(
-    scenes: Sequence[MpcScene],
-    repeats: int = 3,
-    cfg: MpcConfig | None = None,
-    warm_start: bool = True,
-) -> dict[str, float | str]:
-    """Time :meth:`MpcController.solve` over ``scenes`` in order, ``repeats`` times.
-
-    The warm start is cleared at each new episode (and before every solve with
-    ``warm_start=False``). One untimed pass warms up first. Times are wall times
-    (``time.perf_counter``) of the whole call: neighbour prediction and selection, initial
-    guess, solver, check, fallback; ``solver_*`` of the NLP solver alone, where it ran.
-
-    Returns ``mpc.median_ms``, ``mpc.p99_ms``, ``mpc.mean_ms``, ``mpc.max_ms``,
-    ``mpc.success_rate`` (solved and checked, no fallback), ``mpc.n_solves``,
-    ``mpc.mean_iterations``, ``mpc.solver_median_ms``, ``mpc.solver_p99_ms``, ``mpc.solver``.
-    """
-    if not scenes:
-        raise UserError("bench_mpc: no scenes")
-    if repeats < 1:
-        raise UserError(f"bench_mpc: repeats must be at least 1, got {repeats}")
-    ctrl = MpcController(cfg)
-
-    def run() -> list[MpcResult]:
-        out = []
-        episode = None
-        for sc in scenes:
-            if not warm_start or sc.episode != episode:
-                ctrl.reset()
-                episode = sc.episode
-            out.append(ctrl.solve(sc.ego, sc.v_target, sc.neighbours, sc.path))
-        return out
-
-    run()  # warm-up
-    results = [r for _ in range(repeats) for r in run()]
-    t = np.array([r.solve_ms for r in results])
-    ts = np.array([r.solver_ms for r in results if r.solver_ms > 0.0] or [0.0])
-    return {
-        "mpc.median_ms": float(np.median(t)),
-        "mpc.p99_ms": float(np.percentile(t, 99)),
-        "mpc.mean_ms": float(t.mean()),
-        "mpc.max_ms": float(t.max()),
-        "mpc.success_rate": float(np.mean([not r.fallback for r in results])),
-        "mpc.n_solves": float(t.size),
-        "mpc.mean_iterations": float(np.mean([r.iterations for r in results])),
-        "mpc.solver_median_ms": float(np.median(ts)),
-        "mpc.solver_p99_ms": float(np.percentile(ts, 99)),
-        "mpc.solver": ctrl.cfg.solver,
-    }

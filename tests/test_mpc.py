@@ -9,22 +9,12 @@ import warnings
 
 import numpy as np
 import pytest
+from mpc_reference import predict_neighbours, select_neighbours
 
+from kdqn_sumo.control import PidSpeedController
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.mpc import (
-    MpcConfig,
-    MpcController,
-    MpcScene,
-    PathSpec,
-    PidSpeedController,
-    bench_mpc,
-    constant_profiles,
-    load_scenes,
-    predict_neighbours,
-    save_scenes,
-    select_neighbours,
-    synthetic_scenes,
-)
+from kdqn_sumo.mpc import MpcConfig, MpcController, PathSpec, constant_profiles
+from kdqn_sumo.mpc_scenes import MpcScene, bench_mpc, load_scenes, save_scenes, synthetic_scenes
 from kdqn_sumo.records import Road, VehicleState
 
 CFG = MpcConfig()
