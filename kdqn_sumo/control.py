@@ -21,6 +21,7 @@ from kdqn_sumo.idm import idm_acceleration
 from kdqn_sumo.inspector import Action, InspectorConfig, Status, classify_pair, ego_path
 from kdqn_sumo.prediction import (
     Paths,
+    Scene,
     centre,
     current_lane,
     ego_half,
@@ -135,36 +136,36 @@ def idm_follow_command(
     t = sample_times(cfg)
     rows: dict[str, tuple[float, ...]] = {}
 
-    def evaluate(profiles: list[float], rank: bool) -> list[tuple[float, bool, tuple]]:
-        """(acceleration, free, ranking key) of constant-acceleration profiles."""
+    def predicted(profiles: list[float]) -> Scene:
+        """The prediction of constant-acceleration profiles (one ego row each)."""
         prof = np.array(profiles, dtype=float)
         targets = np.where(prof > 0.0, v_des, np.where(prof < 0.0, 0.0, v))
         rates = (np.where(prof > 0.0, prof, 1.0), np.where(prof < 0.0, -prof, 1.0))
-        scene = predict(
+        return predict(
             ego, [row] * len(prof), list(targets), hyps, geometry, cfg, t, ego_half(ego, cfg),
             rates, core_from=0, rows=rows,
         )  # fmt: skip
+
+    def judge(scene: Scene, i: int, a: float, rank: bool) -> tuple[float, bool, tuple]:
+        """(acceleration, free, ranking key) of the profile of ego row ``i``."""
         assert scene.core is not None
-        out = []
-        for i, a in enumerate(profiles):
-            first, contact = math.inf, math.inf
-            for j in np.flatnonzero(scene.overlap[i].any(axis=1) | scene.tail[i]):
-                nb = hyps[int(j)][0]
-                if nb.id == leader_id:
-                    continue  # followed by IDM
-                res = classify_pair(scene, i, int(j), nb, ego, True, cfg)
-                if res.status is Status.SAFE:
-                    continue
-                first = min(first, float(scene.t[res.first_k]))
-                if not rank:
-                    break
-                hit = scene.core[i, int(j)]
-                if hit.any():
-                    contact = min(contact, float(scene.t[np.argmax(hit)]))
-            # Ranking when nothing is clear: no contact of the bare cars (or the latest), then
-            # the latest overlap of the expanded boundary, then the least braking.
-            out.append((a, first == math.inf, (contact, first, a)))
-        return out
+        first, contact = math.inf, math.inf
+        for j in np.flatnonzero(scene.overlap[i].any(axis=1) | scene.tail[i]):
+            nb = hyps[int(j)][0]
+            if nb.id == leader_id:
+                continue  # followed by IDM
+            res = classify_pair(scene, i, int(j), nb, ego, True, cfg)
+            if res.status is Status.SAFE:
+                continue
+            first = min(first, float(scene.t[res.first_k]))
+            if not rank:
+                break
+            hit = scene.core[i, int(j)]
+            if hit.any():
+                contact = min(contact, float(scene.t[np.argmax(hit)]))
+        # Ranking when nothing is clear: no contact of the bare cars (or the latest), then
+        # the latest overlap of the expanded boundary, then the least braking.
+        return (a, first == math.inf, (contact, first, a))
 
     a_line = None
     gap_line = stop_line_gap(ego, geometry, cfg)
@@ -172,8 +173,12 @@ def idm_follow_command(
         a_line = idm_acceleration(v, v_des, max(gap_line + cfg.idm.min_gap, 0.1), 0.0, cfg.idm)
         if a_line <= -cfg.idm.emergency_decel:
             a_line = None  # too late to stop at the line: it has to go on
-    first_try = evaluate([acc], rank=a_line is None)
-    if first_try[0][1]:
+    # The slower constant accelerations of 3) below, predicted with the IDM command at once
+    # (one prediction instead of two; each row's numbers are the same either way).
+    lower = [a for a in _follow_profiles(cfg) if a < acc - 0.05] if a_line is None else []
+    scene = predicted([acc, *lower])
+    first_try = judge(scene, 0, acc, rank=a_line is None)
+    if first_try[1]:
         return acc
     if a_line is not None:
         # Wait at the yield line (behind any queue) for a gap, as the HDVs do (Sec. IV-A).
@@ -182,8 +187,7 @@ def idm_follow_command(
     # 3) otherwise the highest slower constant acceleration that is clear; if none is, the one
     #    that avoids contact of the bare cars and whose first overlap comes latest (the least
     #    braking among equals).
-    lower = [a for a in _follow_profiles(cfg) if a < acc - 0.05]
-    tried = first_try + (evaluate(lower, rank=True) if lower else [])
+    tried = [first_try, *(judge(scene, i, a, rank=True) for i, a in enumerate(lower, 1))]
     for a, free, _ in tried:
         if free:
             return a

@@ -356,34 +356,36 @@ def _follower_brakes_in_time(
     row's final speed with the ego as leader; otherwise the row's own speed profile (recovering
     it by free-road IDM after braking).
     """
-    t = scene.t
-    gap0 = scene.dist[a, j] - 0.5 * (ego.length + nb.length)  # (K,) as the row predicts
-    v_ego, v_row = scene.v_ego[a], scene.v_nb[j]
-    v_des = max(float(v_row[-1]), 0.1)
-    v, lag = float(v_row[0]), 0.0  # speed, and metres behind the row's prediction
-    for k in range(len(t)):
-        gap = float(gap0[k]) + lag
-        if k + 1 < len(t):
-            h = float(t[k + 1] - t[k])
-            acc = (float(v_row[k + 1]) - float(v_row[k])) / h
+    # (plain floats: the loop is scalar)
+    t = scene.t.tolist()
+    gap0 = (scene.dist[a, j] - 0.5 * (ego.length + nb.length)).tolist()  # (K,) as predicted
+    v_ego, v_row, follower = scene.v_ego[a].tolist(), scene.v_nb[j].tolist(), follower.tolist()
+    v_des = max(v_row[-1], 0.1)
+    v, lag = v_row[0], 0.0  # speed, and metres behind the row's prediction
+    n = len(t)
+    for k in range(n):
+        gap = gap0[k] + lag
+        if k + 1 < n:
+            h = t[k + 1] - t[k]
+            acc = (v_row[k + 1] - v_row[k]) / h
         else:
             h, acc = 0.0, 0.0
         if follower[k]:
             if gap < cfg.follower_min_gap:
                 return False
-            acc = idm_acceleration(v, v_des, gap, float(v_ego[k]), cfg.idm)
+            acc = idm_acceleration(v, v_des, gap, v_ego[k], cfg.idm)
             if acc < -cfg.follower_max_decel:
                 return False
-        elif v < float(v_row[k]) - 1e-6:
-            acc = idm_acceleration(v, max(float(v_row[k]), 0.1), None, None, cfg.idm)
+        elif v < v_row[k] - 1e-6:
+            acc = idm_acceleration(v, max(v_row[k], 0.1), None, None, cfg.idm)
         if h > 0.0:
             v_next = max(v + acc * h, 0.0)
-            lag += 0.5 * (float(v_row[k]) + float(v_row[k + 1])) * h - 0.5 * (v + v_next) * h
+            lag += 0.5 * (v_row[k] + v_row[k + 1]) * h - 0.5 * (v + v_next) * h
             v = v_next
     # Still closing at the end: could it match the ego's speed in the remaining gap?
-    dv = v - float(v_ego[-1])
+    dv = v - v_ego[-1]
     if follower[-1] and dv > 0.0:
-        gap = float(gap0[-1]) + lag - cfg.follower_min_gap
+        gap = gap0[-1] + lag - cfg.follower_min_gap
         return dv * dv / (2.0 * max(gap, 0.1)) <= cfg.follower_max_decel
     return True
 
@@ -417,22 +419,24 @@ def classify_pair(
       (``Scene.tail``): UNSAFE ("behind").
     """
     ov = scene.overlap[a, j]
-    if not ov.any():
+    k = int(np.argmax(ov))
+    if not ov[k]:  # no overlap
         if scene.tail[a, j]:
             return PairResult(Status.UNSAFE, len(scene.t) - 1, "behind")
         return PairResult(Status.SAFE, -1, "")
-    same = (scene.ego_code[a] == scene.nb_code[j]) & (scene.ego_code[a] >= 0)
-    ahead = scene.lon[a, j] > 0.0
-    k = int(np.argmax(ov))
-    if same[k] and not ahead[k]:
-        if _follower_brakes_in_time(scene, a, j, nb, ego, same & ~ahead, cfg):
+    code_e, code_n = int(scene.ego_code[a, k]), int(scene.nb_code[j, k])
+    same_k = code_e == code_n and code_e >= 0
+    if same_k and not scene.lon[a, j, k] > 0.0:
+        same = (scene.ego_code[a] == scene.nb_code[j]) & (scene.ego_code[a] >= 0)
+        behind = same & ~(scene.lon[a, j] > 0.0)
+        if _follower_brakes_in_time(scene, a, j, nb, ego, behind, cfg):
             return PairResult(Status.SAFE, -1, "")
         return PairResult(Status.UNSAFE, k, "behind")
-    if same[k]:
+    if same_k:
         if lane_keeping:
             return PairResult(Status.LEADER, k, "leader")
         return PairResult(Status.UNSAFE, k, "adjacent")
-    both_ring = 100 <= scene.ego_code[a, k] < 200 and 100 <= scene.nb_code[j, k] < 200
+    both_ring = 100 <= code_e < 200 and 100 <= code_n < 200
     kind = "adjacent" if (both_ring or not lane_keeping) else "crossing"
     return PairResult(Status.UNSAFE, k, kind)
 
@@ -519,9 +523,14 @@ def inspect(
     if hyps:
         # One prediction for all candidates plus the constant-speed row of time_to_collision().
         t = sample_times(cfg, with_ttc=True)
+        by_lane: dict[int, tuple[float, ...]] = {}  # the ego's path by lane after the action
+        for a in (*candidates, IDLE):
+            lane = lane_after(ego, a, geometry)
+            if lane not in by_lane:
+                by_lane[lane] = ego_path(ego, a, geometry, cfg)
         scene = predict(
             ego,
-            [*(ego_path(ego, a, geometry, cfg) for a in candidates), ego_path(ego, IDLE, geometry, cfg)],
+            [*(by_lane[lane_after(ego, a, geometry)] for a in (*candidates, IDLE))],
             [*(target_speed_after(target_speed, a, cfg) for a in candidates), max(ego.speed, 0.0)],
             hyps, geometry, cfg, t, ego_half(ego, cfg), core_from=len(candidates),
         )  # fmt: skip

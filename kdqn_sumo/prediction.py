@@ -163,6 +163,7 @@ def path_of(
     *,
     lane_shift: int = 0,
     exit_arm: int | None = None,
+    ports: _Geo | None = None,
 ) -> tuple[float, ...]:
     """The path parameters of a vehicle's centre (see ``_PATH_FIELDS``), with an optional lane
     change (SUMO's are instantaneous: the path jumps sideways to the other lane).
@@ -174,7 +175,9 @@ def path_of(
       straight connection to the start of the outlet lane of the same index, then that lane;
     * outlet (the exit junction lanes included): straight along its heading.
     """
-    g = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
+    g = ports or port_geometry(
+        geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
+    )
     inf = math.inf
     ch, sh = math.cos(v.heading), math.sin(v.heading)
     lane0 = current_lane(v, geometry)
@@ -488,9 +491,10 @@ def predict(
     n_a = len(ego_rows)
     nbs = [n for n, _, _ in hyps]
     rows = {} if rows is None else rows
+    ports = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
     for n in nbs:
         if n.id not in rows:
-            rows[n.id] = path_of(n, geometry, cfg, exit_arm=n.exit_arm)
+            rows[n.id] = path_of(n, geometry, cfg, exit_arm=n.exit_arm, ports=ports)
     paths = Paths.of([*ego_rows, *(rows[n.id] for n in nbs)])
     if ego_rates is None:
         ego_rates = (np.full(n_a, cfg.ego_accel), np.full(n_a, cfg.ego_decel))
