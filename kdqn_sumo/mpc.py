@@ -78,6 +78,9 @@ from __future__ import annotations
 import bisect
 import functools
 import math
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -444,6 +447,37 @@ def _slot_parameters(nv: VehicleState, th: float, cfg: MpcConfig) -> tuple[float
 
 
 _UNUSED_SLOT = (0.0,) * _SLOT
+
+
+# The solver's functions (the NLP's and its derivatives', evaluated at every SQP iteration) are
+# compiled to C (CasADi's JIT, gcc -O0: 1-2 s once per configuration and process) when a C
+# compiler is found: the whole solve() is then ~30 % faster. The compiled code does the same
+# floating-point operations in the same order as CasADi's virtual machine: the solutions are
+# the same bit for bit (checked on the recorded scenes and on the fixed-seed runs). KDQN_MPC_JIT=0
+# switches it off.
+_SOLVERS: dict[MpcConfig, ca.Function] = {}
+
+
+def _jit_options(directory: str) -> dict[str, Any] | None:
+    """CasADi's JIT options for the solver, its files in ``directory`` (removed by the caller
+    once the library is loaded), or None (switched off, or no C compiler)."""
+    if os.environ.get("KDQN_MPC_JIT", "1") == "0":
+        return None
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None
+    return {
+        "jit": True,
+        "compiler": "shell",
+        "jit_name": "mpc_solver",
+        "jit_cleanup": False,
+        "jit_options": {
+            "compiler": cc,
+            "flags": ["-O0"],
+            "directory": directory + os.sep,
+            "cleanup": False,
+        },
+    }
 
 
 def _solver_options(cfg: MpcConfig) -> tuple[str, dict[str, Any]]:
@@ -924,7 +958,10 @@ class MpcController:
         cfg = self.cfg
         M, n_p = cfg.max_neighbours, cfg.n_p
         rollout = _rollout_function(cfg)
-        self._solver = _Buffered(self._build(rollout))
+        solver = _SOLVERS.get(cfg)
+        if solver is None:  # (built once per configuration and process: the JIT compiles it)
+            solver = _SOLVERS[cfg] = self._build(rollout)
+        self._solver = _Buffered(solver)
         # the solver's inputs (x0, v*, path, gains, nb, w, u0, lam0): x0 (4), v* (1), path (5)
         # and gains (2) in one buffer, set in one go; views of nb (2M, n_p) (writing them sets
         # the input): its slot rows (M, n_p)
@@ -1006,10 +1043,21 @@ class MpcController:
             opti.subject_to(vs >= cfg.v_min)
         opti.minimize(J)
         name, opts = _solver_options(cfg)
+        args = ("mpc", [x0, v_ref, path, gains, nb, w, u, opti.lam_g], [u, opti.lam_g, X, delta])
+        with tempfile.TemporaryDirectory(prefix="kdqn_mpc_jit_") as tmp:
+            jit = _jit_options(tmp)
+            if jit is not None:
+                opti.solver(name, opts | jit)
+                cwd = os.getcwd()
+                try:
+                    os.chdir(tmp)  # CasADi writes its source file into the working directory
+                    return opti.to_function(*args)  # (the loaded library outlives its file)
+                except RuntimeError:  # no working C compiler after all: the virtual machine
+                    pass
+                finally:
+                    os.chdir(cwd)
         opti.solver(name, opts)
-        return opti.to_function(
-            "mpc", [x0, v_ref, path, gains, nb, w, u, opti.lam_g], [u, opti.lam_g, X, delta]
-        )
+        return opti.to_function(*args)
 
     def _slots_buffer(self, ring: int) -> _Buffered:
         """The :func:`_slots_function` of the slots in bit mask ``ring``, on the solver's
