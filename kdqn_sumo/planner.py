@@ -18,6 +18,7 @@ paper leaves open is a field of :class:`PlannerConfig` with its unit and the rea
 
 from __future__ import annotations
 
+import functools
 import heapq
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -505,15 +506,26 @@ def ring_node(geometry: RoundaboutGeometry, polar_angle: float) -> int:
     lanes between its nodes: segment ``2 i`` runs from arm i's diverge point to its merge point
     (along the port), segment ``2 i + 1`` from arm i's merge point to arm i+1's diverge point.
     """
-    base = geometry.diverge_angle(0)
+    base, bounds = _ring_node_bounds(geometry)
     rel = ccw_delta(base, polar_angle)
     node = 0
+    for j, b in enumerate(bounds):
+        if rel >= b:
+            node = j
+    return node
+
+
+@functools.lru_cache(maxsize=16)
+def _ring_node_bounds(geometry: RoundaboutGeometry) -> tuple[float, tuple[float, ...]]:
+    """(arm 0's diverge angle, the counter-clockwise angle from it to the start of each ring
+    segment of :func:`ring_node`) [rad]."""
+    base = geometry.diverge_angle(0)
+    bounds = []
     for j in range(2 * geometry.n_arms):
         arm, is_merge = divmod(j, 2)
         b = geometry.merge_angle(arm) if is_merge else geometry.diverge_angle(arm)
-        if rel >= ccw_delta(base, b):
-            node = j
-    return node
+        bounds.append(ccw_delta(base, b))
+    return base, tuple(bounds)
 
 
 def lane_density(
