@@ -79,12 +79,15 @@ import bisect
 import functools
 import math
 import os
+import shlex
 import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 from typing import Any, Literal
 
 import casadi as ca
@@ -466,14 +469,17 @@ def _jit_options(directory: str) -> dict[str, Any] | None:
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return None
+    wrapper = Path(__file__).with_name("_jit_cc.py")  # the compiler with a cache of its objects
+    compiler = " ".join(shlex.quote(str(a)) for a in (sys.executable, wrapper, cc))
     return {
         "jit": True,
         "compiler": "shell",
         "jit_name": "mpc_solver",
         "jit_cleanup": False,
+        "jit_temp_suffix": False,  # the same source each time (the cache's key)
         "jit_options": {
-            "compiler": cc,
-            "flags": ["-O0"],
+            "compiler": compiler,
+            "flags": ["-O1"],
             "directory": directory + os.sep,
             "cleanup": False,
         },
