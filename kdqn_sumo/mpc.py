@@ -52,8 +52,10 @@ states are the rollout of eq. 36), which leaves 5 variables and at most 5 + 10 +
 It is solved by CasADi's ``sqpmethod`` with the dense active-set QP solver DAQP, exact Hessian
 (eigenvalues clipped to keep the QPs convex), ``expand=True``, quiet, warm-started from the
 shifted previous solution (primal and dual) and evaluated through ``Function.buffer`` on
-preallocated arrays. Measured with ``mpc_scenes.bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on
-this 2-core machine: the whole ``solve()`` call median 0.20 ms, p99 1.1 ms (the solver alone
+preallocated arrays; its functions are compiled by CasADi's JIT where a C compiler is found
+(:func:`_jit_options`: the same solutions bit for bit, the solver about 2.5x faster than the
+virtual machine on the env's solves). Measured (before the JIT) with
+``mpc_scenes.bench_mpc(synthetic_scenes(400, seed=0), repeats=3)`` on this 2-core machine: the whole ``solve()`` call median 0.20 ms, p99 1.1 ms (the solver alone
 0.14 / 0.93 ms; cold starts 0.20 / 1.1 ms), 2.6 SQP iterations on average, success 96 %; IPOPT
 with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, success 97 %. On
 2000 other scenes the two agree on all but 3 (two other local optima; one solved by IPOPT only).
@@ -453,11 +455,12 @@ _UNUSED_SLOT = (0.0,) * _SLOT
 
 
 # The solver's functions (the NLP's and its derivatives', evaluated at every SQP iteration) are
-# compiled to C (CasADi's JIT, gcc -O0: 1-2 s once per configuration and process) when a C
-# compiler is found: the whole solve() is then ~30 % faster. The compiled code does the same
-# floating-point operations in the same order as CasADi's virtual machine: the solutions are
-# the same bit for bit (checked on the recorded scenes and on the fixed-seed runs). KDQN_MPC_JIT=0
-# switches it off.
+# compiled to C by CasADi's JIT (gcc -O1) when a C compiler is found; the object file is cached
+# (_jit_cc.py: the first build compiles for 5-10 s here, later ones load it in ~0.5 s) and each
+# configuration is built once per process (_SOLVERS). The compiled code does the same
+# floating-point operations in the same order as CasADi's virtual machine: the solutions are the
+# same bit for bit (checked on 1,800 recorded and synthetic solves and on the fixed-seed runs);
+# the solver is about 2.5x faster. KDQN_MPC_JIT=0 switches it off.
 _SOLVERS: dict[MpcConfig, ca.Function] = {}
 
 
