@@ -1055,11 +1055,16 @@ class MpcController:
         args = ("mpc", [x0, v_ref, path, gains, nb, w, u, opti.lam_g], [u, opti.lam_g, X, delta])
         with tempfile.TemporaryDirectory(prefix="kdqn_mpc_jit_") as tmp:
             jit = _jit_options(tmp)
+            try:
+                cwd = os.getcwd()
+            except OSError:  # (the working directory is gone: no JIT, it could not come back)
+                jit = None
             if jit is not None:
                 opti.solver(name, opts | jit)
-                cwd = os.getcwd()
                 try:
-                    os.chdir(tmp)  # CasADi writes its source file into the working directory
+                    # CasADi writes its source file into the working directory (a process-wide
+                    # setting: no other thread of this package writes files meanwhile)
+                    os.chdir(tmp)
                     return opti.to_function(*args)  # (the loaded library outlives its file)
                 except RuntimeError:  # no working C compiler after all: the virtual machine
                     pass
