@@ -533,6 +533,7 @@ def inspect(
             [*(by_lane[lane_after(ego, a, geometry)] for a in (*candidates, IDLE))],
             [*(target_speed_after(target_speed, a, cfg) for a in candidates), max(ego.speed, 0.0)],
             hyps, geometry, cfg, t, ego_half(ego, cfg), core_from=len(candidates),
+            with_tail=False,
         )  # fmt: skip
         min_ttc = first_contact(scene, len(candidates), len(nbs))
         half_len = np.array([0.5 * (ego.length + n.length) for n, _, _ in hyps])

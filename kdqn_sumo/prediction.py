@@ -388,7 +388,9 @@ class Scene:
     lon: np.ndarray  # (A, N, K)
     lat: np.ndarray  # (A, N, K)
     dist: np.ndarray  # (A, N, K)
-    tail: np.ndarray  # (A, N) an HDV still closing on the ego from behind at the horizon's end
+    tail: (
+        np.ndarray | None
+    )  # (A, N) an HDV still closing on the ego from behind at the horizon's end
     #                   would have to brake harder than follower_max_decel (see tail_risk)
 
 
@@ -479,6 +481,7 @@ def predict(
     ego_rates: tuple[np.ndarray, np.ndarray] | None = None,
     core_from: int | None = None,
     rows: dict[str, tuple[float, ...]] | None = None,
+    with_tail: bool = True,
 ) -> Scene:
     """Sample every ego candidate (A rows) and every neighbour hypothesis (N rows, see
     :func:`hypotheses`) at times ``t`` and test overlaps.
@@ -486,7 +489,8 @@ def predict(
     ``ego_rates`` are the (acceleration, braking) [m/s^2] of each ego row, > 0; default the
     config's ``ego_accel`` / ``ego_decel``. ``core_from`` also tests the bare ego rectangle, for
     the ego rows from that one on.
-    ``rows`` caches the neighbours' paths by id across calls on one scene.
+    ``rows`` caches the neighbours' paths by id across calls on one scene. ``with_tail=False``
+    leaves ``Scene.tail`` out (None: a caller that takes the :func:`head` of the scene).
     """
     n_a = len(ego_rows)
     nbs = [n for n, _, _ in hyps]
@@ -515,8 +519,10 @@ def predict(
     overlap, core_ov, lon, lat, dist = overlaps(
         z[:n_a], u[:n_a], e_half, z[n_a:], u[n_a:], n_half, e_core, core_from or 0
     )
-    half_len = 0.5 * (ego.length + n_half[0][:, 0] * 2.0)
-    tail = tail_risk(code[:n_a], code[n_a:], v_e, v_n, lon, dist, half_len, cfg)
+    tail = None
+    if with_tail:
+        half_len = 0.5 * (ego.length + n_half[0][:, 0] * 2.0)
+        tail = tail_risk(code[:n_a], code[n_a:], v_e, v_n, lon, dist, half_len, cfg)
     return Scene(
         t, s_e, v_e, v_n, code[:n_a], code[n_a:], overlap, core_ov, core_from or 0, lon, lat, dist,
         tail,
