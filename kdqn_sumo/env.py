@@ -276,6 +276,33 @@ class EnvConfig:
         return Path(self.route_file) if self.route_file else default_route_file(self.mode)
 
 
+@dataclass(slots=True)
+class _Decided:
+    """What the decision step of :meth:`RoundaboutEnv.step` settled."""
+
+    chosen: int  # the policy's action
+    applied: int  # the action executed (the inspector's replacement; IDLE while following)
+    follow_idm: bool = False  # the inspector's IDM following for this decision (Alg. 2)
+    overridden: bool = False  # the inspector changed the policy's action
+    min_ttc: float = math.inf  # [s] the scene's time to collision
+
+
+@dataclass(slots=True)
+class _Simulated:
+    """What the SUMO steps of one decision produced."""
+
+    v_target: float  # [m/s] the target speed after the action
+    v_start: float  # [m/s] the ego's ground speed at the decision's start
+    speeds: list[float] = field(default_factory=list)  # [m/s] the ego's, per SUMO step
+    collision: bool = False
+    arrived: bool = False
+    end_reason: str = ""
+    lane_change: bool = False
+    mpc_fallbacks: int = 0
+    hdv_collisions: int = 0
+    ego_raw: dict | None = None  # the ego's subscription after the last step (None: gone)
+
+
 class RoundaboutEnv(gym.Env):
     """See the module docstring."""
 
@@ -471,61 +498,85 @@ class RoundaboutEnv(gym.Env):
         return obs, info
 
     def step(self, action):
+        """One decision (``decision_period`` SUMO steps): decide, inspect, apply, simulate,
+        reward, end."""
         if self._done:
             raise RuntimeError("step() called on a finished episode: call reset() first")
         action = int(action)
         if not 0 <= action < 5:
             raise ValueError(f"action must be in 0..4, got {action}")
-        cfg, rw = self.cfg, self.cfg.reward
-        chosen = action
-        follow_idm = False
-        overridden = False
-        min_ttc = math.inf
+        decided = self._decide(action)  # the planner and the inspector (Alg. 1, 2)
+        sim = self._simulate(decided)  # apply the action, control and step SUMO
+        self._fresh_ego()
+        if sim.ego_raw is not None and not sim.end_reason.startswith("sumo_error"):
+            self._neigh = self.adapter.neighbours()
+        v = self._ego.speed if self._ego is not None else 0.0
+        rewards = self._reward(sim, v)
+        reward = float(sum(rewards.values()))
+        terminated, truncated = self._end(sim)
+        obs = (
+            self._observe()
+            if sim.ego_raw is not None
+            else np.zeros(self.observation_space.shape, np.float32)
+        )
+        info = self._info(decided, sim, rewards, v)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    # --- the steps of step() ----------------------------------------------------------------
+
+    def _decide(self, action: int) -> _Decided:
+        """The route plan (eqs. 27-30) and the inspector's verdict on the policy's action (Alg.
+        2), or, without the inspector, only the scene's time to collision."""
+        cfg = self.cfg
         agent = cfg.ego_driver == "agent"
+        out = _Decided(chosen=action, applied=action)
         if agent and cfg.planner:
             self._replan()
         decision = self._inspect(action) if agent else None
         if decision is not None:
-            action, follow_idm, overridden = (
+            out.applied, out.follow_idm, out.overridden = (
                 decision.action,
                 decision.follow_idm,
                 decision.overridden,
             )
-            min_ttc = decision.min_ttc_s
-            if overridden:
+            out.min_ttc = decision.min_ttc_s
+            if out.overridden:
                 ego = self._ego
                 self._last_override = OverrideMark(
-                    self._sim_time, ego.x, ego.y, chosen, action, follow_idm
+                    self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
                 )
         elif self._ego is not None:
             from kdqn_sumo.metrics import time_to_collision
 
-            min_ttc = time_to_collision(
+            out.min_ttc = time_to_collision(
                 self._ego_record(), self._neigh, self.geo, self.inspector_config
             )
         self._preferences = None
         self._follow_acc = None
+        return out
 
-        collision = arrived = False
-        end_reason = ""
-        speeds: list[float] = []
-        mpc_fallbacks = 0
+    def _simulate(self, decided: _Decided) -> _Simulated:
+        """Apply the action, then ``decision_period`` SUMO steps with the low-level controller
+        (the MPC, the IDM following or the target speed), until a collision, the arrival, or
+        the ego's removal."""
+        cfg = self.cfg
+        agent = cfg.ego_driver == "agent"
         self._mpc_solves = 0
-        hdv_collisions = 0
-        lane_change = False
-        ego_raw = None
-        v_target = cfg.target_speeds[self._target_idx]
-        v_start = self._v_ground
+        sim = _Simulated(v_target=cfg.target_speeds[self._target_idx], v_start=self._v_ground)
+        speeds = sim.speeds
         try:
             # While following (Alg. 2) the target speed and lane are kept: resuming is the
             # inspector's call at the next decision.
-            lane_change = self._apply_action(action) if agent and not follow_idm else False
-            v_target = cfg.target_speeds[self._target_idx]
+            if agent and not decided.follow_idm:
+                sim.lane_change = self._apply_action(decided.applied)
+            sim.v_target = v_target = cfg.target_speeds[self._target_idx]
             self._apply_inner_lane_rule()  # once per decision, on the states read at its start
             for _ in range(cfg.decision_period):
                 if agent:
-                    a, fell_back = self._control(v_target, follow_idm)
-                    mpc_fallbacks += fell_back
+                    a, fell_back = self._control(v_target, decided.follow_idm)
+                    sim.mpc_fallbacks += fell_back
                     self._v_ground = max(0.0, self._v_ground + a * self.dt)
                     if cfg.world == "physical":
                         self._v_ground = self._within_lane_limit(self._v_ground)
@@ -533,15 +584,14 @@ class RoundaboutEnv(gym.Env):
                 self.adapter.step()
                 self._sim_time += self.dt
                 self._step_count += 1
-                pairs = self.adapter.colliding_pairs()
-                for c, vic in pairs:
+                for c, vic in self.adapter.colliding_pairs():
                     if EGO_ID in (c, vic):
-                        collision = True
+                        sim.collision = True
                     else:
-                        hdv_collisions += 1
-                ego_raw = self.adapter.ego_raw()
+                        sim.hdv_collisions += 1
+                sim.ego_raw = ego_raw = self.adapter.ego_raw()
                 if ego_raw is None:
-                    end_reason = "collision" if collision else "ego_removed"
+                    sim.end_reason = "collision" if sim.collision else "ego_removed"
                     break
                 self._ego_lane = ego_raw[_LANE]
                 if agent:  # its state is built when something needs it (see _fresh_ego)
@@ -550,97 +600,99 @@ class RoundaboutEnv(gym.Env):
                 else:
                     self._ego = self.adapter.ego_state(ego_raw, exit_arm=self.exit_arm)
                     speeds.append(self._ego.speed)
-                if collision:
-                    end_reason = "collision"
+                if sim.collision:
+                    sim.end_reason = "collision"
                     break
                 if ego_raw[_ROAD] == self._target_outlet:
-                    arrived = True
-                    end_reason = "arrived"
+                    sim.arrived = True
+                    sim.end_reason = "arrived"
                     break
         except SimulationError as exc:
             self._needs_restart = True
-            end_reason = f"sumo_error: {exc}"
+            sim.end_reason = f"sumo_error: {exc}"
         except CommandError as exc:  # a command to a vehicle that SUMO no longer has
             if EGO_ID in self.adapter.vehicle_ids():
                 self._needs_restart = True
-                end_reason = f"sumo_error: {' '.join(str(exc).split())}"
+                sim.end_reason = f"sumo_error: {' '.join(str(exc).split())}"
             else:
-                end_reason = "ego_removed"
-            ego_raw = None
+                sim.end_reason = "ego_removed"
+            sim.ego_raw = None
+        return sim
 
-        self._fresh_ego()
-        if ego_raw is not None and not end_reason.startswith("sumo_error"):
-            self._neigh = self.adapter.neighbours()
+    def _reward(self, sim: _Simulated, v: float) -> dict[str, float]:
+        """Eq. 11, each weighted term by name, and the low-speed penalty of Sec. IV-C."""
+        cfg, rw = self.cfg, self.cfg.reward
         leader_gap, _ = self._leader()
-        v = self._ego.speed if self._ego is not None else 0.0
-
-        # Reward (eq. 11), each weighted term by name.
-        mean_v = float(np.mean(speeds)) if speeds else v
+        mean_v = float(np.mean(sim.speeds)) if sim.speeds else v
         # Time headway [s] to the leader; r_h = -min(1, headway_ref / headway), 0 without a leader.
         r_h = 0.0
         if leader_gap is not None and v > 0.1:
             r_h = -1.0 if leader_gap <= 0.0 else -min(1.0, rw.headway_ref * v / leader_gap)
-        decision_time = len(speeds) * self.dt
+        decision_time = len(sim.speeds) * self.dt
         self._low_speed_time = (
             self._low_speed_time + decision_time if mean_v < rw.low_speed_threshold else 0.0
         )
-        rewards = {
-            "collision": rw.w_collision * (rw.collision if collision else 0.0),
+        return {
+            "collision": rw.w_collision * (rw.collision if sim.collision else 0.0),
             "speed": rw.w_speed * (mean_v / cfg.v_max),
-            "lane_change": rw.w_lane_change * (rw.lane_change if lane_change else 0.0),
+            "lane_change": rw.w_lane_change * (rw.lane_change if sim.lane_change else 0.0),
             "headway": rw.w_headway * r_h,
-            "arrival": rw.w_arrival * (rw.arrival if arrived else 0.0),
+            "arrival": rw.w_arrival * (rw.arrival if sim.arrived else 0.0),
             "low_speed": rw.low_speed_penalty if self._low_speed_time > rw.low_speed_time else 0.0,
         }
-        reward = float(sum(rewards.values()))
 
-        terminated = collision or arrived
+    def _end(self, sim: _Simulated) -> tuple[bool, bool]:
+        """(terminated, truncated): a collision or the arrival ends the task; the time limit,
+        the ego's removal by SUMO or a SUMO failure truncates the episode."""
+        terminated = sim.collision or sim.arrived
         truncated = False
         if not terminated:
-            if end_reason:  # removed by SUMO, or SUMO failed
+            if sim.end_reason:  # removed by SUMO, or SUMO failed
                 truncated = True
-            elif self._sim_time >= cfg.max_episode_time_s - 1e-9:
-                truncated, end_reason = True, "time_limit"
+            elif self._sim_time >= self.cfg.max_episode_time_s - 1e-9:
+                truncated, sim.end_reason = True, "time_limit"
         self._done = terminated or truncated
-        obs = (
-            self._observe()
-            if ego_raw is not None
-            else np.zeros(self.observation_space.shape, np.float32)
-        )
+        return terminated, truncated
+
+    def _info(
+        self, decided: _Decided, sim: _Simulated, rewards: dict[str, float], v: float
+    ) -> dict[str, Any]:
+        agent = self.cfg.ego_driver == "agent"
+        speeds = sim.speeds
         info = {
             "rewards": rewards,
-            "collision": collision,
-            "arrived": arrived,
+            "collision": sim.collision,
+            "arrived": sim.arrived,
             "speed": v,
             "speed_samples": speeds,
             "distance_m": float(sum(speeds)) * self.dt,  # [m] over the ground, this step
-            "inspector_override": overridden,
-            "mpc_fallback": mpc_fallbacks > 0,
-            "mpc_fallbacks_step": mpc_fallbacks,
+            "inspector_override": decided.overridden,
+            "mpc_fallback": sim.mpc_fallbacks > 0,
+            "mpc_fallbacks_step": sim.mpc_fallbacks,
             "mpc_solves_step": self._mpc_solves,
-            "lane_change": lane_change,
-            "action_chosen": chosen,
-            "action_applied": action,
-            "action_executed": self._executed(chosen, action, follow_idm, v_start)
+            "lane_change": sim.lane_change,
+            "action_chosen": decided.chosen,
+            "action_applied": decided.applied,
+            "action_executed": self._executed(
+                decided.chosen, decided.applied, decided.follow_idm, sim.v_start
+            )
             if agent
-            else chosen,
-            "follow_idm": follow_idm,
-            "target_speed": v_target,
-            "min_ttc_s": min_ttc if math.isfinite(min_ttc) else None,
-            "hdv_collisions": hdv_collisions,
+            else decided.chosen,
+            "follow_idm": decided.follow_idm,
+            "target_speed": sim.v_target,
+            "min_ttc_s": decided.min_ttc if math.isfinite(decided.min_ttc) else None,
+            "hdv_collisions": sim.hdv_collisions,
             "sim_time_s": self._sim_time,
-            "end_reason": end_reason,
+            "end_reason": sim.end_reason,
             "entry_arm": self.entry_arm,
             "exit_arm": self.exit_arm,
             **self._where(),
         }
-        if arrived:
+        if sim.arrived:
             info["travel_time_s"] = self._sim_time
-        if self._done and self.cfg.traffic_measures and not end_reason.startswith("sumo_error"):
+        if self._done and self.cfg.traffic_measures and not sim.end_reason.startswith("sumo_error"):
             info["traffic"] = self._traffic()  # SUMO's edge data of the episode
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, terminated, truncated, info
+        return info
 
     def render(self) -> np.ndarray | None:
         """The scene now: an (H, W, 3) uint8 image with ``render_mode="rgb_array"``; with
