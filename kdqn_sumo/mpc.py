@@ -461,7 +461,7 @@ _UNUSED_SLOT = (0.0,) * _SLOT
 # floating-point operations in the same order as CasADi's virtual machine: the solutions are the
 # same bit for bit (checked on 1,800 recorded and synthetic solves and on the fixed-seed runs);
 # the solver is about 2.5x faster. KDQN_MPC_JIT=0 switches it off.
-_SOLVERS: dict[MpcConfig, ca.Function] = {}
+_SOLVERS: dict[tuple[MpcConfig, bool], ca.Function] = {}  # by (configuration, JIT on)
 
 
 def _jit_options(directory: str) -> dict[str, Any] | None:
@@ -967,9 +967,10 @@ class MpcController:
         cfg = self.cfg
         M, n_p = cfg.max_neighbours, cfg.n_p
         rollout = _rollout_function(cfg)
-        solver = _SOLVERS.get(cfg)
+        key = (cfg, os.environ.get("KDQN_MPC_JIT", "1") != "0")
+        solver = _SOLVERS.get(key)
         if solver is None:  # (built once per configuration and process: the JIT compiles it)
-            solver = _SOLVERS[cfg] = self._build(rollout)
+            solver = _SOLVERS[key] = self._build(rollout)
         self._solver = _Buffered(solver)
         # the solver's inputs (x0, v*, path, gains, nb, w, u0, lam0): x0 (4), v* (1), path (5)
         # and gains (2) in one buffer, set in one go; views of nb (2M, n_p) (writing them sets

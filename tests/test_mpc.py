@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -490,3 +491,25 @@ def test_prediction_along_x_warns_nothing() -> None:
     np.testing.assert_allclose(pred[0, :, 1], 0.0)
     np.testing.assert_allclose(np.hypot(*pred[1, -1]), R_OUT)  # on the ring ...
     assert pred[1, -1, 1] < 0.0  # ... counter-clockwise from (-26, 0)
+
+
+def test_the_compiled_solver_gives_the_virtual_machines_solutions_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # the JIT (where a C compiler is found) must not change a single number: recorded scenes
+    scenes = load_scenes(Path(__file__).resolve().parents[1] / "kdqn_sumo/data/mpc_scenes.json")
+    scenes = scenes[:120]
+
+    def solutions(ctrl: MpcController) -> list[tuple]:
+        out, episode = [], None
+        for sc in scenes:
+            if sc.episode != episode:
+                ctrl.reset()
+                episode = sc.episode
+            r = ctrl.solve(sc.ego, sc.v_target, sc.neighbours, sc.path)
+            out.append((r.status, r.fallback, r.u_plan.tobytes(), r.states.tobytes()))
+        return out
+
+    compiled = solutions(MpcController())
+    monkeypatch.setenv("KDQN_MPC_JIT", "0")
+    assert solutions(MpcController()) == compiled
