@@ -294,3 +294,19 @@ def test_dqn_wide_has_about_the_kans_parameter_count() -> None:
     kan = sum(p.numel() for p in make_q_network("kdqn", 35, 5, deeper).parameters())
     wide = sum(p.numel() for p in make_q_network("dqn-wide", 35, 5, deeper).parameters())
     assert len(wide_hidden(35, 5, deeper)) == 2 and abs(wide - kan) <= 0.02 * kan
+
+
+def test_the_kdqn_paper_preset_has_eq8_and_eq9_on_as_the_study_chose():
+    """studies/kdqn_hparams.toml chose them (results/kdqn_hparams/README.md); the MLPs keep the
+    defaults."""
+    from kdqn_sumo.learner import LearnerConfig, make_q_network, preset
+
+    cfg = preset("paper", "kdqn")
+    assert cfg.lr == 1e-3
+    assert (cfg.kan.lambda1, cfg.kan.lambda2, cfg.kan.share_group_size) == (1e-5, 1e-6, 4)
+    for algo in ("dqn", "dqn-wide"):
+        assert preset("paper", algo) == LearnerConfig()
+    net = make_q_network("kdqn", 38, 5, cfg)
+    hidden, out = net.layers
+    assert hidden.group_size == 4 and out.group_size == 1  # the output layer is never shared
+    assert net.has_regularization and float(net.regularization()) > 0.0
