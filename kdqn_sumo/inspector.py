@@ -556,6 +556,7 @@ def inspect(
             ov = scene.overlap[i].any(axis=0)
             first_overlap[a] = float(scene.t[np.argmax(ov)]) if ov.any() else math.inf
             margin[a] = _angle_margin(scene, i, cfg.margin_radius)
+
     def rank(a: int) -> tuple:
         return (-round(scores[a], 9), -first_overlap[a], -margin[a], a)
 
@@ -603,8 +604,11 @@ def inspect(
     for a in order:
         st = assess(a)
         tried.append(st)
-        if st.status is Status.SAFE and yielding and a != policy_action and (
-            target_speed_after(target_speed, a, cfg) < min(v_policy, target_speed)
+        if (
+            st.status is Status.SAFE
+            and yielding
+            and a != policy_action
+            and (target_speed_after(target_speed, a, cfg) < min(v_policy, target_speed))
         ):
             return InspectorDecision(
                 int(Action.IDLE), True, True, min_ttc, st.safety_margin,

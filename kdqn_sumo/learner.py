@@ -110,9 +110,7 @@ _CARTPOLE = LearnerConfig(
 # studies/kdqn_hparams.toml chose them (results/kdqn_hparams/README.md: step size 1e-3 beat 5e-4,
 # lambda_1 / lambda_2 = 1e-5 / 1e-6 beat off and 1e-4 / 1e-5; the group size was a tie, and is 4
 # as in the paper). The MLPs keep the defaults.
-_KDQN_PAPER = LearnerConfig(
-    lr=1e-3, kan=KanConfig(lambda1=1e-5, lambda2=1e-6, share_group_size=4)
-)
+_KDQN_PAPER = LearnerConfig(lr=1e-3, kan=KanConfig(lambda1=1e-5, lambda2=1e-6, share_group_size=4))
 PRESETS: dict[str, dict[str, LearnerConfig]] = {
     "paper": {"kdqn": _KDQN_PAPER, "dqn": LearnerConfig(), "dqn-wide": LearnerConfig()},
     "cartpole": {

@@ -406,7 +406,9 @@ class SumoAdapter:
         ``junction`` inside one, ...), ``lane`` where it happened."""
         if self._sim.simulation.getCollidingVehiclesNumber() == 0:
             return []
-        return [(c.collider, c.victim, c.type, c.lane) for c in self._sim.simulation.getCollisions()]
+        return [
+            (c.collider, c.victim, c.type, c.lane) for c in self._sim.simulation.getCollisions()
+        ]
 
     # --- vehicles --------------------------------------------------------------------------
 

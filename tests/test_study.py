@@ -402,11 +402,16 @@ def test_the_summary_counts_the_ego_collisions_by_sumos_role_and_type(tmp_path):
         path = out / "cells" / cid / "run.csv"
         df = pd.read_csv(path)
         df["collision_role"] = roles
-        df["collision_type"] = [("collision" if r == "victim" else "side") if r else "" for r in roles]
+        df["collision_type"] = [
+            ("collision" if r == "victim" else "side") if r else "" for r in roles
+        ]
         df.to_csv(path, index=False)
     aggregate_study(out)
     table = pd.read_csv(out / "collisions.csv")
     got = {(r.collision_role, r.collision_type): r.episodes for r in table.itertuples()}
     assert got == {("victim", "collision"): 2, ("collider", "side"): 1}
     md = (out / "summary.md").read_text()
-    assert "## Ego collisions (SUMO's record)" in md and "| faster | hard | victim | collision | 2 |" in md
+    assert (
+        "## Ego collisions (SUMO's record)" in md
+        and "| faster | hard | victim | collision | 2 |" in md
+    )
