@@ -74,22 +74,36 @@ def stop_line_gap(
     return gap if gap >= -cfg.stop_line_tolerance else None
 
 
-def can_stop_at_line(
-    ego: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig | None = None
-) -> bool:
-    """Whether the ego, on an approach, can still stop at its yield line with IDM (eq. 18)
-    braking short of the emergency deceleration: the condition under which
-    :func:`idm_follow_command` waits there for a gap (and :func:`kdqn_sumo.inspector.inspect`
-    yields rather than lower the target speed)."""
+def line_stop_acceleration(
+    ego: VehicleState,
+    geometry: RoundaboutGeometry,
+    cfg: InspectorConfig | None = None,
+    *,
+    desired_speed: float | None = None,
+) -> float | None:
+    """IDM's (eq. 18) acceleration [m/s^2] towards the ego's yield line, the line as a standing
+    leader; None off an approach, past the line, or when stopping there would take more than the
+    emergency deceleration (too late: the ego has to go on)."""
     cfg = cfg or _DEFAULT_CFG
     gap = stop_line_gap(ego, geometry, cfg)
     if gap is None:
-        return False
-    v_des = max(min(cfg.follow_desired_speed, geometry.speed_limit), 0.1)
+        return None
+    v_des = cfg.follow_desired_speed if desired_speed is None else desired_speed
+    v_des = max(min(v_des, geometry.speed_limit), 0.1)
     a_line = idm_acceleration(
         max(ego.speed, 0.0), v_des, max(gap + cfg.idm.min_gap, 0.1), 0.0, cfg.idm
     )
-    return a_line > -cfg.idm.emergency_decel
+    return None if a_line <= -cfg.idm.emergency_decel else a_line
+
+
+def can_stop_at_line(
+    ego: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig | None = None
+) -> bool:
+    """Whether the ego, on an approach, can still stop at its yield line short of the emergency
+    deceleration (:func:`line_stop_acceleration`): the condition under which
+    :func:`idm_follow_command` waits there for a gap (and :func:`kdqn_sumo.inspector.inspect`
+    yields rather than lower the target speed)."""
+    return line_stop_acceleration(ego, geometry, cfg) is not None
 
 
 def idm_follow_command(
@@ -185,12 +199,8 @@ def idm_follow_command(
         # the latest overlap of the expanded boundary, then the least braking.
         return (a, first == math.inf, (contact, first, a))
 
-    a_line = None
     gap_line = stop_line_gap(ego, geometry, cfg)
-    if gap_line is not None:
-        a_line = idm_acceleration(v, v_des, max(gap_line + cfg.idm.min_gap, 0.1), 0.0, cfg.idm)
-        if a_line <= -cfg.idm.emergency_decel:
-            a_line = None  # too late to stop at the line: it has to go on
+    a_line = line_stop_acceleration(ego, geometry, cfg, desired_speed=v_des)
     # The slower constant accelerations of 3) below, predicted with the IDM command at once
     # (one prediction instead of two; each row's numbers are the same either way).
     lower = [a for a in _follow_profiles(cfg) if a < acc - 0.05] if a_line is None else []
