@@ -16,9 +16,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
 from kdqn_sumo.idm import idm_acceleration
-from kdqn_sumo.inspector import Action, InspectorConfig, Status, classify_pair, ego_path
+from kdqn_sumo.inspector import (
+    _STANDING,
+    Action,
+    InspectorConfig,
+    Status,
+    classify_pair,
+    ego_path,
+)
 from kdqn_sumo.prediction import (
     Paths,
     Scene,
@@ -47,23 +54,55 @@ _DEFAULT_CFG = InspectorConfig()
 
 def _follow_profiles(cfg: InspectorConfig) -> list[float]:
     """Constant accelerations [m/s^2] the following mode falls back to, highest first: half
-    the IDM's a_max, holding the speed, and braking from gentle to the emergency deceleration.
+    the IDM's a_max, holding the speed, and braking from gentle to the hardest the ego's
+    controller delivers (``ego_brake_max``; the IDM's emergency deceleration if that is lower).
     """
-    a_max, b, b_max = cfg.idm.a_max, cfg.idm.comfortable_decel, cfg.idm.emergency_decel
+    a_max, b = cfg.idm.a_max, cfg.idm.comfortable_decel
+    b_max = min(cfg.idm.emergency_decel, cfg.ego_brake_max)
     cand = {round(x, 6) for x in (0.5 * a_max, 0.0, -1.5, -0.5 * b, -b, -0.5 * (b + b_max))}
-    return sorted(cand | {-b_max}, reverse=True)
+    return sorted({a for a in cand if a > -b_max} | {-b_max}, reverse=True)
+
+
+_REACTION_S = 0.1  # [s] one SUMO step: a new command takes effect at the next one
+_STOPPED = 0.05  # [m/s] slower than this the ego counts as standing (at or over its line)
+
+# [rad] how far before its exit's split point an ego on the inner ring lane is "before its exit"
+# (a quarter of the ring: the next diverge is the exit's)
+_EXIT_LINE_REACH = 0.5 * math.pi
 
 
 def stop_line_gap(
     ego: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig | None = None
 ) -> float | None:
-    """Distance [m] from the ego's front bumper to its yield line on an approach: the end of its
-    approach lane (SUMO's stop line, ``port_end_distance`` from the centre).
+    """Distance [m] from the ego's front bumper to its yield line:
+
+    * on an approach, the end of its approach lane (SUMO's stop line, ``port_end_distance``
+      from the centre);
+    * on the inner ring lane within a quarter of the ring before its exit, the end of that lane
+      (where the exit connection leaves it, ``exit_split_deg``, and SUMO's junction begins):
+      the exit crosses the outer lane, whose traffic has the right of way (the connection is
+      SUMO's minor ``m``), so the ego waits there for a gap as SUMO's HDVs do inside the
+      junction.
 
     Negative (down to ``-stop_line_tolerance``) when the front has crept a little over it.
-    ``None`` when the ego is not on an approach, or is farther past the line (committed).
+    ``None`` anywhere else, or farther past the line (committed).
     """
     cfg = cfg or _DEFAULT_CFG
+    if ego.road is Road.RING:
+        if ego.exit_arm is None or current_lane(ego, geometry) != 1:
+            return None
+        g = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
+        r = geometry.lane_radius(1)
+        if cfg.position_reference == "front":
+            th = math.atan2(ego.y, ego.x)
+        else:  # the front is half a length ahead along the heading
+            fx = ego.x + 0.5 * ego.length * math.cos(ego.heading)
+            fy = ego.y + 0.5 * ego.length * math.sin(ego.heading)
+            th = math.atan2(fy, fx)
+        dth = ccw_delta(th, g.split[ego.exit_arm][1])
+        if dth > TWO_PI - cfg.stop_line_tolerance / r:
+            dth -= TWO_PI  # crept a little over it
+        return r * dth if dth <= _EXIT_LINE_REACH else None
     if ego.road is not Road.APPROACH or ego.arm is None:
         return None
     g = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
@@ -81,29 +120,53 @@ def line_stop_acceleration(
     *,
     desired_speed: float | None = None,
 ) -> float | None:
-    """IDM's (eq. 18) acceleration [m/s^2] towards the ego's yield line, the line as a standing
-    leader; None off an approach, past the line, or when stopping there would take more than the
-    emergency deceleration (too late: the ego has to go on)."""
+    """IDM's (eq. 18) acceleration [m/s^2] towards the ego's yield line
+    (:func:`stop_line_gap`), the line as a standing leader, no harder than the ego's controller
+    brakes (``ego_brake_max``); None without a line, past it, or when even that braking,
+    applied one SUMO step from now (``_REACTION_S``), cannot stop the ego at the line (too
+    late: it has to go on). The IDM's braking towards a standing leader is harsher than a
+    constant deceleration; the feasibility is the kinematic one, v^2 <= 2 b (gap - v t_r)."""
     cfg = cfg or _DEFAULT_CFG
     gap = stop_line_gap(ego, geometry, cfg)
     if gap is None:
         return None
+    v = max(ego.speed, 0.0)
+    b = min(cfg.idm.emergency_decel, cfg.ego_brake_max)
+    room = gap - v * _REACTION_S
+    if v > _STOPPED and v * v > 2.0 * b * max(room, 0.0):
+        return None
     v_des = cfg.follow_desired_speed if desired_speed is None else desired_speed
     v_des = max(min(v_des, geometry.speed_limit), 0.1)
-    a_line = idm_acceleration(
-        max(ego.speed, 0.0), v_des, max(gap + cfg.idm.min_gap, 0.1), 0.0, cfg.idm
-    )
-    return None if a_line <= -cfg.idm.emergency_decel else a_line
+    a_line = idm_acceleration(v, v_des, max(gap + cfg.idm.min_gap, 0.1), 0.0, cfg.idm)
+    return max(a_line, -b)
 
 
 def can_stop_at_line(
     ego: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig | None = None
 ) -> bool:
-    """Whether the ego, on an approach, can still stop at its yield line short of the emergency
-    deceleration (:func:`line_stop_acceleration`): the condition under which
+    """Whether the ego can still stop at its yield line with the braking its controller
+    delivers (:func:`line_stop_acceleration`): the condition under which
     :func:`idm_follow_command` waits there for a gap (and :func:`kdqn_sumo.inspector.inspect`
     yields rather than lower the target speed)."""
     return line_stop_acceleration(ego, geometry, cfg) is not None
+
+
+def _can_stop_behind(
+    scene: Scene,
+    i: int,
+    j: int,
+    nb: VehicleState,
+    ego: VehicleState,
+    cfg: InspectorConfig,
+    ahead: float,
+) -> bool:
+    """Whether neighbour row ``j``, behind the ego, can stop short of it (by
+    ``follower_min_gap``) at the IDM's comfortable deceleration, the ego stopping at its yield
+    line ``ahead`` metres on: v^2 / (2 room) <= b."""
+    gap0 = float(scene.dist[i, j, 0]) - 0.5 * (ego.length + nb.length)
+    room = gap0 + max(ahead, 0.0) - cfg.follower_min_gap
+    v = float(scene.v_nb[j, 0])
+    return room > 0.0 and v * v <= 2.0 * cfg.idm.comfortable_decel * room
 
 
 def idm_follow_command(
@@ -120,13 +183,16 @@ def idm_follow_command(
        the entry, round the ring and out to its outlet); free-road IDM when there is none.
     2. If that command, held over the horizon, overlaps nobody else (with the same prediction
        as :func:`inspect`), it is the answer.
-    3. Otherwise, on an approach where the ego can still stop at its yield line
-       (:func:`stop_line_gap`): IDM towards that line, so that it waits outside the ring for a
-       gap, as the HDVs' entry rule says (Sec. IV-A).
-    4. Otherwise the highest of a few slower constant accelerations (down to the emergency
-       deceleration) that overlaps nobody: the wait before exiting across the outer lane, room
-       for an HDV merging in; when none is clear, the one that avoids contact of the bare cars
-       and whose first overlap comes latest (e.g. not braking for a vehicle closing from behind).
+    3. Otherwise, where the ego can still stop at its yield line (:func:`stop_line_gap`: on
+       an approach, or on the inner ring lane before its exit): IDM towards that line, so that
+       it waits outside the ring (or outside the outer lane) for a gap, as the HDVs' right-of-way
+       rules say (Sec. IV-A).
+    4. Otherwise the highest of a few slower constant accelerations (down to the hardest braking
+       the controller delivers) that overlaps nobody: room for an HDV merging in; when none is
+       clear, the one that avoids contact of the bare cars and whose first overlap comes latest
+       (e.g. not braking for a vehicle closing from behind). Past the yield line, entering the
+       ring or exiting across the outer lane, the fastest that avoids contact: standing there
+       blocks the ring.
 
     Args:
         ego, neighbours, geometry, cfg: as for :func:`inspect`.
@@ -178,52 +244,123 @@ def idm_follow_command(
             rates, core_from=0, rows=rows,
         )  # fmt: skip
 
-    def judge(scene: Scene, i: int, a: float, rank: bool) -> tuple[float, bool, tuple]:
-        """(acceleration, free, ranking key) of the profile of ego row ``i``."""
+    def judge(
+        scene: Scene, i: int, a: float, rank: bool, stop: bool = False
+    ) -> tuple[float, bool, tuple]:
+        """(acceleration, free, ranking key) of the profile of ego row ``i``. ``stop``: the row
+        is a stop in the ego's lane at its yield line, which a vehicle ahead in that lane does
+        not hinder, nor one behind that can stop short of it at the IDM's comfortable
+        deceleration (:func:`_can_stop_behind`: stopping in one's lane at a yield line is the
+        follower's to anticipate, as SUMO's HDVs do). A committed ego is in the junction: the
+        HDVs standing there wait for it (SUMO's right of way), so their starting up is not
+        predicted."""
         assert scene.core is not None
-        first, contact = math.inf, math.inf
+        first, contact, ahead = math.inf, math.inf, False
         for j in np.flatnonzero(scene.overlap[i].any(axis=1) | scene.tail[i]):
-            nb = hyps[int(j)][0]
-            if nb.id == leader_id:
-                continue  # followed by IDM
+            nb, a_hyp, _ = hyps[int(j)]
+            if nb.id == leader_id and a <= acc + 1e-9:
+                continue  # followed by IDM (a faster command closes on it: judged)
+            if committed and a_hyp != 0.0 and nb.speed < _STANDING:
+                continue
             res = classify_pair(scene, i, int(j), nb, ego, True, cfg)
             if res.status is Status.SAFE:
+                continue
+            if stop and (
+                res.status is Status.LEADER
+                or (
+                    res.kind == "behind"
+                    and _can_stop_behind(scene, i, int(j), nb, ego, cfg, gap_line or 0.0)
+                )
+            ):
                 continue
             first = min(first, float(scene.t[res.first_k]))
             if not rank:
                 break
             hit = scene.core[i, int(j)]
             if hit.any():
-                contact = min(contact, float(scene.t[np.argmax(hit)]))
+                t_hit = float(scene.t[np.argmax(hit)])
+                if t_hit < contact:
+                    contact, ahead = t_hit, res.status is Status.LEADER
         # Ranking when nothing is clear: no contact of the bare cars (or the latest), then
-        # the latest overlap of the expanded boundary, then the least braking.
-        return (a, first == math.inf, (contact, first, a))
+        # the latest overlap of the expanded boundary, then the least braking; the most
+        # braking when the first contact is with a vehicle ahead in the ego's lane.
+        return (a, first == math.inf, (contact, first, -a if ahead else a))
 
     gap_line = stop_line_gap(ego, geometry, cfg)
     a_line = line_stop_acceleration(ego, geometry, cfg, desired_speed=v_des)
-    # The slower constant accelerations of 3) below, predicted with the IDM command at once
-    # (one prediction instead of two; each row's numbers are the same either way).
-    lower = [a for a in _follow_profiles(cfg) if a < acc - 0.05] if a_line is None else []
-    scene = predicted([acc, *lower])
-    first_try = judge(scene, 0, acc, rank=a_line is None)
+    # On an approach, waiting at the line needs no other check: only the queue ahead (IDM's
+    # leader) is between the ego and its line. On the inner ring lane there is traffic around
+    # it, so the wait at its exit line is predicted and judged like every other command.
+    wait_unchecked = a_line is not None and ego.road is Road.APPROACH
+    a_wait = None if a_line is None else min(a_line, acc)
+    # The slower constant accelerations of 3) below (and the wait at the inner lane's exit
+    # line), predicted with the IDM command at once (one prediction instead of several; each
+    # row's numbers are the same either way).
+    lower = [] if wait_unchecked else [a for a in _follow_profiles(cfg) if a < acc - 0.05]
+    # Committed: past its yield line or too late to stop there (entering the ring, or leaving
+    # the inner lane across the outer one), still crossing into its ring lane (an entry to the
+    # inner lane crosses the outer one), or in the exit junction across the outer lane.
+    # Braking then only ends with the ego standing in the ring's path: it takes a command that
+    # is clear of everybody (faster than the IDM's if need be: slotting in ahead of a
+    # follower), else one without contact that does not brake, and brakes only when nothing
+    # else avoids contact.
+    entering = (
+        ego.road is Road.RING
+        and ego.ring_lane is not None
+        and ego.radius > geometry.lane_radius(ego.ring_lane) + 0.5 * geometry.lane_width
+    )
+    committed = (
+        (ego.road is Road.APPROACH and a_line is None)
+        or entering
+        or (ego.road is Road.RING and gap_line is not None and a_line is None)
+        or (ego.road is Road.OUTLET and ego.radius < geometry.outer_radius + ego.length)
+    )
+    # (predicted as the constant deceleration that stops it at the line)
+    waits = []
+    if a_wait is not None and not wait_unchecked and not committed:
+        assert gap_line is not None
+        waits = [max(-v * v / (2.0 * max(gap_line, 0.05)), -cfg.ego_brake_max)]
+    # (a committed ego also tries the faster constant accelerations, up to the IDM's a_max)
+    ups = []
+    if committed:
+        ups = sorted({a for a in (*_follow_profiles(cfg), cfg.idm.a_max) if a > acc + 0.05})
+    scene = predicted([acc, *lower, *waits, *ups])
+    first_try = judge(scene, 0, acc, rank=not wait_unchecked)
     if first_try[1]:
         return acc
-    if a_line is not None:
+    if wait_unchecked:
         # Wait at the yield line (behind any queue) for a gap, as the HDVs do (Sec. IV-A).
-        return min(a_line, acc)
+        return a_wait
+    wait_try = judge(scene, len(lower) + 1, a_wait, rank=True, stop=True) if waits else None
+    if wait_try is not None and wait_try[1]:
+        # Wait at the inner lane's exit line for a gap in the outer lane (SUMO's HDVs wait
+        # inside the junction, where the connection yields).
+        return a_wait
 
     # 3) otherwise the highest slower constant acceleration that is clear; if none is, the one
     #    that avoids contact of the bare cars and whose first overlap comes latest (the least
     #    braking among equals).
     tried = [first_try, *(judge(scene, i, a, rank=True) for i, a in enumerate(lower, 1))]
+    if wait_try is not None:
+        tried.append(wait_try)
+    up_from = 1 + len(lower) + len(waits)
+    higher = [judge(scene, up_from + i, a, rank=True) for i, a in enumerate(ups)]
     for a, free, _ in tried:
         if free:
             return a
-    if ego.road is Road.APPROACH and gap_line is None:
-        # Past the yield line, entering: stopping here blocks the ring. Go on as fast as the
-        # IDM allows unless only braking avoids contact.
-        no_contact = [r for r in tried if r[2][0] == math.inf]
-        return no_contact[0][0] if no_contact else max(tried, key=lambda r: r[2])[0]
+    if committed:
+        # Clear of everybody, faster than the IDM if need be; else without contact, and then
+        # holding or gaining speed before braking (a braking ego that cannot stop before the
+        # ring ends up standing in it, beyond what the horizon shows); else the latest contact.
+        rows = sorted([*tried, *higher], key=lambda r: -r[0])
+        for pick in (
+            [r for r in rows if r[1]],
+            [r for r in rows if r[2][0] == math.inf and r[0] >= 0.0],
+            [r for r in rows if r[2][0] == math.inf],
+        ):
+            if pick:
+                return pick[0][0]
+        return max(rows, key=lambda r: r[2])[0]
     return max(tried, key=lambda r: r[2])[0]
 
 

@@ -399,6 +399,7 @@ class RoundaboutEnv(gym.Env):
             horizon_steps=cfg.horizon,
             target_speeds=tuple(cfg.target_speeds),
             idm=cfg.idm,
+            ego_brake_max=cfg.ego_decel_max,
         )
         if cfg.inspector and cfg.ego_driver == "agent":
             self._inspector = self._inspect_with_layer
@@ -919,6 +920,7 @@ class RoundaboutEnv(gym.Env):
             else None
         )
         self._planned_lane = lane
+        here = self.adapter.lane_info(self._ego_lane_id())
         return inspect(
             ego,
             self._neigh,
@@ -928,6 +930,7 @@ class RoundaboutEnv(gym.Env):
             target_speed=self.cfg.target_speeds[self._target_idx],
             q_values=self._preferences,
             planner_lane=lane,
+            lane_changes=here is not None and not here.internal,
         )
 
     def _replan(self) -> None:
@@ -999,13 +1002,30 @@ class RoundaboutEnv(gym.Env):
         from kdqn_sumo.mpc import PathSpec
 
         if ego.road is Road.RING and ego.ring_lane is not None:
-            return PathSpec.ring(self.geo.lane_radius(ego.ring_lane))
+            return PathSpec.ring(
+                self.geo.lane_radius(ego.ring_lane), leave_s=self._ring_left_in(ego)
+            )
         if ego.road is Road.APPROACH:
             lane = min(max(ego.lane_index, 0), 1)
             reach = ego.speed * self.mpc_config.n_p * self.mpc_config.dt
             if ego.radius - self.geo.lane_radius(lane) < reach:
                 return PathSpec.ring(self.geo.lane_radius(lane))
         return PathSpec.straight(ego.x, ego.y, ego.heading)
+
+    def _ring_left_in(self, ego: VehicleState) -> float:
+        """How far [m] along its ring lane the ego drives before its exit leaves that lane
+        (where the inspector's prediction starts its exit connection)."""
+        from kdqn_sumo.geometry import ccw_delta
+        from kdqn_sumo.prediction import port_geometry
+
+        if ego.exit_arm is None or ego.ring_lane is None:
+            return math.inf
+        icfg = self.inspector_config
+        ports = port_geometry(
+            self.geo, icfg.port_end_distance, icfg.entry_join_deg, icfg.exit_split_deg
+        )
+        d = ccw_delta(math.atan2(ego.y, ego.x), ports.split[ego.exit_arm][ego.ring_lane])
+        return 0.0 if d > 1.5 * math.pi else self.geo.lane_radius(ego.ring_lane) * d
 
     def _apply_inner_lane_rule(self) -> None:
         """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""

@@ -130,7 +130,8 @@ class InspectorConfig:
     # exploratory action then never leads (the Q-argmax outscores it), which takes exploration
     # away from a learner that passes its Q-values. Which one learns better is for a study.
     policy_leads: bool = True
-    # True: on an approach, short of a yield line it can still stop at, an unsafe action is not
+    # True: short of a yield line it can still stop at (on an approach; on the inner ring lane
+    # before its exit, which crosses the outer lane), an unsafe action is not
     # replaced by one that lowers the target speed (SLOWER, or IDLE after a lower target): the
     # ego yields instead, i.e. IDM following up to the line, waiting there for a gap and
     # entering when it is clear (as the HDVs' entry rule, Sec. IV-A). Alg. 2 read literally
@@ -154,6 +155,11 @@ class InspectorConfig:
     # [m] a yielding ego stops with its front at the end of its approach lane (SUMO's stop line,
     # where HDVs wait); up to this far past it, it still counts as waiting there.
     stop_line_tolerance: float = 1.0
+    # [m/s^2] the hardest braking the ego's controller delivers (the env sets it to
+    # EnvConfig.ego_decel_max): whether the ego can still stop at a yield line, and the hardest
+    # braking the following mode considers. Not the IDM's emergency deceleration: a stop that
+    # needs 9 m/s^2 from a controller that brakes at 6 ends in the ring.
+    ego_brake_max: float = 6.0
     # [m/s] desired speed of the IDM following mode: the paper's mean HDV speed ("synchronising
     # with traffic flow", Sec. IV-C); capped by the geometry's speed limit.
     follow_desired_speed: float = 20.0
@@ -188,7 +194,7 @@ class InspectorConfig:
             raise ValueError("entry_join_deg and exit_split_deg need one angle per ring lane")
         for name in ("prediction_dt", "d_safe", "port_end_distance", "ego_accel",
                      "ego_decel", "lane_change_duration", "lane_convergence_time",
-                     "follow_desired_speed", "ttc_horizon_s",
+                     "follow_desired_speed", "ttc_horizon_s", "ego_brake_max",
                      "follower_max_decel", "accel_hypothesis_min", "hdv_desired_speed"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -261,13 +267,16 @@ def target_speed_after(target_speed: float, action: int, cfg: InspectorConfig) -
     return grid[min(max(i + shift, 0), len(grid) - 1)]
 
 
-def feasible_actions(ego: VehicleState, geometry: RoundaboutGeometry) -> tuple[int, ...]:
-    """A_t of Alg. 1: every action except a lane change towards a lane that does not exist."""
+def feasible_actions(
+    ego: VehicleState, geometry: RoundaboutGeometry, *, lane_changes: bool = True
+) -> tuple[int, ...]:
+    """A_t of Alg. 1: every action except a lane change towards a lane that does not exist, or
+    any lane change where SUMO makes none (``lane_changes=False``: inside a junction)."""
     lane = current_lane(ego, geometry)
     out = []
     for a in Action:
         shift = _LANE_SHIFT.get(a, 0)
-        if shift and lane + shift not in (0, 1):
+        if shift and (not lane_changes or lane + shift not in (0, 1)):
             continue
         out.append(int(a))
     return tuple(out)
@@ -282,6 +291,7 @@ def priority_scores(
     target_speed: float,
     q_values: Sequence[float] | np.ndarray | None = None,
     planner_lane: int | None = None,
+    lane_changes: bool = True,
 ) -> dict[int, float]:
     """Priority score of each feasible action (Alg. 1 lines 14-16) [-].
 
@@ -289,7 +299,7 @@ def priority_scores(
     - alpha_4 1(a is a lane change), where q(a) is the policy's preference: the Q-values scaled
     to [0, 1] when given, otherwise 1 for the policy's action and 0 for the others.
     """
-    feas = feasible_actions(ego, geometry)
+    feas = feasible_actions(ego, geometry, lane_changes=lane_changes)
     if q_values is not None:
         q = np.asarray(q_values, dtype=float)
         if q.shape != (N_ACTIONS,) or not np.all(np.isfinite(q)):
@@ -345,6 +355,9 @@ def priority_list(
 # ---------------------------------------------------------------------------------------------
 
 
+_STANDING = 0.1  # [m/s] an HDV this slow is standing: IDM's braking asks nothing of it
+
+
 def _follower_brakes_in_time(
     scene: Scene,
     a: int,
@@ -381,8 +394,8 @@ def _follower_brakes_in_time(
             if gap < cfg.follower_min_gap:
                 return False
             acc = idm_acceleration(v, v_des, gap, v_ego[k], cfg.idm)
-            if acc < -cfg.follower_max_decel:
-                return False
+            if acc < -cfg.follower_max_decel and v > _STANDING:
+                return False  # (a standing HDV does not brake: it stays, as IDM's gap wants)
         elif v < v_row[k] - 1e-6:
             acc = idm_acceleration(v, max(v_row[k], 0.1), None, None, cfg.idm)
         if h > 0.0:
@@ -484,6 +497,7 @@ def inspect(
     target_speed: float,
     q_values: Sequence[float] | np.ndarray | None = None,
     planner_lane: int | None = None,
+    lane_changes: bool = True,
 ) -> InspectorDecision:
     """The action inspector, once per decision (Alg. 1 lines 13-17, Alg. 2, eq. 36).
 
@@ -508,6 +522,9 @@ def inspect(
         q_values: the policy's Q-values, shape (5,), to order the other actions (optional).
         planner_lane: the route planner's lane (:func:`kdqn_sumo.planner.preferred_lane`),
             rewarded by the priority score; ``None`` for no preference.
+        lane_changes: whether SUMO can change the ego's lane where it is (False inside a
+            junction): if not, no lane change is a replacement, and the policy's lane change is
+            judged (and executed) as the IDLE it amounts to.
 
     Returns:
         The decision: the action to execute or IDM following, whether the policy's action was
@@ -517,10 +534,12 @@ def inspect(
     policy_action = int(policy_action)
     if not 0 <= policy_action < N_ACTIONS:
         raise ValueError(f"policy_action must be in 0..{N_ACTIONS - 1}, got {policy_action}")
+    if not lane_changes and Action(policy_action) in _LANE_SHIFT:
+        policy_action = IDLE  # what a lane change inside a junction amounts to
     nbs = near(ego, neighbours, cfg.d_safe)
     scores = priority_scores(
         ego, geometry, cfg, policy_action=policy_action, target_speed=target_speed,
-        q_values=q_values, planner_lane=planner_lane,
+        q_values=q_values, planner_lane=planner_lane, lane_changes=lane_changes,
     )  # fmt: skip
     candidates = [policy_action, *(a for a in scores if a != policy_action)]
     scores.setdefault(policy_action, -math.inf)  # an impossible lane change: scored last

@@ -200,14 +200,19 @@ class PathSpec:
     x0: float = 0.0  # [m] STRAIGHT: a point of the line
     y0: float = 0.0  # [m]
     heading: float = 0.0  # [rad] STRAIGHT: direction of travel, 0 = +x, counter-clockwise
+    # [m] RING: how far ahead of the ego (along the circle) its route leaves the ring lane, at
+    # its exit; the ring's vehicles farther ahead than that are not on its path.
+    leave_s: float = math.inf
 
     def __post_init__(self) -> None:
         if self.kind is PathKind.RING and self.radius <= 0.0:
             raise ValueError(f"a ring path needs a positive radius, got {self.radius} m")
+        if not self.leave_s >= 0.0:
+            raise ValueError(f"leave_s must be non-negative, got {self.leave_s} m")
 
     @classmethod
-    def ring(cls, radius: float) -> PathSpec:
-        return cls(PathKind.RING, radius=float(radius))
+    def ring(cls, radius: float, leave_s: float = math.inf) -> PathSpec:
+        return cls(PathKind.RING, radius=float(radius), leave_s=float(leave_s))
 
     @classmethod
     def straight(cls, x0: float, y0: float, heading: float) -> PathSpec:
@@ -701,7 +706,8 @@ def select_neighbours(
     A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor
     (laterally between the ego's current offset and the path, widened by half the two widths
     and a margin), ahead of the least the ego can travel and within the most it can travel plus
-    the comfort distance; and it is not behind the ego in its corridor now.
+    the comfort distance; and it is not behind the ego in its corridor now, nor on the ring past
+    where the ego's path leaves it (``path.leave_s``).
     """
     if not neighbours:
         return [], []
@@ -709,6 +715,7 @@ def select_neighbours(
     SK, SR, HP, TP = _SKIP_M, _SKIP_RAD, _HALF_PI, _TWO_PI
     ex, ey = ego.x, ego.y
     ring_path = path.kind is PathKind.RING
+    leave_s = path.leave_s
     if ring_path:
         R = path.radius
         th_e = atan2(ey, ex)
@@ -746,6 +753,8 @@ def select_neighbours(
             s0 = (d0 - HP) * R
             if inside and s0 < -SK:
                 continue  # behind the ego in its corridor now
+            if s0 > leave_s + nv.length + SK:
+                continue  # on the ring past where the ego leaves it: not on its path
             a = nv.accel if const_accel else 0.0  # its travel, as _travel
             v0 = min(max(nv.speed, 0.0), cap)
             v_end = 0.0 if a < 0.0 else cap

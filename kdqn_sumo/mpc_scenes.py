@@ -50,6 +50,11 @@ class MpcScene:
     episode: int = 0
 
 
+def _leave_s(value: float | None) -> float:
+    """A recorded ``PathSpec.leave_s`` (null, or absent in older files: the ring all round)."""
+    return math.inf if value is None else float(value)
+
+
 def _state_to_dict(v: VehicleState) -> dict[str, Any]:
     d = asdict(v)
     d["road"] = v.road.value
@@ -80,6 +85,8 @@ def save_scenes(path: Path | str, scenes: Sequence[MpcScene]) -> None:
                 "x0": sc.path.x0,
                 "y0": sc.path.y0,
                 "heading": sc.path.heading,
+                # (JSON has no infinity: null for a path that does not leave the ring)
+                "leave_s": None if math.isinf(sc.path.leave_s) else sc.path.leave_s,
             },
         }
         for sc in scenes
@@ -114,6 +121,7 @@ def load_scenes(path: Path | str) -> list[MpcScene]:
                     float(row["path"]["x0"]),
                     float(row["path"]["y0"]),
                     float(row["path"]["heading"]),
+                    _leave_s(row["path"].get("leave_s")),
                 ),
                 episode=int(row.get("episode", 0)),
             )

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from kdqn_sumo.mpc import MpcConfig, PathSpec, _times
+from kdqn_sumo.mpc import MpcConfig, PathKind, PathSpec, _times
 from kdqn_sumo.records import Road, VehicleState
 
 
@@ -96,7 +96,8 @@ def select_neighbours(
     A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor (laterally
     between the ego's current offset and the path, widened by half the two widths and a margin),
     ahead of the least the ego can travel and within the most it can travel plus the comfort
-    distance; and it is not behind the ego in its corridor now.
+    distance; and it is not behind the ego in its corridor now, nor on the ring past where the
+    ego's path leaves it (``path.leave_s``).
     """
     pred = predict_neighbours(neighbours, cfg)
     if not neighbours:
@@ -113,6 +114,11 @@ def select_neighbours(
     ahead = (s > s_min[None, :]) & (s <= reach[None, :])
     behind_now = in_corridor[:, 0] & (s[:, 0] <= 0.0)
     relevant = np.any((in_corridor & ahead)[:, 1:], axis=1) & ~behind_now
+    if path.kind is PathKind.RING and np.isfinite(path.leave_s):  # past the ego's exit now
+        on_ring = np.array([nv.road is Road.RING and np.hypot(nv.x, nv.y) > 1.0 + 1e-6
+                            for nv in neighbours])  # fmt: skip
+        lengths = np.array([nv.length for nv in neighbours])
+        relevant &= ~(on_ring & (s[:, 0] > path.leave_s + lengths))
     idx = np.flatnonzero(relevant)
     dist = np.hypot(pred[idx, 0, 0] - ego.x, pred[idx, 0, 1] - ego.y)
     chosen = [int(i) for i in idx[np.argsort(dist, kind="stable")][: cfg.max_neighbours]]

@@ -16,8 +16,14 @@ import pytest
 from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
-from kdqn_sumo.control import can_stop_at_line, idm_follow_command, stop_line_gap
+from kdqn_sumo.control import (
+    can_stop_at_line,
+    idm_follow_command,
+    line_stop_acceleration,
+    stop_line_gap,
+)
 from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.idm import idm_acceleration
 from kdqn_sumo.inspector import (
     Action,
     InspectorConfig,
@@ -55,6 +61,20 @@ def test_feasible_actions_drop_lane_changes_off_the_road() -> None:
     assert LL not in feasible_actions(on_ring("e", 0.0, 1, 10.0), G)
     assert LR not in feasible_actions(on_ring("e", 0.0, 0, 10.0), G)
     assert feasible_actions(on_approach("e", 0, 0, 50.0, 10.0), G) == (LL, IDLE, FASTER, SLOWER)
+
+
+def test_no_lane_change_inside_a_junction() -> None:
+    # SUMO changes no lane on a junction's internal lane: the inspector neither offers one as a
+    # replacement nor lets the policy's through as a lane change (it amounts to IDLE)
+    ego = on_ring("e", 0.0, 1, 10.0)
+    assert LR in feasible_actions(ego, G)
+    assert feasible_actions(ego, G, lane_changes=False) == (IDLE, FASTER, SLOWER)
+    beside = on_ring("h", -5.0, 0, 12.0)  # on the outer lane, just behind
+    inside = decide(ego, [beside], FASTER, 15.0, lane_changes=False)
+    assert LR not in inside.priority and LL not in inside.priority
+    assert LR in decide(ego, [beside], FASTER, 15.0).priority
+    dec = decide(ego, [], LR, 15.0, lane_changes=False)
+    assert dec.action == IDLE and dec.reason == "pass"
 
 
 def test_target_speed_steps_along_the_grid() -> None:
@@ -166,6 +186,128 @@ def test_waiting_at_the_yield_line_until_the_gap_is_free() -> None:
     assert idm_follow_command(ego, [], G) > 2.0
     for gone in (on_ring("h", -60.0, 0, 20.0), on_ring("h", 60.0, 0, 20.0)):  # past the entry
         assert idm_follow_command(ego, [gone], G) > 2.0
+
+
+# --- the inner lane's exit across the outer lane, and the braking there is (issue 14) -------
+
+EXIT0_INNER_DEG = -90.0 - CFG.exit_split_deg[1]  # where outlet 0 leaves the inner lane
+R_INNER, R_OUTER = G.lane_radius(1), G.lane_radius(0)
+
+
+def _deg(metres: float, radius: float = R_INNER) -> float:
+    return math.degrees(metres / radius)
+
+
+def test_the_inner_lane_exit_has_a_yield_line() -> None:
+    ego = on_ring("ego", EXIT0_INNER_DEG - _deg(15.0), 1, 8.0, exit_arm=0)
+    assert stop_line_gap(ego, G) == pytest.approx(15.0)
+    crept = on_ring("ego", EXIT0_INNER_DEG + _deg(0.5), 1, 1.0, exit_arm=0)
+    assert stop_line_gap(crept, G) == pytest.approx(-0.5)
+    assert stop_line_gap(replace(ego, exit_arm=None), G) is None  # no exit known
+    assert stop_line_gap(replace(ego, exit_arm=1), G) is None  # its exit is farther round
+    outer = on_ring("ego", EXIT0_INNER_DEG - _deg(15.0), 0, 8.0, exit_arm=0)
+    assert stop_line_gap(outer, G) is None  # the outer lane's exit crosses nobody
+    past = on_ring("ego", EXIT0_INNER_DEG + _deg(3.0), 1, 8.0, exit_arm=0)
+    assert stop_line_gap(past, G) is None  # committed
+
+
+def test_the_yield_line_counts_only_the_braking_the_controller_delivers() -> None:
+    # 14 m/s, 14 m before the line: stopping there takes 7.8 m/s^2 (v^2 / 2 (gap - 0.1 v)),
+    # which the ego's controller (6 m/s^2) cannot deliver, and 9 m/s^2 could
+    ego = on_approach("ego", 0, 0, CFG.port_end_distance + 14.0, 14.0, exit_arm=2)
+    assert can_stop_at_line(ego, G, replace(CFG, ego_brake_max=9.0))
+    assert not can_stop_at_line(ego, G)
+    assert CFG.ego_brake_max == 6.0
+    # 12.5 m/s, 15.6 m before it: 5.4 m/s^2 stops it, though IDM's own braking towards a
+    # standing obstacle would ask for more than 6 at first; the line's command is capped at 6
+    late = on_approach("ego", 0, 0, CFG.port_end_distance + 15.6, 12.5, exit_arm=2)
+    assert can_stop_at_line(late, G)
+    assert line_stop_acceleration(late, G) == -CFG.ego_brake_max
+    # nor does the following mode predict braking harder than that
+    hdv = on_ring("h", -160.0, 0, 20.0)
+    assert idm_follow_command(ego, [hdv], G) >= -CFG.ego_brake_max
+    with pytest.raises(ValueError, match="ego_brake_max"):
+        InspectorConfig(ego_brake_max=0.0)
+
+
+def test_committed_on_an_approach_the_ego_goes_on_unless_only_braking_avoids_contact() -> None:
+    # 12 m/s, 8 m before the line: too late to stop there at 6 m/s^2
+    ego = on_approach("ego", 0, 0, CFG.port_end_distance + 8.0, 12.0, exit_arm=2)
+    assert not can_stop_at_line(ego, G)
+    free = idm_follow_command(ego, [], G)
+    assert idm_follow_command(ego, [on_ring("h", -150.0, 0, 10.0)], G) == pytest.approx(free)
+    # an HDV coming fast: braking would leave the ego in its path; it goes on, faster than
+    # the IDM's own command, and slots in ahead
+    assert idm_follow_command(ego, [on_ring("h", -125.0, 0, 18.0)], G) > free
+    # an HDV right at the entry: only braking avoids contact
+    assert idm_follow_command(ego, [on_ring("h", -115.0, 0, 18.0)], G) < -4.0
+
+
+def test_exiting_from_the_inner_lane_yields_to_the_outer_lane() -> None:
+    # the ego 15 m before its exit line at 8 m/s; an HDV on the outer lane going on round
+    ego = on_ring("ego", EXIT0_INNER_DEG - _deg(15.0), 1, 8.0, exit_arm=0)
+    for back, yields in ((10.0, True), (20.0, True), (45.0, False), (80.0, False)):
+        hdv = on_ring("h", EXIT0_INNER_DEG - _deg(15.0) - _deg(back, R_OUTER), 0, 15.0)
+        dec = decide(ego, [hdv], FASTER, 10.0)
+        acc = idm_follow_command(ego, [hdv], G)
+        if yields:
+            assert dec.follow_idm and dec.reason.startswith("yield at the line (FASTER crossing")
+            assert acc < 0.0, back
+        else:
+            assert dec.reason == "pass" and acc > 2.0, back
+
+
+def test_a_standing_queue_behind_does_not_hold_the_ego_at_its_line() -> None:
+    # the ego waiting on its line, an HDV standing 1.3 m behind it: IDM asks that HDV to brake
+    # (its gap is below IDM's s0), but it stands; FASTER is safe. Not so if it is moving.
+    for ego, queued in (
+        (on_ring("ego", EXIT0_INNER_DEG, 1, 0.0, exit_arm=0),
+         on_ring("q", EXIT0_INNER_DEG - _deg(6.0), 1, 0.0)),
+        (on_approach("ego", 0, 0, CFG.port_end_distance, 0.0, exit_arm=2),
+         on_approach("q", 0, 0, CFG.port_end_distance + 6.0, 0.0)),
+    ):  # fmt: skip
+        assert decide(ego, [queued], FASTER, 0.0).reason == "pass"
+        moving = decide(ego, [replace(queued, speed=6.0)], FASTER, 0.0)
+        assert moving.overridden and moving.assessments[0].kind == "behind"
+    ego, queued = (on_ring("ego", EXIT0_INNER_DEG, 1, 0.0, exit_arm=0),
+                   on_ring("q", EXIT0_INNER_DEG - _deg(6.0), 1, 0.0))  # fmt: skip
+    assert idm_follow_command(ego, [queued], G) > 2.0
+
+
+def test_inner_lane_exit_waits_for_a_platoon_then_leaves() -> None:
+    """Closed loop at 0.1 s, the ego in the following mode on the inner lane towards outlet 0,
+    three HDVs on the outer lane 1.1 s apart catching up at 20 m/s: the ego must not pass its
+    exit line while one of them is close upstream of the crossing, and must leave once they
+    have passed (with a slower vehicle behind it in its lane, which stops for it)."""
+    ang, ang_f = EXIT0_INNER_DEG - _deg(25.0), EXIT0_INNER_DEG - _deg(40.0)  # [deg]
+    ego, v_f = on_ring("ego", ang, 1, 8.0, exit_arm=0), 6.0
+    hdv_deg = [ang - _deg(20.0 + 22.0 * i, R_OUTER) for i in range(3)]
+    dt, left = 0.1, None
+    for k in range(150):
+        hdvs = [on_ring(f"h{i}", a, 0, 20.0) for i, a in enumerate(hdv_deg)]
+        acc = idm_follow_command(ego, [on_ring("f", ang_f, 1, v_f), *hdvs], G)
+        assert acc >= -CFG.ego_brake_max
+        v = max(0.0, ego.speed + acc * dt)
+        ang += _deg(0.5 * (ego.speed + v) * dt)
+        ego = on_ring("ego", ang, 1, v, exit_arm=0)
+        # the follower: IDM behind the ego (as SUMO's HDVs), down to a stop
+        gap_f = math.radians(ang - ang_f) * R_INNER - ego.length
+        a_f = idm_acceleration(v_f, 20.0, gap_f, v, CFG.idm)
+        assert gap_f > 0.5
+        v_f_next = max(0.0, v_f + a_f * dt)
+        ang_f += _deg(0.5 * (v_f + v_f_next) * dt)
+        v_f = v_f_next
+        hdv_deg = [a + _deg(20.0 * dt, R_OUTER) for a in hdv_deg]
+        gap_line = stop_line_gap(ego, G)
+        if gap_line is None or gap_line < -CFG.stop_line_tolerance:
+            left = k * dt
+            break
+        if k == 20:  # the first HDV is 10 m from the line: the ego is slowing to wait
+            assert acc < 0.0
+    # it left (crossed its line) once the last HDV had passed it, within a few seconds
+    assert left is not None and left < 8.0
+    upstream = [math.radians(EXIT0_INNER_DEG - a) * R_OUTER for a in hdv_deg]
+    assert all(u < -10.0 for u in upstream), upstream
 
 
 def _bodies_within(a: VehicleState, b: VehicleState, margin: float) -> bool:

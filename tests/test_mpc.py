@@ -184,6 +184,24 @@ def test_neighbours_that_do_not_matter_leave_the_solution_unchanged() -> None:
     assert r_lead.u < alone.u - 1.0
 
 
+def test_a_ring_vehicle_past_the_egos_exit_is_not_on_its_path() -> None:
+    # ego on the inner lane 10 m before its exit leaves the ring; a slow vehicle 20 m ahead on
+    # that lane is past the exit (the ego never reaches it), one 12 m ahead is before it:
+    # only that one brakes the MPC, and in the fast selector as in the reference
+    ego = ring("ego", 0.0, 15.0)
+    lead = ring("lead", 20.0, 5.0)
+    for leave_s, expected in ((math.inf, ["lead"]), (30.0, ["lead"]), (10.0, [])):
+        path = PathSpec.ring(R_IN, leave_s=leave_s)
+        chosen, _ = select_neighbours(ego, path, [lead], CFG)
+        assert [("lead",)[i] for i in chosen] == expected, leave_s
+        assert list(MpcController().solve(ego, 20.0, [lead], path).neighbours) == expected
+    near = ring("near", 12.0, 5.0)
+    chosen, _ = select_neighbours(ego, PathSpec.ring(R_IN, leave_s=10.0), [lead, near], CFG)
+    assert chosen == [1]
+    with pytest.raises(ValueError, match="leave_s"):
+        PathSpec.ring(R_IN, leave_s=-1.0)
+
+
 def test_lane_change_target_lane_and_current_lane_both_matter() -> None:
     # ego on the outer lane, planned path the inner lane: vehicles ahead on both lanes count
     ego = ring("ego", 0.0, 15.0, radius=R_OUT)
@@ -359,7 +377,8 @@ def test_bench_reports_the_interface_figures() -> None:
 
 
 def random_scene(rng: np.random.Generator) -> tuple[VehicleState, PathSpec, list[VehicleState]]:
-    """An ego on the ring or an arm, its path (its lane, the other lane, a line) and up to 15
+    """An ego on the ring or an arm, its path (its lane up to an exit or all round, the other
+    lane, a line) and up to 15
     vehicles anywhere: on either ring lane (some off its centre line, one near the centre),
     approaching (some entering the ring, some heading exactly along x) or leaving."""
     phi = float(rng.uniform(-math.pi, math.pi))
@@ -368,6 +387,8 @@ def random_scene(rng: np.random.Generator) -> tuple[VehicleState, PathSpec, list
         ego = ring("ego", phi * radius, float(rng.uniform(0.0, 25.0)), radius)
         u = rng.random()
         path = PathSpec.ring(radius if u < 0.7 else R_IN + R_OUT - radius)
+        if u < 0.35:  # its exit ahead: the ring past it is off its path
+            path = PathSpec.ring(radius, leave_s=u * 150.0)
         if u > 0.9:
             path = PathSpec.straight(ego.x, ego.y, ego.heading)
     else:

@@ -1,0 +1,51 @@
+"""Issue 14's holes, each as the held-out SUMO episode in which it showed: always-FASTER with
+the whole safety layer (planner, inspector T_n = 8, MPC), episode ``e`` of run seed 500000 reset
+with ``episode_seed(500000, e, held_out=True)``, the episodes of ``results/conflicts``.
+
+Every episode here ended in a collision with the layer of commit edc8b66 (the classification in
+``results/conflicts/README.md``) and must now end without one, and at the outlet:
+
+* hard 212, 480, 551: the late exit from the inner lane. The ego, slowed behind a vehicle that
+  goes on round the ring, reached the end of the inner lane at walking speed and crept across
+  the outer lane in IDM following; an HDV on the outer lane (SUMO's major road there) ran into
+  it. Closed by the yield line at the end of the inner lane (the ego waits there, as SUMO's HDVs
+  wait inside the junction) and by the MPC no longer braking for ring vehicles past the ego's
+  exit (``PathSpec.leave_s``).
+* hard 932: the MPC braked for a slow vehicle on the inner lane beyond the exit (its ring path
+  went on round) while the inspector, which predicts the exit, had judged the crossing clear at
+  speed; the HDV on the outer lane caught up in the crossing.
+* hard 968 (the ego as SUMO's collider) and normal 87, 380: on the approach, the layer counted
+  on the IDM's 9 m/s^2 to stop at the yield line; the controller brakes at 6, and the ego slid
+  into the ring slowly in front of a circulating HDV. Closed by ``ego_brake_max``: a stop at the
+  line is planned only with the braking the controller delivers, otherwise the ego goes on.
+* normal 197, 835: the same entry, other arms.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from kdqn_sumo.env import FASTER, RoundaboutEnv
+from kdqn_sumo.learner import episode_seed
+
+RUN_SEED = 500000
+EPISODES = [
+    ("hard", 212), ("hard", 480), ("hard", 551), ("hard", 932), ("hard", 968),
+    ("normal", 87), ("normal", 197), ("normal", 380), ("normal", 835),
+]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("mode", "episode"), EPISODES, ids=[f"{m}-{e}" for m, e in EPISODES])
+def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
+    env = RoundaboutEnv(mode=mode)
+    try:
+        env.reset(seed=episode_seed(RUN_SEED, episode, held_out=True))
+        done, info = False, {}
+        while not done:
+            _, _, terminated, truncated, info = env.step(FASTER)
+            done = terminated or truncated
+        assert not info["collision"], (info["collision_role"], info["collision_lane"])
+        assert info["end_reason"] == "arrived", info["end_reason"]
+    finally:
+        env.close()
