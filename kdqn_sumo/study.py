@@ -151,6 +151,8 @@ class Spec:
             for variant in variants:
                 grid_flags = dict(zip(keys, values, strict=True))
                 flags = {**grid_flags, **{k: v for k, v in variant.items() if k != "name"}}
+                flags = {k: _fill(v, flags) for k, v in flags.items()}
+                grid_flags = {k: flags[k] for k in grid_flags}
                 name = str(variant["name"])
                 cells.append(
                     Cell(_cell_id(grid_flags, name), self.kind, flags, name, self.episodes,
@@ -163,6 +165,24 @@ class Spec:
                 for i, c in enumerate(cells)
             ]
         return cells
+
+
+_FIELD = re.compile(r"\{([A-Za-z0-9_-]+)\}")
+
+
+def _fill(value: Any, flags: Mapping[str, Any]) -> Any:
+    """A string flag with ``{name}`` fields filled in from the cell's other flags (e.g. a
+    policy checkpoint per seed: ``cells/algo-kdqn__mode-normal__seed-{seed}__layer/...``)."""
+    if not isinstance(value, str) or "{" not in value:
+        return value
+
+    def one(m: re.Match) -> str:
+        key = m.group(1)
+        if key not in flags or isinstance(flags[key], bool) or "{" in str(flags[key]):
+            raise KeyError(key)
+        return str(flags[key])
+
+    return _FIELD.sub(one, value)
 
 
 def _flags_argv(flags: Mapping[str, Any]) -> list[str]:
@@ -195,7 +215,10 @@ def _cell_id(flags: Mapping[str, Any], variant: str) -> str:
             if value:
                 parts.append(key)
             continue
-        text = Path(value).stem if key in PATH_FLAGS and os.sep in str(value) else str(value)
+        text = str(value)
+        if key in PATH_FLAGS and os.sep in text:
+            path = Path(text)  # a checkpoint is named by the training cell it comes from
+            text = path.parent.name if path.stem == "checkpoint" else path.stem
         parts.append(f"{key}-{text}")
     if variant:
         parts.append(variant)
@@ -282,7 +305,13 @@ def spec_from_dict(raw: dict[str, Any], where: str = "spec", cwd: Path | None = 
         "variant": clean_variants,
     }
     spec = Spec(kind, episodes, eval_episodes, clean_grid, tuple(clean_variants), normal)
-    for cell in spec.cells():  # each command line as its command would parse it
+    try:
+        cells = spec.cells()
+    except KeyError as exc:
+        raise bad(
+            "grid", f"{{{exc.args[0]}}} in a flag's value names no other flag of the cell"
+        ) from None
+    for cell in cells:  # each command line as its command would parse it
         _check_cell(cell, where)
     return spec
 

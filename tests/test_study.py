@@ -158,6 +158,34 @@ def test_path_flags_are_made_absolute_so_that_cells_can_run_in_their_own_folder(
     assert "--config" not in cell.commands(resume=True)[0]  # the checkpoint has the config
 
 
+def test_a_flag_value_can_name_the_cells_other_flags(tmp_path):
+    # a trained policy per seed and mode: {seed} and {mode} are filled in per cell, and the cell
+    # is named by the training cell the checkpoint comes from
+    for mode in ("normal", "hard"):
+        for seed in (0, 1):
+            d = tmp_path / "cells" / f"algo-kdqn__mode-{mode}__seed-{seed}__layer"
+            d.mkdir(parents=True)
+            (d / "checkpoint.pt").write_bytes(b"")
+    text = """
+kind = "run"
+episodes = 5
+[grid]
+policy = ["cells/algo-kdqn__mode-{mode}__seed-{seed}__layer/checkpoint.pt"]
+mode = ["normal", "hard"]
+seed = [0, 1]
+"""
+    cells = spec_from_dict(__import__("tomllib").loads(text), "spec", cwd=tmp_path).cells()
+    assert len(cells) == 4
+    for c in cells:
+        want = tmp_path / "cells" / f"algo-kdqn__mode-{c.flags['mode']}__seed-{c.seed}__layer"
+        assert c.flags["policy"] == str(want / "checkpoint.pt")
+        assert c.id.startswith(f"policy-algo-kdqn__mode-{c.flags['mode']}__seed-{c.seed}__layer")
+    with pytest.raises(UserError, match=r"\{world\} in a flag's value names no other flag"):
+        spec_from_dict(
+            __import__("tomllib").loads(text.replace("{mode}", "{world}")), "spec", cwd=tmp_path
+        )
+
+
 # --- running ---------------------------------------------------------------------------------
 
 
