@@ -55,3 +55,13 @@ def test_train_algo_names_are_the_learners_and_baselines_ones() -> None:
     from kdqn_sumo import baselines, learner, train
 
     assert train.ALL_ALGOS == (*learner.ALGOS, *baselines.ALGOS)
+
+
+def test_a_command_imports_only_its_own_module() -> None:
+    done = _python(
+        "import kdqn_sumo.cli, sys; kdqn_sumo.cli.build_parser(['report', '--help']); "
+        "print(sorted(m for m in ('kdqn_sumo.report', 'kdqn_sumo.train', 'kdqn_sumo.study', "
+        "'kdqn_sumo.render') if m in sys.modules))"
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "['kdqn_sumo.report']"
