@@ -401,13 +401,52 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     return [save_png(fig, out / "density.png")]
 
 
+NEUTRAL_TRAILER = "Behaviour"  # `Behaviour: unchanged` in a commit message: see below
+NEUTRAL_VALUE = "unchanged"
+
+
+def behaviour_changes(commit: str, repo: Path | None = None) -> list[str]:
+    """The commits between ``commit`` and HEAD that may change a cell's numbers.
+
+    A commit counts if it touches the code that makes the results (``study.CODE_PATHS`` less
+    ``RESULT_NEUTRAL``) and does not declare itself behaviour-neutral with the trailer
+    ``Behaviour: unchanged`` (a refactor, a file move: made only after the fixed-seed CSVs were
+    checked byte-identical, and the message says how). When ``commit`` is not an ancestor of HEAD
+    the two trees are compared instead: ``["<commit>..HEAD"]`` if they differ. Raises
+    ``subprocess.SubprocessError`` / ``OSError`` if git cannot answer.
+    """
+    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL
+
+    def git(*argv: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            ["git", "-C", str(repo or REPO_ROOT), *argv],
+            capture_output=True, text=True, timeout=10,
+        )  # fmt: skip
+
+    paths = ("--", *CODE_PATHS, *RESULT_NEUTRAL)
+    if git("merge-base", "--is-ancestor", commit, "HEAD").returncode != 0:
+        differ = git("diff", "--quiet", commit, "HEAD", *paths).returncode != 0
+        return [f"{commit}..HEAD"] if differ else []
+    fmt = f"--format=%H %(trailers:key={NEUTRAL_TRAILER},valueonly,separator=%x2C)"
+    log = git("log", fmt, f"{commit}..HEAD", *paths)
+    if log.returncode != 0:
+        raise subprocess.SubprocessError(log.stderr.strip())
+    out = []
+    for line in log.stdout.splitlines():
+        sha, _, value = line.partition(" ")
+        if sha and value.strip().lower() != NEUTRAL_VALUE:
+            out.append(sha)
+    return out
+
+
 def stale_warnings(study: dict[str, Any]) -> list[str]:
     """One line per commit whose code differs from the checkout's (results that may be stale).
 
     Only the code that makes a cell's numbers counts: a change to the study runner, the
-    aggregation, the report, the benchmarks or the drawing does not make a cell stale.
+    aggregation, the report, the benchmarks or the drawing does not make a cell stale, nor a
+    commit marked ``Behaviour: unchanged`` (:func:`behaviour_changes`).
     """
-    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL, code_version
+    from kdqn_sumo.study import code_version
 
     here = code_version()
     commits: dict[str, int] = {}
@@ -422,25 +461,7 @@ def stale_warnings(study: dict[str, Any]) -> list[str]:
         if commit == here:
             continue
         try:
-            same = (
-                subprocess.run(
-                    [
-                        "git",
-                        "-C",
-                        str(REPO_ROOT),
-                        "diff",
-                        "--quiet",
-                        commit,
-                        "HEAD",
-                        "--",
-                        *CODE_PATHS,
-                        *RESULT_NEUTRAL,
-                    ],
-                    capture_output=True,
-                    timeout=10,
-                ).returncode  # fmt: skip
-                == 0
-            )
+            same = not behaviour_changes(commit)
         except (OSError, subprocess.SubprocessError):
             same = False
         if not same:

@@ -443,3 +443,34 @@ def test_the_summary_counts_the_ego_collisions_by_sumos_role_and_type(tmp_path):
         "## Ego collisions (SUMO's record)" in md
         and "| faster | hard | victim | collision | 2 |" in md
     )
+
+
+def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path):
+    from kdqn_sumo.aggregate import behaviour_changes
+
+    def git(*argv):
+        return subprocess.run(
+            ["git", "-C", str(tmp_path), *argv], capture_output=True, text=True, check=True
+        ).stdout.strip()
+
+    def commit(path, text, message):
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text(text)
+        git("add", path)
+        git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", message)
+        return git("rev-parse", "HEAD")
+
+    git("init", "-q")
+    base = commit("kdqn_sumo/env.py", "a = 1\n", "the env")
+    commit("kdqn_sumo/env.py", "a = 1  # moved\n", "a refactor\n\nBehaviour: unchanged")
+    commit("kdqn_sumo/report.py", "b = 2\n", "the report (result-neutral)")
+    assert behaviour_changes(base, tmp_path) == []
+    changed = commit("kdqn_sumo/env.py", "a = 2\n", "a new rule")
+    assert behaviour_changes(base, tmp_path) == [changed]
+    # not an ancestor of HEAD: the trees are compared
+    git("checkout", "-q", "--orphan", "other")
+    other = commit("kdqn_sumo/env.py", "a = 2\n", "elsewhere")
+    git("checkout", "-q", changed)
+    assert behaviour_changes(other, tmp_path) == []
+    git("checkout", "-q", base)
+    assert behaviour_changes(other, tmp_path) == [f"{other}..HEAD"]
