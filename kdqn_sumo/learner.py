@@ -575,6 +575,22 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     atomic_write_bytes(Path(path), buf.getvalue())
 
 
+# What a greedy policy needs of a checkpoint's agent state: the Q-network (DQN family) or the
+# actor-critic network (ppo, a2c, acktr); the rest (target network, optimizer, replay memory or
+# rollout buffer, RNG states, training rows) only serves ``train --resume``.
+POLICY_STATE = ("algo", "q_net", "policy")
+
+
+def export_policy(checkpoint: Path, path: Path) -> None:
+    """Write the greedy policy of ``checkpoint`` to ``path``: a checkpoint without what only a
+    resumed run needs, loaded by ``eval --checkpoint`` and ``run --policy`` like the full one
+    (a K-DQN policy is about 0.2 MB against 10 MB with its replay memory)."""
+    ckpt = load_checkpoint(checkpoint)
+    agent = {k: v for k, v in ckpt["agent"].items() if k in POLICY_STATE}
+    keep = {k: v for k, v in ckpt.items() if k not in ("agent", "rows", "format")}
+    save_checkpoint(path, {**keep, "agent": agent})
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint` (tensors and plain data only).
 

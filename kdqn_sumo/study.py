@@ -68,6 +68,10 @@ CELL_FILES = {
     "train": ("episodes.csv", "config.json", "eval.csv"),
 }
 LOG_NAME = "cell.log"
+# A finished training cell's greedy policy, without the replay memory and optimizer state that
+# only `train --resume` needs: small enough to commit beside the results (checkpoint.pt, ~10 MB
+# with its replay memory, is not), so that later studies can evaluate the policy again.
+POLICY_NAME = "policy.pt"
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what makes the results
 # ... except the modules that only run, aggregate, time or draw cells: a change to them does not
@@ -218,7 +222,7 @@ def _cell_id(flags: Mapping[str, Any], variant: str) -> str:
         text = str(value)
         if key in PATH_FLAGS and os.sep in text:
             path = Path(text)  # a checkpoint is named by the training cell it comes from
-            text = path.parent.name if path.stem == "checkpoint" else path.stem
+            text = path.parent.name if path.stem in ("checkpoint", "policy") else path.stem
         parts.append(f"{key}-{text}")
     if variant:
         parts.append(variant)
@@ -459,7 +463,21 @@ def execute_cell(
             if proc.returncode in (_INTERRUPTED, -signal.SIGINT) and stop():
                 return CellResult(cell.id, "pending", seconds, commit, "interrupted")
             return CellResult(cell.id, "failed", seconds, commit, _error_line(stderr, proc))
+    if cell.kind == "train":
+        export_policy(folder)
     return CellResult(cell.id, "done", time.monotonic() - t0, commit)
+
+
+def export_policy(folder: Path) -> Path | None:
+    """Write ``folder/policy.pt`` from ``folder/checkpoint.pt`` unless it is there (or there is
+    no checkpoint to take it from, as for a cell finished on a machine since wiped)."""
+    target, source = folder / POLICY_NAME, folder / "checkpoint.pt"
+    if target.is_file() or not source.is_file():
+        return None
+    from kdqn_sumo.learner import export_policy as write
+
+    write(source, target)
+    return target
 
 
 def _wait(proc: subprocess.Popen, stop: Callable[[], bool]) -> bytes:
@@ -778,6 +796,9 @@ def run_study(
     state.save()
 
     todo = [c for c in state.cells.values() if not state.finished(c.id)]
+    for cell in state.cells.values():  # cells finished by a version that kept no policy.pt
+        if cell.kind == "train" and state.finished(cell.id):
+            export_policy(state.cell_dir(cell.id))
     total = len(state.cells)
     print(
         f"study {state.out}: {total} cells, {total - len(todo)} finished, {len(todo)} to run "

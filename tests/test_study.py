@@ -218,6 +218,29 @@ def test_a_local_study_runs_every_cell_records_it_and_aggregates(tmp_path, cli):
     assert code == 0 and "2 finished, 0 to run" in stdout and "done " not in stdout
 
 
+def test_a_training_cell_keeps_its_greedy_policy_small_enough_to_commit(tmp_path, cli):
+    spec = _write(tmp_path, TRAIN.replace("episodes = 120", "episodes = 20").replace(
+        "seed = [0, 1, 2]", "seed = [0]"))  # fmt: skip
+    out = tmp_path / "study"
+    code, _, stderr = cli("study", spec, "--out", out, "--no-progress")
+    assert code == 0, stderr
+    cell = out / "cells" / "algo-dqn__env-CartPole-v1__seed-0"
+    policy, checkpoint = cell / "policy.pt", cell / "checkpoint.pt"
+    from kdqn_sumo.learner import load_checkpoint
+
+    assert set(load_checkpoint(policy)["agent"]) == {"algo", "q_net"}  # no replay, no optimizer
+    assert policy.stat().st_size * 5 < checkpoint.stat().st_size
+    # The policy alone evaluates to the cell's own eval.csv, episode for episode.
+    code, _, stderr = cli("eval", "--checkpoint", policy, "--episodes", "3", "--seed", "0",
+                          "--csv", tmp_path / "again.csv")  # fmt: skip
+    assert code == 0, stderr
+    assert (tmp_path / "again.csv").read_bytes() == (cell / "eval.csv").read_bytes()
+    # A cell finished before policies were kept gets one when the study is run again.
+    policy.unlink()
+    code, stdout, _ = cli("study", spec, "--out", out, "--no-progress")
+    assert code == 0 and "1 finished, 0 to run" in stdout and policy.is_file()
+
+
 def test_a_different_spec_into_a_study_folder_is_refused(tmp_path, cli):
     out = tmp_path / "study"
     assert cli("study", _write(tmp_path, TINY), "--out", out, "--no-progress")[0] == 0
