@@ -96,7 +96,6 @@ import casadi as ca
 import numpy as np
 
 from kdqn_sumo.control import PidSpeedController, target_speed_acceleration
-from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
@@ -190,7 +189,7 @@ class PathSpec:
     """The planned lane, as the MPC's steering follows it (Alg. 3's ``compute_steering``).
 
     Build with :meth:`ring` (a ring lane, or the target lane of a lane change) or
-    :meth:`straight` (an approach or outlet arm), or :meth:`for_vehicle`. A line runs on
+    :meth:`straight` (an approach or outlet arm). A line runs on
     straight: on an approach, switch to the ring lane once the ego is about to enter it (within
     about v N_p dt), or the prediction crosses the ring.
     """
@@ -217,16 +216,6 @@ class PathSpec:
     @classmethod
     def straight(cls, x0: float, y0: float, heading: float) -> PathSpec:
         return cls(PathKind.STRAIGHT, x0=float(x0), y0=float(y0), heading=float(heading))
-
-    @classmethod
-    def for_vehicle(cls, v: VehicleState, geometry: RoundaboutGeometry | None = None) -> PathSpec:
-        """The lane ``v`` is on: its ring lane's centre line (radius from ``geometry`` when given
-        and the lane is known, else the vehicle's own radius), or the line along its heading."""
-        if v.road is Road.RING:
-            if geometry is not None and v.ring_lane is not None:
-                return cls.ring(geometry.lane_radius(v.ring_lane))
-            return cls.ring(max(v.radius, 1.0))
-        return cls.straight(v.x, v.y, v.heading)
 
     @property
     def curvature(self) -> float:
