@@ -550,7 +550,7 @@ class RoundaboutEnv(gym.Env):
                     self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
                 )
         elif self._ego is not None:
-            from kdqn_sumo.metrics import time_to_collision
+            from kdqn_sumo.ttc import time_to_collision
 
             out.min_ttc = time_to_collision(
                 self._ego_record(), self._neigh, self.geo, self.inspector_config

@@ -20,7 +20,7 @@ counts (an HDV that would end up behind the ego in its lane may brake for it wit
 MOBIL's b_safe), the safety margin (eq. 36) and the walk of P_t.
 
 While following, the environment calls :func:`kdqn_sumo.control.idm_follow_command` every
-``follow_period`` SUMO steps for the ego's acceleration; :func:`kdqn_sumo.metrics.time_to_collision`
+``follow_period`` SUMO steps for the ego's acceleration; :func:`kdqn_sumo.ttc.time_to_collision`
 gives the ``min_ttc_s`` metric without the inspector (:func:`inspect` reports the same number).
 """
 

@@ -14,15 +14,10 @@ import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
-
-if TYPE_CHECKING:
-    from kdqn_sumo.geometry import RoundaboutGeometry
-    from kdqn_sumo.inspector import InspectorConfig
-    from kdqn_sumo.records import VehicleState
 
 TRAFFIC_COLUMNS = (
     "ring_density_veh_per_km", "ring_flow_veh_per_h", "ring_speed_mps", "entry_wait_s",
@@ -268,58 +263,3 @@ def resumable_rows(path: Path, **expect: Any) -> list[dict[str, Any]]:
                     f"{key}={value}; use another --csv"
                 )
     return rows
-
-
-# The min-TTC metric (min_ttc_s): the inspector's prediction model (kdqn_sumo.prediction)
-# at constant speeds, bare rectangles.
-
-
-def time_to_collision(
-    ego: VehicleState,
-    neighbours: Iterable[VehicleState],
-    geometry: RoundaboutGeometry,
-    cfg: InspectorConfig | None = None,
-) -> float:
-    """The scene's time to collision [s]: when the ego and a neighbour would first touch.
-
-    Every vehicle within ``d_safe`` keeps its current speed along its path (the ego along its
-    route to ``exit_arm``, keeping its lane); plain 4.7 m x 2.1 m rectangles (no margin);
-    sampled every ``prediction_dt / substeps`` up to ``ttc_horizon_s``. ``inf`` when no contact
-    within the horizon, 0 when they already touch. It does not depend on T_n, so it is
-    comparable across the sweep and with the inspector switched off;
-    :func:`kdqn_sumo.inspector.inspect` reports the same number as ``min_ttc_s``.
-    """
-    import numpy as np
-
-    from kdqn_sumo.inspector import Action, InspectorConfig, ego_path
-    from kdqn_sumo.prediction import (
-        Paths,
-        evaluate_paths,
-        near,
-        overlaps,
-        path_of,
-        sample_times,
-    )  # fmt: skip
-
-    cfg = cfg or InspectorConfig()
-    nbs = near(ego, neighbours, cfg.d_safe)
-    if not nbs:
-        return math.inf
-    # The constant-speed case of predict, without its speed profiles, tail check and expanded
-    # boundary: s = v t exactly as speed_profile gives it, so the number is the same.
-    t = sample_times(cfg, with_ttc=True)
-    paths = Paths.of(
-        [
-            ego_path(ego, int(Action.IDLE), geometry, cfg),
-            *(path_of(n, geometry, cfg, exit_arm=n.exit_arm) for n in nbs),
-        ]
-    )
-    v = np.array([max(ego.speed, 0.0), *(max(n.speed, 0.0) for n in nbs)], dtype=float)
-    z, u, _ = evaluate_paths(paths, v[:, None] * t[None, :])
-    n_half = (
-        np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
-        np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
-    )
-    touch = overlaps(z[:1], u[:1], (0.5 * ego.length, 0.5 * ego.width), z[1:], u[1:], n_half)[0]
-    hit = touch[0].any(axis=0)
-    return float(t[np.argmax(hit)]) if hit.any() else math.inf

@@ -2,7 +2,7 @@
 horizon, vectorised with numpy over vehicles x instants x hypotheses. Pure, no SUMO.
 
 One model, used by the action inspector (Alg. 2, :mod:`kdqn_sumo.inspector`), the IDM-following
-command (:mod:`kdqn_sumo.control`) and the min-TTC metric (:func:`kdqn_sumo.metrics.time_to_collision`).
+command (:mod:`kdqn_sumo.control`) and the min-TTC metric (:func:`kdqn_sumo.ttc.time_to_collision`).
 
 Every vehicle follows a path of at most four pieces (:func:`path_of`), a straight approach to its
 merge point, an arc of the ring (the radius easing from its current one to its lane's: lane

@@ -34,8 +34,8 @@ from kdqn_sumo.inspector import (
     priority_list,
     target_speed_after,
 )
-from kdqn_sumo.metrics import time_to_collision
 from kdqn_sumo.records import VehicleState
+from kdqn_sumo.ttc import time_to_collision
 
 G = RoundaboutGeometry()
 CFG = InspectorConfig()

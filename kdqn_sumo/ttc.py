@@ -1,0 +1,58 @@
+"""The min-TTC metric (``min_ttc_s`` of the per-episode CSV): the inspector's prediction model
+(:mod:`kdqn_sumo.prediction`) at constant speeds, bare rectangles.
+
+With the inspector on, :func:`kdqn_sumo.inspector.inspect` reports the same number (one
+prediction for its candidates and this constant-speed row); without it the environment calls
+:func:`time_to_collision` itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.inspector import Action, InspectorConfig, ego_path
+from kdqn_sumo.prediction import Paths, evaluate_paths, near, overlaps, path_of, sample_times
+from kdqn_sumo.records import VehicleState
+
+
+def time_to_collision(
+    ego: VehicleState,
+    neighbours: Iterable[VehicleState],
+    geometry: RoundaboutGeometry,
+    cfg: InspectorConfig | None = None,
+) -> float:
+    """The scene's time to collision [s]: when the ego and a neighbour would first touch.
+
+    Every vehicle within ``d_safe`` keeps its current speed along its path (the ego along its
+    route to ``exit_arm``, keeping its lane); plain 4.7 m x 2.1 m rectangles (no margin);
+    sampled every ``prediction_dt / substeps`` up to ``ttc_horizon_s``. ``inf`` when no contact
+    within the horizon, 0 when they already touch. It does not depend on T_n, so it is
+    comparable across the sweep and with the inspector switched off;
+    :func:`kdqn_sumo.inspector.inspect` reports the same number as ``min_ttc_s``.
+    """
+    cfg = cfg or InspectorConfig()
+    nbs = near(ego, neighbours, cfg.d_safe)
+    if not nbs:
+        return math.inf
+    # The constant-speed case of predict, without its speed profiles, tail check and expanded
+    # boundary: s = v t exactly as speed_profile gives it, so the number is the same.
+    t = sample_times(cfg, with_ttc=True)
+    paths = Paths.of(
+        [
+            ego_path(ego, int(Action.IDLE), geometry, cfg),
+            *(path_of(n, geometry, cfg, exit_arm=n.exit_arm) for n in nbs),
+        ]
+    )
+    v = np.array([max(ego.speed, 0.0), *(max(n.speed, 0.0) for n in nbs)], dtype=float)
+    z, u, _ = evaluate_paths(paths, v[:, None] * t[None, :])
+    n_half = (
+        np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
+        np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
+    )
+    touch = overlaps(z[:1], u[:1], (0.5 * ego.length, 0.5 * ego.width), z[1:], u[1:], n_half)[0]
+    hit = touch[0].any(axis=0)
+    return float(t[np.argmax(hit)]) if hit.any() else math.inf
