@@ -81,7 +81,7 @@ from kdqn_sumo.sumo_adapter import VAR_ROAD as _ROAD
 from kdqn_sumo.sumo_adapter import VAR_SPEED as _SPEED
 
 if TYPE_CHECKING:
-    from kdqn_sumo.render import Scene
+    from kdqn_sumo.drawing import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
@@ -380,7 +380,7 @@ class RoundaboutEnv(gym.Env):
         # What render() shows beyond the simulation's state (recorded, never fed back):
         self._planned_lane: int | None = None  # the planner's lane at the last decision
         self._last_override: OverrideMark | None = None  # the inspector's last override
-        self._viewer = None  # kdqn_sumo.render.SceneViewer, built at the first render()
+        self._viewer = None  # kdqn_sumo.drawing.SceneViewer, built at the first render()
 
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
@@ -712,7 +712,7 @@ class RoundaboutEnv(gym.Env):
                 'render_mode="rgb_array" or "human"'
             )
             return None
-        from kdqn_sumo.render import SceneViewer
+        from kdqn_sumo.drawing import SceneViewer
 
         if self._viewer is None:
             self._viewer = SceneViewer(
@@ -725,7 +725,7 @@ class RoundaboutEnv(gym.Env):
     def _scene(self) -> Scene:
         """What :meth:`render` draws, gathered from the simulation (read only) and the last
         decision."""
-        from kdqn_sumo.render import Scene
+        from kdqn_sumo.drawing import Scene
 
         poses = []
         if self.adapter.running and not self._needs_restart:

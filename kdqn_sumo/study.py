@@ -79,7 +79,7 @@ CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what ma
 RESULT_NEUTRAL = (
     *(
         f":(exclude)kdqn_sumo/{m}.py"
-        for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")
+        for m in ("study", "aggregate", "paired", "report", "bench", "render", "drawing", "signals")
     ),
     # the generator makes the committed networks, which are what the cells read: a change to it
     # that leaves them byte-identical changes no number
