@@ -38,8 +38,8 @@ import pandas as pd
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
-from kdqn_sumo.metrics import TRAFFIC_COLUMNS
 from kdqn_sumo.report import CURVES, ROLLING, save_png
+from kdqn_sumo.world.metrics import TRAFFIC_COLUMNS
 
 # metric -> (table heading, unit); the order of the tables.
 METRICS: dict[str, tuple[str, str]] = {

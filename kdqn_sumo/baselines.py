@@ -39,7 +39,7 @@ from torch import Tensor, nn
 
 from kdqn_sumo.kfac import KFAC
 from kdqn_sumo.learner import episode_seed
-from kdqn_sumo.metrics import EpisodeRecorder
+from kdqn_sumo.world.metrics import EpisodeRecorder
 
 ALGOS: tuple[str, ...] = ("ppo", "a2c", "acktr")
 

@@ -16,8 +16,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
-from kdqn_sumo.idm import idm_acceleration
 from kdqn_sumo.inspector import (
     _STANDING,
     Action,
@@ -39,7 +37,9 @@ from kdqn_sumo.prediction import (
     predict,
     sample_times,
 )
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
+from kdqn_sumo.world.idm import idm_acceleration
+from kdqn_sumo.world.records import Road, VehicleState
 
 if TYPE_CHECKING:
     from kdqn_sumo.mpc import MpcConfig

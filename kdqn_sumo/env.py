@@ -56,14 +56,14 @@ import numpy as np
 from gymnasium import spaces
 
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
-from kdqn_sumo.hdv_rules import inner_lane_speed_caps
-from kdqn_sumo.idm import IdmConfig
 from kdqn_sumo.inspector import InspectorConfig
 from kdqn_sumo.mpc import MpcConfig
 from kdqn_sumo.planner import PlannerConfig
-from kdqn_sumo.records import Road, VehicleState
-from kdqn_sumo.scenario import (
+from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
+from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
+from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.records import Road, VehicleState
+from kdqn_sumo.world.scenario import (
     EGO_TYPE,
     HDV_TYPE,
     ScenarioConfig,
@@ -75,13 +75,13 @@ from kdqn_sumo.scenario import (
     sample_circulating,
     scenario_for,
 )
-from kdqn_sumo.sumo_adapter import EGO_ID, CommandError, SumoAdapter
-from kdqn_sumo.sumo_adapter import VAR_LANE as _LANE
-from kdqn_sumo.sumo_adapter import VAR_ROAD as _ROAD
-from kdqn_sumo.sumo_adapter import VAR_SPEED as _SPEED
+from kdqn_sumo.world.sumo_adapter import EGO_ID, CommandError, SumoAdapter
+from kdqn_sumo.world.sumo_adapter import VAR_LANE as _LANE
+from kdqn_sumo.world.sumo_adapter import VAR_ROAD as _ROAD
+from kdqn_sumo.world.sumo_adapter import VAR_SPEED as _SPEED
 
 if TYPE_CHECKING:
-    from kdqn_sumo.drawing import Scene
+    from kdqn_sumo.world.drawing import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
 EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
@@ -207,8 +207,8 @@ class EnvConfig:
     inspector_config: InspectorConfig = field(default_factory=InspectorConfig)
     planner_config: PlannerConfig = field(default_factory=PlannerConfig)
     # Outputs
-    # SUMO's edge data on the ring and the entrances (kdqn_sumo.traffic), read at every episode's
-    # end into info["traffic"]: density, flow, speed, entry wait.
+    # SUMO's edge data on the ring and the entrances (kdqn_sumo.world.traffic), read at every
+    # episode's end into info["traffic"]: density, flow, speed, entry wait.
     traffic_measures: bool = False
     sumo_output_dir: str = (
         ""  # "" = none; else SUMO's tripinfo, fcd and collision files per episode
@@ -380,7 +380,7 @@ class RoundaboutEnv(gym.Env):
         # What render() shows beyond the simulation's state (recorded, never fed back):
         self._planned_lane: int | None = None  # the planner's lane at the last decision
         self._last_override: OverrideMark | None = None  # the inspector's last override
-        self._viewer = None  # kdqn_sumo.drawing.SceneViewer, built at the first render()
+        self._viewer = None  # kdqn_sumo.world.drawing.SceneViewer, built at the first render()
 
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
@@ -712,7 +712,7 @@ class RoundaboutEnv(gym.Env):
                 'render_mode="rgb_array" or "human"'
             )
             return None
-        from kdqn_sumo.drawing import SceneViewer
+        from kdqn_sumo.world.drawing import SceneViewer
 
         if self._viewer is None:
             self._viewer = SceneViewer(
@@ -725,7 +725,7 @@ class RoundaboutEnv(gym.Env):
     def _scene(self) -> Scene:
         """What :meth:`render` draws, gathered from the simulation (read only) and the last
         decision."""
-        from kdqn_sumo.drawing import Scene
+        from kdqn_sumo.world.drawing import Scene
 
         poses = []
         if self.adapter.running and not self._needs_restart:
@@ -787,7 +787,7 @@ class RoundaboutEnv(gym.Env):
         are kept), or nothing without ``traffic_measures``."""
         if not self.cfg.traffic_measures:
             return ()
-        from kdqn_sumo import traffic
+        from kdqn_sumo.world import traffic
 
         work = Path(self._route_dir.name)
         if self.cfg.sumo_output_dir:
@@ -803,7 +803,7 @@ class RoundaboutEnv(gym.Env):
 
     def _traffic(self) -> dict[str, float] | None:
         """SUMO's measures of the episode so far (its whole intervals), or None."""
-        from kdqn_sumo import traffic
+        from kdqn_sumo.world import traffic
 
         if not hasattr(self, "_ring_lengths"):
             self._ring_lengths = {
@@ -1015,8 +1015,8 @@ class RoundaboutEnv(gym.Env):
     def _ring_left_in(self, ego: VehicleState) -> float:
         """How far [m] along its ring lane the ego drives before its exit leaves that lane
         (where the inspector's prediction starts its exit connection)."""
-        from kdqn_sumo.geometry import ccw_delta
         from kdqn_sumo.prediction import port_geometry
+        from kdqn_sumo.world.geometry import ccw_delta
 
         if ego.exit_arm is None or ego.ring_lane is None:
             return math.inf

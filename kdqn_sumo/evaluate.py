@@ -27,11 +27,11 @@ from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file
-from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
-from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
 from kdqn_sumo.train import _non_negative_int
+from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
+from kdqn_sumo.world.scenario import MODES
 
 if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported where used, not for the parser
     from kdqn_sumo.baselines import GreedyActorCritic

@@ -33,8 +33,6 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.idm import IdmConfig, idm_acceleration
 from kdqn_sumo.prediction import (
     Scene,
     current_lane,
@@ -48,7 +46,9 @@ from kdqn_sumo.prediction import (
     predict,
     sample_times,
 )
-from kdqn_sumo.records import VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.idm import IdmConfig, idm_acceleration
+from kdqn_sumo.world.records import VehicleState
 
 HALF_PI = 0.5 * math.pi
 

@@ -36,7 +36,7 @@ from torch import Tensor, nn
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_bytes
 from kdqn_sumo.kan import KAN, KanConfig
-from kdqn_sumo.metrics import EpisodeRecorder
+from kdqn_sumo.world.metrics import EpisodeRecorder
 
 # kdqn: the KAN Q-network; dqn: the MLP of the same layer widths (the paper's baseline);
 # dqn-wide: an MLP of the same depth widened to about the KAN's parameter count (a fair baseline

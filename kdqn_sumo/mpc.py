@@ -96,7 +96,7 @@ import casadi as ca
 import numpy as np
 
 from kdqn_sumo.control import PidSpeedController, target_speed_acceleration
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
 

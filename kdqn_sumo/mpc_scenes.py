@@ -16,8 +16,6 @@ from typing import Any
 import numpy as np
 
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import RoundaboutGeometry, wrap_angle
-from kdqn_sumo.idm import IdmConfig, idm_acceleration
 from kdqn_sumo.io import atomic_write_text
 from kdqn_sumo.mpc import (
     MpcConfig,
@@ -30,7 +28,9 @@ from kdqn_sumo.mpc import (
     _travel_at,
     select_neighbours,
 )
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
+from kdqn_sumo.world.idm import IdmConfig, idm_acceleration
+from kdqn_sumo.world.records import Road, VehicleState
 
 _SCENE_FORMAT = 1
 # The synthetic ego's IDM: the HDVs' textbook values with a standstill gap that keeps D_safe
@@ -191,7 +191,7 @@ def synthetic_scenes(
     road (neighbours only on the other lane or behind), following a leader, a leader that starts
     braking (2-6 m/s^2, to a stop), and an approach arm towards the ring (until the ego reaches
     it). HDV speeds are N(20, 3) m/s (paper: 20 m/s +- 15 %). The ego moves by the IDM
-    (``kdqn_sumo.idm``) towards v*, which changes like the FASTER/SLOWER actions; the HDVs at
+    (``kdqn_sumo.world.idm``) towards v*, which changes like the FASTER/SLOWER actions; the HDVs at
     constant acceleration. As in real traffic, some scenes end up closer than D_safe (a leader
     braking harder than the ego's IDM expects, HDVs crossing the approach at the ring), which
     makes their MPC problem infeasible: the fallback is part of what is measured.

@@ -1,6 +1,6 @@
 """Route planner (paper Sec. IV-B): pure functions, no SUMO.
 
-Three parts, each a pure function over :class:`~kdqn_sumo.records.VehicleState` records:
+Three parts, each a pure function over :class:`~kdqn_sumo.world.records.VehicleState` records:
 
 * **initial-lane selection** at the entrance (Alg. 1 lines 1-12, eqs. 22-26):
   :func:`initial_lane` / :func:`initial_lane_decision`;
@@ -11,7 +11,7 @@ Three parts, each a pure function over :class:`~kdqn_sumo.records.VehicleState` 
 
 Equation numbers follow the issue tracker's numbering of the paper (eq. 26 is the weighted TTC,
 eqs. 27-30 the BFS, eqs. 31-35 the lane selection, eq. 36 the inspector's safety margin). Ring
-lanes: 0 is the outer lane, 1 the inner lane (see :mod:`kdqn_sumo.records`). Every value the
+lanes: 0 is the outer lane, 1 the inner lane (see :mod:`kdqn_sumo.world.records`). Every value the
 paper leaves open is a field of :class:`PlannerConfig` with its unit and the reason for it;
 ``docs/safety_layer.md`` collects them.
 """
@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from kdqn_sumo.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
+from kdqn_sumo.world.records import Road, VehicleState
 
 OUTER_LANE = 0
 INNER_LANE = 1

@@ -27,10 +27,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.geometry import TWO_PI, RoundaboutGeometry
-from kdqn_sumo.idm import idm_acceleration
 from kdqn_sumo.planner import ring_lane_of
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry
+from kdqn_sumo.world.idm import idm_acceleration
+from kdqn_sumo.world.records import Road, VehicleState
 
 if TYPE_CHECKING:
     from kdqn_sumo.inspector import InspectorConfig

@@ -5,8 +5,8 @@
 the decision log beside it (:mod:`kdqn_sumo.decision_log`): the ego's path coloured by its speed
 over the ground, the HDVs' paths, the inspector's overrides and the MPC's fallbacks marked where
 the decision was taken, a collision where it happened; as a PNG, and as an animated GIF. The
-drawing itself (the network, the vehicles, the speed scale) is :mod:`kdqn_sumo.drawing`'s, which
-also draws the environment's ``render()``.
+drawing itself (the network, the vehicles, the speed scale) is :mod:`kdqn_sumo.world.drawing`'s,
+which also draws the environment's ``render()``.
 
 Nothing here talks to SUMO: an episode comes from SUMO's files. matplotlib draws on its Agg
 canvas (no display needed).
@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kdqn_sumo.drawing import (
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.world.drawing import (
     BACKGROUND,
     DPI,
     HDV_COLOUR,
@@ -38,8 +39,7 @@ from kdqn_sumo.drawing import (
     new_figure,
     speed_colourbar,
 )
-from kdqn_sumo.errors import UserError
-from kdqn_sumo.records import VEHICLE_LENGTH, VEHICLE_WIDTH, VehiclePose
+from kdqn_sumo.world.records import VEHICLE_LENGTH, VEHICLE_WIDTH, VehiclePose
 
 if TYPE_CHECKING:
     from kdqn_sumo.decision_log import Decision
@@ -195,7 +195,7 @@ def load_episode(output_dir: Path, episode: int, net_file: Path | None = None) -
     """
     from kdqn_sumo.decision_log import decision_log_path, read_decision_log
     from kdqn_sumo.env import DEFAULT_NET, episode_output_prefix
-    from kdqn_sumo.sumo_adapter import EGO_ID, lane_table
+    from kdqn_sumo.world.sumo_adapter import EGO_ID, lane_table
 
     output_dir = Path(output_dir)
     if not output_dir.is_dir():

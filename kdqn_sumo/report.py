@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text, ensure_writable_dir
-from kdqn_sumo.metrics import CSV_COLUMNS
+from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 REQUIRED = {"algo", "mode", "phase", "episode", "collision", "arrived", "avg_speed_mps", "reward"}
 ROLLING = 100  # [episodes] window of the training curves

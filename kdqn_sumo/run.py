@@ -31,9 +31,9 @@ import numpy as np
 from kdqn_sumo.decision_log import DecisionLog
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
-from kdqn_sumo.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
-from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
+from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
+from kdqn_sumo.world.scenario import MODES
 
 
 def add_env_arguments(p: argparse.ArgumentParser) -> None:

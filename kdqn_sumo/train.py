@@ -6,7 +6,8 @@ Writes into ``--out DIR``:
 
 * ``config.json`` -- the resolved configs (``run``, ``learner``: the DQN learner with its nested
   ``kan``, or the PPO/A2C/ACKTR config);
-* ``episodes.csv`` -- one row per training episode (:mod:`kdqn_sumo.metrics`, phase ``train``);
+* ``episodes.csv`` -- one row per training episode (:mod:`kdqn_sumo.world.metrics`, phase
+  ``train``);
 * ``checkpoint.pt`` -- networks, optimizer, replay memory (DQN) or the partly filled rollout
   buffer (PPO/A2C/ACKTR), step counters, RNG states and the CSV rows so far; written atomically
   every ``--checkpoint-every`` episodes and at the end.
@@ -50,10 +51,10 @@ from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
-from kdqn_sumo.metrics import EpisodeCsv
 from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
-from kdqn_sumo.scenario import MODES
 from kdqn_sumo.signals import GracefulStop
+from kdqn_sumo.world.metrics import EpisodeCsv
+from kdqn_sumo.world.scenario import MODES
 
 if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported by the run, not by the parser
     import gymnasium as gym

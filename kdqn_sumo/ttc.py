@@ -13,10 +13,10 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.inspector import Action, InspectorConfig, ego_path
 from kdqn_sumo.prediction import Paths, evaluate_paths, near, overlaps, path_of, sample_times
-from kdqn_sumo.records import VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.records import VehicleState
 
 
 def time_to_collision(

@@ -17,7 +17,7 @@ def route_file(mode: str) -> Path:
 
 def render(mode: str) -> str:
     from kdqn_sumo.env import EnvConfig
-    from kdqn_sumo.scenario import route_xml, scenario_for
+    from kdqn_sumo.world.scenario import route_xml, scenario_for
 
     env = EnvConfig(mode=mode)
     return route_xml(
@@ -27,7 +27,7 @@ def render(mode: str) -> str:
 
 def main() -> int:
     from kdqn_sumo.io import atomic_write_text
-    from kdqn_sumo.scenario import MODES
+    from kdqn_sumo.world.scenario import MODES
 
     for mode in MODES:
         atomic_write_text(route_file(mode), render(mode))

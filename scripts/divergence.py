@@ -27,8 +27,8 @@ from pathlib import Path
 import pandas as pd
 
 from kdqn_sumo.env import ACTION_NAMES as ACTIONS
-from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.io import atomic_write_text
+from kdqn_sumo.world.geometry import RoundaboutGeometry
 
 RING_OUTER_RADIUS_M = RoundaboutGeometry().outer_radius  # [m] the committed ring's
 RING_MARGIN_M = 1.0  # [m] a front bumper within this of the outer edge counts as on the ring

@@ -28,8 +28,8 @@ The ring-through lanes inside the junctions follow the lane circles: netconvert'
 (0.19 m off for the default ring) are kept where they stray at most ``THROUGH_CURVE_TOLERANCE``
 (0.25 m), and replaced by the circle's arcs where they stray more (up to 0.58 m, for wide lanes
 on small rings). Over the whole range ``kdqn-sumo net`` accepts (lanes 2.5-6 m wide, an inner
-radius of 2 lane widths to 200 m; ``kdqn_sumo.geometry``) no ring-through junction lane is more
-than 0.25 m off its circle (tests/test_net.py sweeps it).
+radius of 2 lane widths to 200 m; ``kdqn_sumo.world.geometry``) no ring-through junction lane is
+more than 0.25 m off its circle (tests/test_net.py sweeps it).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import (
+from kdqn_sumo.world.geometry import (
     MAX_INNER_RADIUS,
     MAX_LANE_WIDTH,
     MIN_ISLAND_LANES,

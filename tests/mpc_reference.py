@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from kdqn_sumo.mpc import MpcConfig, PathKind, PathSpec, _times
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.records import Road, VehicleState
 
 
 def _travel(v0: np.ndarray, a: np.ndarray, t: np.ndarray, v_cap: float) -> np.ndarray:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.records import Road, VehicleState
 
 G = RoundaboutGeometry()
 

@@ -18,7 +18,7 @@ from kdqn_sumo import baselines
 from kdqn_sumo.evaluate import load_policy
 from kdqn_sumo.kfac import KFAC, kl_step_scale, layer_factors, precondition
 from kdqn_sumo.learner import episode_seed, load_checkpoint
-from kdqn_sumo.metrics import CSV_COLUMNS
+from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 ALGOS = ("ppo", "a2c", "acktr")
 # Short rollouts, so that a few episodes hold several updates and end mid-rollout.

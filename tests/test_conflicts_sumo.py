@@ -29,9 +29,9 @@ import libsumo
 import pytest
 
 from kdqn_sumo.env import FASTER, IDLE, RoundaboutEnv, default_route_file
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.scenario import ring_path
-from kdqn_sumo.sumo_adapter import EGO_ID
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.scenario import ring_path
+from kdqn_sumo.world.sumo_adapter import EGO_ID
 
 GEO = RoundaboutGeometry()
 

@@ -12,8 +12,8 @@ import pytest
 
 from kdqn_sumo.env import RoundaboutEnv
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.scenario import demand, ring_capacity, sample_circulating, scenario_for
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.scenario import demand, ring_capacity, sample_circulating, scenario_for
 
 GEO = RoundaboutGeometry()
 

@@ -22,7 +22,7 @@ from kdqn_sumo.env import (
     RoundaboutEnv,
 )
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.records import Road
+from kdqn_sumo.world.records import Road
 
 INFO_KEYS = {"rewards", "collision", "arrived", "speed", "inspector_override", "mpc_fallback"}
 REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed"}

@@ -31,7 +31,7 @@ import libsumo
 import pytest
 
 from kdqn_sumo.learner import load_checkpoint
-from kdqn_sumo.metrics import CSV_COLUMNS
+from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 FAST = json.dumps(
     {

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.world.geometry import RoundaboutGeometry
 
 GEO = RoundaboutGeometry()
 

@@ -19,7 +19,7 @@ import pytest
 from PIL import Image
 
 from kdqn_sumo.env import IDLE, RoundaboutEnv
-from kdqn_sumo.sumo_adapter import EGO_GUI_COLOUR
+from kdqn_sumo.world.sumo_adapter import EGO_GUI_COLOUR
 
 RUN = ("run", "--mode", "hard", "--policy", "random", "--episodes", "1", "--seed", "1000")
 

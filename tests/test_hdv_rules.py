@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from scenes import on_ring
 
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.hdv_rules import inner_lane_speed_caps
-from kdqn_sumo.idm import IdmConfig, desired_gap, idm_acceleration
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
+from kdqn_sumo.world.idm import IdmConfig, desired_gap, idm_acceleration
 
 GEO = RoundaboutGeometry()
 

@@ -22,8 +22,6 @@ from kdqn_sumo.control import (
     line_stop_acceleration,
     stop_line_gap,
 )
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.idm import idm_acceleration
 from kdqn_sumo.inspector import (
     Action,
     InspectorConfig,
@@ -34,8 +32,10 @@ from kdqn_sumo.inspector import (
     priority_list,
     target_speed_after,
 )
-from kdqn_sumo.records import VehicleState
 from kdqn_sumo.ttc import time_to_collision
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.idm import idm_acceleration
+from kdqn_sumo.world.records import VehicleState
 
 G = RoundaboutGeometry()
 CFG = InspectorConfig()

@@ -28,7 +28,7 @@ from kdqn_sumo.learner import (
     td_target,
     train_episodes,
 )
-from kdqn_sumo.metrics import EpisodeRecorder
+from kdqn_sumo.world.metrics import EpisodeRecorder
 
 SMALL = dataclasses.replace(
     LearnerConfig(), buffer_size=300, learning_starts=40, train_freq=2, target_update_interval=25

@@ -6,7 +6,7 @@ import csv
 
 import pytest
 
-from kdqn_sumo.metrics import CSV_COLUMNS, EpisodeCsv, EpisodeRecorder
+from kdqn_sumo.world.metrics import CSV_COLUMNS, EpisodeCsv, EpisodeRecorder
 
 
 def test_recorder_folds_steps_into_one_row():

@@ -16,7 +16,7 @@ from kdqn_sumo.control import PidSpeedController
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.mpc import MpcConfig, MpcController, PathSpec, constant_profiles
 from kdqn_sumo.mpc_scenes import MpcScene, bench_mpc, load_scenes, save_scenes, synthetic_scenes
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.records import Road, VehicleState
 
 CFG = MpcConfig()
 R_IN = 22.0  # [m] inner ring lane

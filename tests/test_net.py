@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import sumolib
 
-from kdqn_sumo.geometry import (
+from kdqn_sumo.world.geometry import (
     MAX_INNER_RADIUS,
     MAX_LANE_WIDTH,
     MIN_ISLAND_LANES,
@@ -166,7 +166,7 @@ def test_net_command_writes_the_network(cli, tmp_path):
         (("--inner-radius", "28", "--outer-radius", "20"), "must exceed"),
         (("--lane-width", "3"), "exactly two"),
         (("--lane-width", "-4"), "positive"),
-        # the range the generator builds faithfully (kdqn_sumo.geometry)
+        # the range the generator builds faithfully (kdqn_sumo.world.geometry)
         (("--inner-radius", "24", "--outer-radius", "28", "--lane-width", "2"), "2.5-6 m"),
         (("--inner-radius", "20", "--outer-radius", "34", "--lane-width", "7"), "2.5-6 m"),
         (("--inner-radius", "7", "--outer-radius", "15"), "8-200 m"),

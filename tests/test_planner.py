@@ -14,7 +14,6 @@ from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.geometry import RoundaboutGeometry
 from kdqn_sumo.planner import (
     INNER_LANE,
     OUTER_LANE,
@@ -39,7 +38,8 @@ from kdqn_sumo.planner import (
     ring_progress,
     time_to_collision_1d,
 )
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.records import Road, VehicleState
 
 G = RoundaboutGeometry()
 MERGE0 = math.degrees(G.merge_angle(0))  # where arm 0's entrance joins the ring [deg]

@@ -13,7 +13,10 @@ from PIL import Image
 
 from kdqn_sumo import ENV_ID
 from kdqn_sumo.decision_log import DecisionLog, decision_log_path, read_decision_log
-from kdqn_sumo.drawing import (
+from kdqn_sumo.env import OverrideMark, RoundaboutEnv
+from kdqn_sumo.errors import UserError
+from kdqn_sumo.render import EpisodeRecord, draw_episode, load_episode
+from kdqn_sumo.world.drawing import (
     EGO_COLOUR,
     HDV_COLOUR,
     OVERRIDE_COLOUR,
@@ -24,10 +27,7 @@ from kdqn_sumo.drawing import (
     network_lanes,
     new_figure,
 )
-from kdqn_sumo.env import OverrideMark, RoundaboutEnv
-from kdqn_sumo.errors import UserError
-from kdqn_sumo.records import VehiclePose
-from kdqn_sumo.render import EpisodeRecord, draw_episode, load_episode
+from kdqn_sumo.world.records import VehiclePose
 
 # An episode with inspector overrides and MPC fallbacks (seed 1000, hard mode, random policy).
 RUN = ("--mode", "hard", "--policy", "random", "--episodes", "2", "--seed", "4")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from kdqn_sumo.metrics import CSV_COLUMNS, EpisodeCsv
+from kdqn_sumo.world.metrics import CSV_COLUMNS, EpisodeCsv
 
 
 def write_run(path, phase, collisions, speeds, algo="kdqn", mode="normal"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from kdqn_sumo.metrics import CSV_COLUMNS
+from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 REQUIRED = (
     "algo mode seed episode phase steps sim_time_s reward collision arrived truncated avg_speed_mps "

@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
-from kdqn_sumo.scenario import MODES, ring_path, sample_circulating, scenario_for, speed_factor_spec
+from kdqn_sumo.world.geometry import RoundaboutGeometry, ccw_delta
+from kdqn_sumo.world.scenario import (
+    MODES,
+    ring_path,
+    sample_circulating,
+    scenario_for,
+    speed_factor_spec,
+)
 from scenarios.generate import render, route_file
 
 GEO = RoundaboutGeometry()

@@ -10,9 +10,9 @@ import pytest
 import sumolib
 
 from kdqn_sumo.env import DEFAULT_NET
-from kdqn_sumo.geometry import RoundaboutGeometry
-from kdqn_sumo.metrics import TRAFFIC_COLUMNS
-from kdqn_sumo.traffic import entry_edges, read_measures, ring_edges
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.metrics import TRAFFIC_COLUMNS
+from kdqn_sumo.world.traffic import entry_edges, read_measures, ring_edges
 
 GEO = RoundaboutGeometry()
 

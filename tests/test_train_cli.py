@@ -14,7 +14,7 @@ import torch
 
 from kdqn_sumo.evaluate import load_policy
 from kdqn_sumo.learner import load_checkpoint
-from kdqn_sumo.metrics import CSV_COLUMNS
+from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 # Fast-learning overrides: updates and target syncs start within the first episodes.
 FAST = {

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.records import VehiclePose
+from kdqn_sumo.world.records import VehiclePose
 
 FIGURE_SIZE_IN = 6.0  # [in] square figure
 DPI = 100  # [px/in]: 600 x 600 px images

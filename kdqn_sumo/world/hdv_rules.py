@@ -2,7 +2,7 @@
 
 * Entry rule (eq. 17): an entering HDV yields to circulating traffic. SUMO enforces it through
   the network's ``<roundabout>`` priorities; nothing to compute here.
-* IDM car following (eqs. 18-19): SUMO's IDM with :class:`~kdqn_sumo.idm.IdmConfig`.
+* IDM car following (eqs. 18-19): SUMO's IDM with :class:`~kdqn_sumo.world.idm.IdmConfig`.
 * Inner-lane following rule: an HDV on the inner lane matches the speed of the nearest vehicle
   ahead *even if that vehicle is on the outer lane*. SUMO's IDM only sees leaders on its own
   lane, so :func:`inner_lane_speed_caps` computes the speed each inner-lane HDV must not exceed,
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from kdqn_sumo.geometry import RoundaboutGeometry, ccw_delta
-from kdqn_sumo.records import Road, VehicleState
+from kdqn_sumo.world.geometry import RoundaboutGeometry, ccw_delta
+from kdqn_sumo.world.records import Road, VehicleState
 
 
 def inner_lane_speed_caps(

@@ -18,9 +18,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from kdqn_sumo.geometry import RoundaboutGeometry, ring_edge_ids
-from kdqn_sumo.idm import IdmConfig
-from kdqn_sumo.records import VEHICLE_LENGTH, VEHICLE_WIDTH
+from kdqn_sumo.world.geometry import RoundaboutGeometry, ring_edge_ids
+from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.records import VEHICLE_LENGTH, VEHICLE_WIDTH
 
 HDV_TYPE = "hdv"
 EGO_TYPE = "ego"

@@ -47,7 +47,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "exit_arm",
     "distance_m",
     "episode_seed",
-    # SUMO's traffic measures (kdqn_sumo.traffic), with --traffic-measures; empty without
+    # SUMO's traffic measures (kdqn_sumo.world.traffic), with --traffic-measures; empty without
     "ring_density_veh_per_km",
     "ring_flow_veh_per_h",
     "ring_speed_mps",

@@ -24,7 +24,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from kdqn_sumo.geometry import RoundaboutGeometry
+from kdqn_sumo.world.geometry import RoundaboutGeometry
 
 MEASURE_ID = "kdqn_ring"
 COLUMNS = ("ring_density_veh_per_km", "ring_flow_veh_per_h", "ring_speed_mps", "entry_wait_s")

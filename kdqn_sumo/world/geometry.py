@@ -133,8 +133,8 @@ class RoundaboutGeometry:
         approach, along the arm to the ring's outer edge and then counter-clockwise along the
         carriageway's centre line from the arm's merge point to the exit's diverge point; on the
         ring, counter-clockwise at its own radius to the diverge point; 0 on an outlet (``road``
-        is a :class:`~kdqn_sumo.records.Road` value). An estimate for the observation, good to a
-        few metres: the real paths bend at the ports."""
+        is a :class:`~kdqn_sumo.world.records.Road` value). An estimate for the observation,
+        good to a few metres: the real paths bend at the ports."""
         exit_angle = self.diverge_angle(exit_arm)
         if road == "outlet":
             return 0.0

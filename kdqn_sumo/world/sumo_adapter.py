@@ -42,7 +42,7 @@ import libsumo
 import traci
 
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.records import Road, VehiclePose, VehicleState
+from kdqn_sumo.world.records import Road, VehiclePose, VehicleState
 
 EGO_ID = "ego"
 SPEED_MODE_EGO = 32  # all of SUMO's speed checks off: the agent's commands are applied as given
@@ -289,7 +289,7 @@ class SumoAdapter:
         additional: tuple[Path, ...] = (),
     ) -> None:
         """Start SUMO (first call) or reload it with a new route file and seed (and additional
-        files, e.g. the edge data of :mod:`kdqn_sumo.traffic`)."""
+        files, e.g. the edge data of :mod:`kdqn_sumo.world.traffic`)."""
         route_file = Path(route_file)
         if not route_file.is_file():
             raise UserError(f"route file not found: {route_file}")
