@@ -320,7 +320,7 @@ class _SceneRecorder:
         self.episode = 0
 
     def __call__(self, ego, v_target, neighbours, path_spec):
-        from kdqn_sumo.mpc_scenes import MpcScene
+        from kdqn_sumo.safety.mpc_scenes import MpcScene
 
         if self.controller.will_solve(v_target) and len(self.scenes) < self.quota:
             self.scenes.append(MpcScene(ego, v_target, tuple(neighbours), path_spec, self.episode))
@@ -331,9 +331,9 @@ def record_mpc_scenes(
     path: Path, n: int, seed: int, modes: tuple[str, ...] = ("normal", "hard")
 ) -> int:
     """Record the MPC's inputs at every solve of random-policy episodes in SUMO, ``n`` scenes in
-    all (half per mode), into ``path`` (:func:`kdqn_sumo.mpc_scenes.save_scenes`)."""
-    from kdqn_sumo import mpc_scenes as mpc
+    all (half per mode), into ``path`` (:func:`kdqn_sumo.safety.mpc_scenes.save_scenes`)."""
     from kdqn_sumo.env import RoundaboutEnv
+    from kdqn_sumo.safety import mpc_scenes as mpc
 
     scenes: list = []
     episode = 0
@@ -360,7 +360,7 @@ def record_mpc_scenes(
 
 
 def bench_mpc(seed: int) -> dict[str, float]:
-    from kdqn_sumo import mpc_scenes as mpc
+    from kdqn_sumo.safety import mpc_scenes as mpc
 
     if MPC_SCENES.is_file():
         scenes, recorded = mpc.load_scenes(MPC_SCENES), 1.0

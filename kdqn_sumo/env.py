@@ -56,9 +56,9 @@ import numpy as np
 from gymnasium import spaces
 
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.inspector import InspectorConfig
-from kdqn_sumo.mpc import MpcConfig
-from kdqn_sumo.planner import PlannerConfig
+from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.mpc import MpcConfig
+from kdqn_sumo.safety.planner import PlannerConfig
 from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.world.idm import IdmConfig
@@ -390,7 +390,7 @@ class RoundaboutEnv(gym.Env):
         ego's acceleration limits)."""
         import sumolib
 
-        from kdqn_sumo.planner import RoadGraph
+        from kdqn_sumo.safety.planner import RoadGraph
 
         cfg = self.cfg
         self.graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
@@ -404,7 +404,7 @@ class RoundaboutEnv(gym.Env):
         if cfg.inspector and cfg.ego_driver == "agent":
             self._inspector = self._inspect_with_layer
         if cfg.mpc and cfg.ego_driver == "agent":
-            from kdqn_sumo.mpc import MpcController
+            from kdqn_sumo.safety.mpc import MpcController
 
             self.mpc_config = replace(
                 cfg.mpc_config,
@@ -550,7 +550,7 @@ class RoundaboutEnv(gym.Env):
                     self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
                 )
         elif self._ego is not None:
-            from kdqn_sumo.ttc import time_to_collision
+            from kdqn_sumo.safety.ttc import time_to_collision
 
             out.min_ttc = time_to_collision(
                 self._ego_record(), self._neigh, self.geo, self.inspector_config
@@ -908,8 +908,8 @@ class RoundaboutEnv(gym.Env):
         return self._ego
 
     def _inspect_with_layer(self, action: int):
-        from kdqn_sumo.inspector import inspect
-        from kdqn_sumo.planner import preferred_lane
+        from kdqn_sumo.safety.inspector import inspect
+        from kdqn_sumo.safety.planner import preferred_lane
 
         ego = self._ego_record()
         lane = (
@@ -935,7 +935,7 @@ class RoundaboutEnv(gym.Env):
 
     def _replan(self) -> None:
         """The modified BFS (eqs. 27-30) on live vehicle counts; SUMO's route follows the plan."""
-        from kdqn_sumo.planner import plan_route
+        from kdqn_sumo.safety.planner import plan_route
 
         current = self.adapter.ego_road()
         if current.startswith(":") or current == self._target_outlet:
@@ -975,7 +975,7 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         fell_back = 0
         if follow_idm:  # the inspector's IDM following mode (Alg. 2)
-            from kdqn_sumo.control import idm_follow_command
+            from kdqn_sumo.safety.control import idm_follow_command
 
             if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
                 self._neigh = self.adapter.neighbours()
@@ -999,7 +999,7 @@ class RoundaboutEnv(gym.Env):
     def _mpc_path(self, ego: VehicleState):
         """The lane the MPC's prediction follows: the ring lane, or the straight arm; on an
         approach, the ring lane it feeds once the ego is within the MPC's look-ahead of it."""
-        from kdqn_sumo.mpc import PathSpec
+        from kdqn_sumo.safety.mpc import PathSpec
 
         if ego.road is Road.RING and ego.ring_lane is not None:
             return PathSpec.ring(
@@ -1015,7 +1015,7 @@ class RoundaboutEnv(gym.Env):
     def _ring_left_in(self, ego: VehicleState) -> float:
         """How far [m] along its ring lane the ego drives before its exit leaves that lane
         (where the inspector's prediction starts its exit connection)."""
-        from kdqn_sumo.prediction import port_geometry
+        from kdqn_sumo.safety.prediction import port_geometry
         from kdqn_sumo.world.geometry import ccw_delta
 
         if ego.exit_arm is None or ego.ring_lane is None:

@@ -1,5 +1,5 @@
 """The MPC's neighbour prediction and selection written plainly in numpy: the reference that
-``kdqn_sumo.mpc._select_fast`` (the one selector the controller uses, in plain floats) must
+``kdqn_sumo.safety.mpc._select_fast`` (the one selector the controller uses, in plain floats) must
 match bit for bit (test_mpc.py::test_fast_selection_matches_the_full_one), and what the
 prediction tests read.
 """
@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from kdqn_sumo.mpc import MpcConfig, PathKind, PathSpec, _times
+from kdqn_sumo.safety.mpc import MpcConfig, PathKind, PathSpec, _times
 from kdqn_sumo.world.records import Road, VehicleState
 
 

@@ -16,13 +16,13 @@ import pytest
 from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
-from kdqn_sumo.control import (
+from kdqn_sumo.safety.control import (
     can_stop_at_line,
     idm_follow_command,
     line_stop_acceleration,
     stop_line_gap,
 )
-from kdqn_sumo.inspector import (
+from kdqn_sumo.safety.inspector import (
     Action,
     InspectorConfig,
     Status,
@@ -32,7 +32,7 @@ from kdqn_sumo.inspector import (
     priority_list,
     target_speed_after,
 )
-from kdqn_sumo.ttc import time_to_collision
+from kdqn_sumo.safety.ttc import time_to_collision
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import VehicleState

@@ -12,10 +12,16 @@ import numpy as np
 import pytest
 from mpc_reference import predict_neighbours, select_neighbours
 
-from kdqn_sumo.control import PidSpeedController
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.mpc import MpcConfig, MpcController, PathSpec, constant_profiles
-from kdqn_sumo.mpc_scenes import MpcScene, bench_mpc, load_scenes, save_scenes, synthetic_scenes
+from kdqn_sumo.safety.control import PidSpeedController
+from kdqn_sumo.safety.mpc import MpcConfig, MpcController, PathSpec, constant_profiles
+from kdqn_sumo.safety.mpc_scenes import (
+    MpcScene,
+    bench_mpc,
+    load_scenes,
+    save_scenes,
+    synthetic_scenes,
+)
 from kdqn_sumo.world.records import Road, VehicleState
 
 CFG = MpcConfig()

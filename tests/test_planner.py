@@ -14,7 +14,7 @@ from scenes import on_approach, on_ring
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.planner import (
+from kdqn_sumo.safety.planner import (
     INNER_LANE,
     OUTER_LANE,
     GraphEdge,

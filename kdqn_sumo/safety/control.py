@@ -3,8 +3,8 @@ command of the inspector's following mode (Alg. 2), the PID fallback of Alg. 3 a
 ``--no-mpc`` target-speed command. Pure, no SUMO.
 
 :func:`idm_follow_command` runs every ``follow_period`` SUMO steps while the inspector has
-switched to IDM following; it predicts with :mod:`kdqn_sumo.prediction` (the inspector's model)
-and judges overlaps as the inspector does (:func:`kdqn_sumo.inspector.classify_pair`).
+switched to IDM following; it predicts with :mod:`kdqn_sumo.safety.prediction` (the inspector's
+model) and judges overlaps as the inspector does (:func:`kdqn_sumo.safety.inspector.classify_pair`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.inspector import (
+from kdqn_sumo.safety.inspector import (
     _STANDING,
     Action,
     InspectorConfig,
@@ -24,7 +24,7 @@ from kdqn_sumo.inspector import (
     classify_pair,
     ego_path,
 )
-from kdqn_sumo.prediction import (
+from kdqn_sumo.safety.prediction import (
     Paths,
     Scene,
     centre,
@@ -42,7 +42,7 @@ from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
 
 if TYPE_CHECKING:
-    from kdqn_sumo.mpc import MpcConfig
+    from kdqn_sumo.safety.mpc import MpcConfig
 
 _DEFAULT_CFG = InspectorConfig()
 
@@ -146,7 +146,7 @@ def can_stop_at_line(
 ) -> bool:
     """Whether the ego can still stop at its yield line with the braking its controller
     delivers (:func:`line_stop_acceleration`): the condition under which
-    :func:`idm_follow_command` waits there for a gap (and :func:`kdqn_sumo.inspector.inspect`
+    :func:`idm_follow_command` waits there for a gap (and :func:`kdqn_sumo.safety.inspector.inspect`
     yields rather than lower the target speed)."""
     return line_stop_acceleration(ego, geometry, cfg) is not None
 

@@ -1,5 +1,5 @@
 """MPC scenes: recorded (``kdqn_sumo/data/mpc_scenes.json``, ``kdqn-sumo bench --record-scenes``)
-and synthetic ones, and the benchmark of :class:`kdqn_sumo.mpc.MpcController` on them
+and synthetic ones, and the benchmark of :class:`kdqn_sumo.safety.mpc.MpcController` on them
 (``kdqn-sumo bench mpc``). Not part of the controller: the env never imports this module.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text
-from kdqn_sumo.mpc import (
+from kdqn_sumo.safety.mpc import (
     MpcConfig,
     MpcController,
     MpcResult,
@@ -135,7 +135,7 @@ def _advance(v: VehicleState, dt: float, accel: float, cfg: MpcConfig) -> Vehicl
     """``v`` moved ``dt`` [s] along its lane with ``accel`` [m/s^2] (speed clipped to
     [0, v_max]): counter-clockwise on the ring, straight elsewhere; an approaching vehicle that
     reaches ``ring_entry_radius`` goes on on the outer lane. The MPC's own neighbour model
-    (:func:`kdqn_sumo.mpc._travel_at`, :func:`kdqn_sumo.mpc._entry_distance_at`)."""
+    (:func:`kdqn_sumo.safety.mpc._travel_at`, :func:`kdqn_sumo.safety.mpc._entry_distance_at`)."""
     s = _travel_at(v.speed, accel, (dt,), cfg.v_max)[0]
     speed = min(cfg.v_max, max(0.0, v.speed + accel * dt))
     road, lane = v.road, v.ring_lane

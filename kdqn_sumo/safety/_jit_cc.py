@@ -1,4 +1,5 @@
-"""A C compiler command with a cache of its object files, for CasADi's JIT (``kdqn_sumo.mpc``).
+"""A C compiler command with a cache of its object files, for CasADi's JIT
+(``kdqn_sumo.safety.mpc``).
 
 ``python _jit_cc.py CC ARGS...`` runs ``CC ARGS...``; a compile (``-c SRC -o OBJ``) whose source,
 arguments and compiler are the same as an earlier one copies that one's object file from the

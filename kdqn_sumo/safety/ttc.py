@@ -1,7 +1,7 @@
 """The min-TTC metric (``min_ttc_s`` of the per-episode CSV): the inspector's prediction model
-(:mod:`kdqn_sumo.prediction`) at constant speeds, bare rectangles.
+(:mod:`kdqn_sumo.safety.prediction`) at constant speeds, bare rectangles.
 
-With the inspector on, :func:`kdqn_sumo.inspector.inspect` reports the same number (one
+With the inspector on, :func:`kdqn_sumo.safety.inspector.inspect` reports the same number (one
 prediction for its candidates and this constant-speed row); without it the environment calls
 :func:`time_to_collision` itself.
 """
@@ -13,8 +13,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from kdqn_sumo.inspector import Action, InspectorConfig, ego_path
-from kdqn_sumo.prediction import Paths, evaluate_paths, near, overlaps, path_of, sample_times
+from kdqn_sumo.safety.inspector import Action, InspectorConfig, ego_path
+from kdqn_sumo.safety.prediction import Paths, evaluate_paths, near, overlaps, path_of, sample_times
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import VehicleState
 
@@ -32,7 +32,7 @@ def time_to_collision(
     sampled every ``prediction_dt / substeps`` up to ``ttc_horizon_s``. ``inf`` when no contact
     within the horizon, 0 when they already touch. It does not depend on T_n, so it is
     comparable across the sweep and with the inspector switched off;
-    :func:`kdqn_sumo.inspector.inspect` reports the same number as ``min_ttc_s``.
+    :func:`kdqn_sumo.safety.inspector.inspect` reports the same number as ``min_ttc_s``.
     """
     cfg = cfg or InspectorConfig()
     nbs = near(ego, neighbours, cfg.d_safe)

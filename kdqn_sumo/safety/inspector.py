@@ -11,17 +11,18 @@ each candidate and every neighbour's within D_safe over T_n steps, and walks P_t
   not brake for the ego): replace it with the next action of P_t;
 * nothing safe: IDM following "until a safe action appears".
 
-The candidates and the neighbours are predicted by :mod:`kdqn_sumo.prediction` (one model for the
-inspector, the IDM-following command and the min-TTC metric): paths along the lanes, neighbour
-hypotheses, oriented rectangles; the ego's is expanded by half a width (1.05 m) on each side and
-half a length (2.35 m) at each end, as Sec. IV-C says; overlap is a separating-axis test, checked
-``substeps`` times per prediction step. Here is the decision on that prediction: which overlap
-counts (an HDV that would end up behind the ego in its lane may brake for it with IDM up to
-MOBIL's b_safe), the safety margin (eq. 36) and the walk of P_t.
+The candidates and the neighbours are predicted by :mod:`kdqn_sumo.safety.prediction` (one model
+for the inspector, the IDM-following command and the min-TTC metric): paths along the lanes,
+neighbour hypotheses, oriented rectangles; the ego's is expanded by half a width (1.05 m) on each
+side and half a length (2.35 m) at each end, as Sec. IV-C says; overlap is a separating-axis
+test, checked ``substeps`` times per prediction step. Here is the decision on that prediction:
+which overlap counts (an HDV that would end up behind the ego in its lane may brake for it with
+IDM up to MOBIL's b_safe), the safety margin (eq. 36) and the walk of P_t.
 
-While following, the environment calls :func:`kdqn_sumo.control.idm_follow_command` every
-``follow_period`` SUMO steps for the ego's acceleration; :func:`kdqn_sumo.ttc.time_to_collision`
-gives the ``min_ttc_s`` metric without the inspector (:func:`inspect` reports the same number).
+While following, the environment calls :func:`kdqn_sumo.safety.control.idm_follow_command`
+every ``follow_period`` SUMO steps for the ego's acceleration;
+:func:`kdqn_sumo.safety.ttc.time_to_collision` gives the ``min_ttc_s`` metric without the
+inspector (:func:`inspect` reports the same number).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
-from kdqn_sumo.prediction import (
+from kdqn_sumo.safety.prediction import (
     Scene,
     current_lane,
     ego_half,
@@ -520,7 +521,7 @@ def inspect(
             along ``cfg.target_speeds`` and IDLE keeps (keep it unchanged through periods of
             IDM following: a SAFE verdict then means resuming it is safe).
         q_values: the policy's Q-values, shape (5,), to order the other actions (optional).
-        planner_lane: the route planner's lane (:func:`kdqn_sumo.planner.preferred_lane`),
+        planner_lane: the route planner's lane (:func:`kdqn_sumo.safety.planner.preferred_lane`),
             rewarded by the priority score; ``None`` for no preference.
         lane_changes: whether SUMO can change the ego's lane where it is (False inside a
             junction): if not, no lane change is a replacement, and the policy's lane change is
@@ -587,7 +588,7 @@ def inspect(
     # Short of a yield line it can still stop at, the ego does not slow down for good (SLOWER
     # lowers the target speed until a FASTER is let through): every prediction assumes it
     # enters, none that it waits at the line as the HDVs do (Sec. IV-A). It yields instead.
-    from kdqn_sumo.control import can_stop_at_line  # control builds on this module
+    from kdqn_sumo.safety.control import can_stop_at_line  # control builds on this module
 
     yielding = cfg.yield_at_line and can_stop_at_line(ego, geometry, cfg)
     v_policy = target_speed_after(target_speed, policy_action, cfg)

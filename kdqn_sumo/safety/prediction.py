@@ -1,8 +1,9 @@
 """The prediction model (paper Sec. IV-C): where the ego and every neighbour will be over the
 horizon, vectorised with numpy over vehicles x instants x hypotheses. Pure, no SUMO.
 
-One model, used by the action inspector (Alg. 2, :mod:`kdqn_sumo.inspector`), the IDM-following
-command (:mod:`kdqn_sumo.control`) and the min-TTC metric (:func:`kdqn_sumo.ttc.time_to_collision`).
+One model, used by the action inspector (Alg. 2, :mod:`kdqn_sumo.safety.inspector`), the
+IDM-following command (:mod:`kdqn_sumo.safety.control`) and the min-TTC metric
+(:func:`kdqn_sumo.safety.ttc.time_to_collision`).
 
 Every vehicle follows a path of at most four pieces (:func:`path_of`), a straight approach to its
 merge point, an arc of the ring (the radius easing from its current one to its lane's: lane
@@ -14,7 +15,7 @@ rectangles; :func:`overlaps` is a separating-axis test of the ego's (expanded) r
 the neighbours' at every sampled instant. :func:`predict` puts these together for a set of ego
 candidates against every neighbour hypothesis (a :class:`Scene`).
 
-The parameters are the inspector's (:class:`kdqn_sumo.inspector.InspectorConfig`).
+The parameters are the inspector's (:class:`kdqn_sumo.safety.inspector.InspectorConfig`).
 """
 
 from __future__ import annotations
@@ -27,13 +28,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.planner import ring_lane_of
+from kdqn_sumo.safety.planner import ring_lane_of
 from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
 
 if TYPE_CHECKING:
-    from kdqn_sumo.inspector import InspectorConfig
+    from kdqn_sumo.safety.inspector import InspectorConfig
 
 
 def current_lane(ego: VehicleState, geometry: RoundaboutGeometry) -> int:

@@ -95,7 +95,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from kdqn_sumo.control import PidSpeedController, target_speed_acceleration
+from kdqn_sumo.safety.control import PidSpeedController, target_speed_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
