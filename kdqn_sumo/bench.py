@@ -45,7 +45,7 @@ from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_text, check_writable_file
 
 if TYPE_CHECKING:
-    from kdqn_sumo.learner import LearnerConfig
+    from kdqn_sumo.learning.learner import LearnerConfig
 
 PARTS = ("env", "kan", "mpc", "train", "study", "soak")
 TRAIN_ALGOS = ("kdqn", "dqn")  # the two learners of `bench train`: the KAN and the same-width MLP
@@ -250,7 +250,7 @@ def bench_networks(
     import torch
     from torch import nn
 
-    from kdqn_sumo.learner import DQNAgent, LearnerConfig, ReplayBatch
+    from kdqn_sumo.learning.learner import DQNAgent, LearnerConfig, ReplayBatch
 
     cfg = dataclasses.replace(cfg or LearnerConfig(), hidden=tuple(hidden), batch_size=batch)
     old_threads = torch.get_num_threads()
@@ -391,7 +391,7 @@ def bench_train(
     import torch
 
     from kdqn_sumo.env_factory import make_env, space_dims
-    from kdqn_sumo.learner import DQNAgent, train_episodes
+    from kdqn_sumo.learning.learner import DQNAgent, train_episodes
 
     setups = _train_setups(seed, config)
     run = setups[TRAIN_ALGOS[0]][0]

@@ -34,8 +34,8 @@ from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.world.scenario import MODES
 
 if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported where used, not for the parser
-    from kdqn_sumo.baselines import GreedyActorCritic
-    from kdqn_sumo.learner import GreedyPolicy
+    from kdqn_sumo.learning.baselines import GreedyActorCritic
+    from kdqn_sumo.learning.learner import GreedyPolicy
 
 
 def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
@@ -49,8 +49,8 @@ def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
     Raises:
         UserError: missing, truncated or corrupt checkpoint, or one of another kind.
     """
-    from kdqn_sumo import baselines
-    from kdqn_sumo.learner import (
+    from kdqn_sumo.learning import baselines
+    from kdqn_sumo.learning.learner import (
         ALGOS,
         GreedyPolicy,
         LearnerConfig,
@@ -146,7 +146,7 @@ def evaluate(
     With ``csv`` the episodes continue after its rows (a resumed evaluation) and each row is
     written as soon as its episode ends; ``stop`` (a signal) ends the loop after an episode.
     """
-    from kdqn_sumo.learner import episode_seed, run_episode
+    from kdqn_sumo.learning.learner import episode_seed, run_episode
 
     info = policy.info
     kwargs = dict(info["env_kwargs"])

@@ -285,7 +285,7 @@ def run_episodes(
 
     import kdqn_sumo  # noqa: F401  (registers the environment)
     from kdqn_sumo import ENV_ID
-    from kdqn_sumo.learner import episode_seed
+    from kdqn_sumo.learning.learner import episode_seed
 
     if episodes < 0:
         raise UserError(f"--episodes must be >= 0, got {episodes}")

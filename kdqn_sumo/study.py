@@ -474,7 +474,7 @@ def export_policy(folder: Path) -> Path | None:
     target, source = folder / POLICY_NAME, folder / "checkpoint.pt"
     if target.is_file() or not source.is_file():
         return None
-    from kdqn_sumo.learner import export_policy as write
+    from kdqn_sumo.learning.learner import export_policy as write
 
     write(source, target)
     return target

@@ -1,6 +1,6 @@
 """``kdqn-sumo train``: train K-DQN (``--algo kdqn``), the MLP DQN baseline (``--algo dqn``) or
 the paper's other benchmarks PPO, A2C and ACKTR (``--algo ppo|a2c|acktr``,
-:mod:`kdqn_sumo.baselines`).
+:mod:`kdqn_sumo.learning.baselines`).
 
 Writes into ``--out DIR``:
 
@@ -59,8 +59,8 @@ from kdqn_sumo.world.scenario import MODES
 if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported by the run, not by the parser
     import gymnasium as gym
 
-    from kdqn_sumo.baselines import OnPolicyAgent
-    from kdqn_sumo.learner import DQNAgent
+    from kdqn_sumo.learning.baselines import OnPolicyAgent
+    from kdqn_sumo.learning.learner import DQNAgent
 
 # The --algo names (INTERFACE.md): learner.ALGOS, then baselines.ALGOS (a test holds them equal),
 # written out so that building the command line imports neither torch nor Stable-Baselines3.
@@ -240,12 +240,12 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
 
 def algo_preset(name: str, algo: str) -> Any:
     """The hyper-parameters of preset ``name`` for ``algo``: a :class:`LearnerConfig` for
-    kdqn/dqn, a :mod:`kdqn_sumo.baselines` config for ppo/a2c/acktr.
+    kdqn/dqn, a :mod:`kdqn_sumo.learning.baselines` config for ppo/a2c/acktr.
 
     Raises:
         UserError: no preset ``name`` for ``algo`` (the message lists the ones there are).
     """
-    from kdqn_sumo import baselines, learner
+    from kdqn_sumo.learning import baselines, learner
 
     presets = baselines.PRESETS if algo in baselines.ALGOS else learner.PRESETS
     if algo not in presets.get(name, {}):
@@ -348,8 +348,8 @@ def _start(
             tmp.unlink(missing_ok=True)
     import torch
 
-    from kdqn_sumo import baselines
-    from kdqn_sumo.learner import DQNAgent, load_checkpoint
+    from kdqn_sumo.learning import baselines
+    from kdqn_sumo.learning.learner import DQNAgent, load_checkpoint
 
     rows: list[dict[str, Any]] = []
     agent_state: dict[str, Any] | None = None
@@ -397,8 +397,8 @@ def _train(
 ) -> int:
     from tqdm import tqdm
 
-    from kdqn_sumo import baselines
-    from kdqn_sumo.learner import DQNAgent, save_checkpoint, train_episodes
+    from kdqn_sumo.learning import baselines
+    from kdqn_sumo.learning.learner import DQNAgent, save_checkpoint, train_episodes
 
     def checkpoint() -> None:
         csv.flush()  # the CSV on disk has the rows the checkpoint has

@@ -52,7 +52,8 @@ def test_help_lists_every_command() -> None:
 
 
 def test_train_algo_names_are_the_learners_and_baselines_ones() -> None:
-    from kdqn_sumo import baselines, learner, train
+    from kdqn_sumo import train
+    from kdqn_sumo.learning import baselines, learner
 
     assert train.ALL_ALGOS == (*learner.ALGOS, *baselines.ALGOS)
 

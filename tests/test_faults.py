@@ -30,7 +30,7 @@ from pathlib import Path
 import libsumo
 import pytest
 
-from kdqn_sumo.learner import load_checkpoint
+from kdqn_sumo.learning.learner import load_checkpoint
 from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 FAST = json.dumps(

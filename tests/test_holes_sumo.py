@@ -26,7 +26,7 @@ from __future__ import annotations
 import pytest
 
 from kdqn_sumo.env import FASTER, RoundaboutEnv
-from kdqn_sumo.learner import episode_seed
+from kdqn_sumo.learning.learner import episode_seed
 
 RUN_SEED = 500000
 EPISODES = [

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.kan import (
+from kdqn_sumo.learning.kan import (
     KAN,
     KanConfig,
     KANLinear,
@@ -24,7 +24,7 @@ from kdqn_sumo.kan import (
     spline_regularization,
     uniform_knots,
 )
-from kdqn_sumo.learner import MLP
+from kdqn_sumo.learning.learner import MLP
 
 ORDERS_AND_GRIDS = [(3, 5), (1, 4), (2, 5), (3, 8), (5, 3)]
 
@@ -327,7 +327,7 @@ def test_change_of_basis_is_bit_identical_whatever_the_memory_holds() -> None:
         junk.append(torch.randn(int(torch.randint(1, 100_000, (1,), generator=gen)), generator=gen))
         del junk[: max(0, len(junk) - 5)]
         assert solve(5, 3)[1].tobytes() == ref
-    code = "from kdqn_sumo.kan import _change_of_basis as c; print(c(5, 3)[1].tobytes().hex())"
+    code = "from kdqn_sumo.learning.kan import _change_of_basis as c; print(c(5, 3)[1].tobytes().hex())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert bytes.fromhex(out.stdout.strip()) == ref
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from kdqn_sumo.kan import KAN
-from kdqn_sumo.learner import (
+from kdqn_sumo.learning.kan import KAN
+from kdqn_sumo.learning.learner import (
     MLP,
     DQNAgent,
     GreedyPolicy,
@@ -280,7 +280,7 @@ def test_the_replay_memory_holds_the_executed_action_not_the_proposed_one() -> N
 
 
 def test_dqn_wide_has_about_the_kans_parameter_count() -> None:
-    from kdqn_sumo.learner import make_q_network, wide_hidden
+    from kdqn_sumo.learning.learner import make_q_network, wide_hidden
 
     cfg = LearnerConfig()
     count = {
@@ -299,7 +299,7 @@ def test_dqn_wide_has_about_the_kans_parameter_count() -> None:
 def test_the_kdqn_paper_preset_has_eq8_and_eq9_on_as_the_study_chose():
     """studies/kdqn_hparams.toml chose them (results/kdqn_hparams/README.md); the MLPs keep the
     defaults."""
-    from kdqn_sumo.learner import LearnerConfig, make_q_network, preset
+    from kdqn_sumo.learning.learner import LearnerConfig, make_q_network, preset
 
     cfg = preset("paper", "kdqn")
     assert cfg.lr == 1e-3

@@ -144,7 +144,7 @@ def test_existing_csv_is_not_clobbered_by_a_failing_run(cli, tmp_path):
 
 
 def test_run_seeds_give_disjoint_episodes_the_ones_eval_uses(cli, tmp_path):
-    from kdqn_sumo.learner import episode_seed
+    from kdqn_sumo.learning.learner import episode_seed
 
     seen = {}
     for seed in (0, 1):

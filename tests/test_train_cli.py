@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from kdqn_sumo.evaluate import load_policy
-from kdqn_sumo.learner import load_checkpoint
+from kdqn_sumo.learning.learner import load_checkpoint
 from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 # Fast-learning overrides: updates and target syncs start within the first episodes.

@@ -3,7 +3,7 @@
 PPO and A2C are Stable-Baselines3's: its actor-critic MLP policy, its rollout buffer with GAE
 and its ``train()`` update, unchanged. ACKTR is not in SB3 or sb3-contrib; :class:`ACKTR` is
 SB3's A2C whose optimizer is the K-FAC natural gradient with the ACKTR trust region of
-:mod:`kdqn_sumo.kfac` (Wu et al. 2017), fed by a sampled-Fisher pass before each update.
+:mod:`kdqn_sumo.learning.kfac` (Wu et al. 2017), fed by a sampled-Fisher pass before each update.
 
 The rollouts are collected here, not by SB3's ``learn()`` (:class:`OnPolicyAgent`), in the
 same way as SB3's ``collect_rollouts`` with one environment (a time-limit truncation
@@ -37,8 +37,8 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import Tensor, nn
 
-from kdqn_sumo.kfac import KFAC
-from kdqn_sumo.learner import episode_seed
+from kdqn_sumo.learning.kfac import KFAC
+from kdqn_sumo.learning.learner import episode_seed
 from kdqn_sumo.world.metrics import EpisodeRecorder
 
 ALGOS: tuple[str, ...] = ("ppo", "a2c", "acktr")
@@ -180,7 +180,7 @@ class ACKTR(A2C):
     statistics are those of the policy's Fisher matrix, not of the advantage-weighted loss),
     plus, for the value network, the Gauss-Newton matrix of ``vf_coef * (V - R)^2``
     (per-sample output gradients ``sqrt(2 vf_coef) * eps``, eps ~ N(0, 1)). Then A2C's loss
-    is back-propagated, its gradient norm clipped, and :class:`~kdqn_sumo.kfac.KFAC` steps.
+    is back-propagated, its gradient norm clipped, and :class:`~kdqn_sumo.learning.kfac.KFAC` steps.
     """
 
     def __init__(

@@ -1,7 +1,7 @@
 """The (K-)DQN learner (paper, Sec. III-A and III-C): replay memory, Q-network, target network.
 
 One learner for both algorithms; only the Q-network differs (:func:`make_q_network`):
-``kdqn`` uses the KAN of :mod:`kdqn_sumo.kan`, ``dqn`` the paper's MLP baseline of the same
+``kdqn`` uses the KAN of :mod:`kdqn_sumo.learning.kan`, ``dqn`` the paper's MLP baseline of the same
 layer widths. The update is the TD target of eq. (2),
 
     y = r_t + gamma * (1 - done) * max_a' Q(s_{t+1}, a'; theta'),
@@ -35,7 +35,7 @@ from torch import Tensor, nn
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_bytes
-from kdqn_sumo.kan import KAN, KanConfig
+from kdqn_sumo.learning.kan import KAN, KanConfig
 from kdqn_sumo.world.metrics import EpisodeRecorder
 
 # kdqn: the KAN Q-network; dqn: the MLP of the same layer widths (the paper's baseline);
