@@ -14,7 +14,7 @@ import pytest
 import torch
 from torch import nn
 
-from kdqn_sumo.evaluate import load_policy
+from kdqn_sumo.cli.evaluate import load_policy
 from kdqn_sumo.learning import baselines
 from kdqn_sumo.learning.kfac import KFAC, kl_step_scale, layer_factors, precondition
 from kdqn_sumo.learning.learner import episode_seed, load_checkpoint

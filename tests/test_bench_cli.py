@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from kdqn_sumo.bench import PARTS, bench_networks
+from kdqn_sumo.cli.bench import PARTS, bench_networks
 
 
 def test_bench_env_writes_the_interface_keys(cli, tmp_path):

@@ -52,7 +52,7 @@ def test_help_lists_every_command() -> None:
 
 
 def test_train_algo_names_are_the_learners_and_baselines_ones() -> None:
-    from kdqn_sumo import train
+    from kdqn_sumo.cli import train
     from kdqn_sumo.learning import baselines, learner
 
     assert train.ALL_ALGOS == (*learner.ALGOS, *baselines.ALGOS)
@@ -61,8 +61,8 @@ def test_train_algo_names_are_the_learners_and_baselines_ones() -> None:
 def test_a_command_imports_only_its_own_module() -> None:
     done = _python(
         "import kdqn_sumo.cli, sys; kdqn_sumo.cli.build_parser(['report', '--help']); "
-        "print(sorted(m for m in ('kdqn_sumo.report', 'kdqn_sumo.train', 'kdqn_sumo.study', "
-        "'kdqn_sumo.render') if m in sys.modules))"
+        "print(sorted(m for m in ('kdqn_sumo.cli.report', 'kdqn_sumo.cli.train', "
+        "'kdqn_sumo.cli.study', 'kdqn_sumo.cli.render') if m in sys.modules))"
     )
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "['kdqn_sumo.report']"
+    assert done.stdout.strip() == "['kdqn_sumo.cli.report']"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from kdqn_sumo.paired import paired_table
+from kdqn_sumo.cli.paired import paired_table
 
 
 def _cell(folder: Path, name: str, seeds: list[int], dist: list[float], coll: list[int]) -> None:

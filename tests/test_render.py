@@ -12,10 +12,10 @@ import pytest
 from PIL import Image
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.decision_log import DecisionLog, decision_log_path, read_decision_log
+from kdqn_sumo.cli.decision_log import DecisionLog, decision_log_path, read_decision_log
+from kdqn_sumo.cli.render import EpisodeRecord, draw_episode, load_episode
 from kdqn_sumo.env import OverrideMark, RoundaboutEnv
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.render import EpisodeRecord, draw_episode, load_episode
 from kdqn_sumo.world.drawing import (
     EGO_COLOUR,
     HDV_COLOUR,

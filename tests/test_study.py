@@ -17,9 +17,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from kdqn_sumo.aggregate import aggregate_study, mean_ci95, stale_warnings
+from kdqn_sumo.cli.aggregate import aggregate_study, mean_ci95, stale_warnings
+from kdqn_sumo.cli.study import code_version, load_spec, spec_from_dict
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.study import code_version, load_spec, spec_from_dict
 
 # Two fixed-policy cells of two short episodes each, without the safety layer (fast).
 TINY = """kind = "run"
@@ -226,7 +226,7 @@ def test_a_training_cell_keeps_its_greedy_policy_small_enough_to_commit(tmp_path
     assert code == 0, stderr
     cell = out / "cells" / "algo-dqn__env-CartPole-v1__seed-0"
     policy, checkpoint = cell / "policy.pt", cell / "checkpoint.pt"
-    from kdqn_sumo.learner import load_checkpoint
+    from kdqn_sumo.learning.learner import load_checkpoint
 
     assert set(load_checkpoint(policy)["agent"]) == {"algo", "q_net"}  # no replay, no optimizer
     assert policy.stat().st_size * 5 < checkpoint.stat().st_size
@@ -469,7 +469,7 @@ def test_the_summary_counts_the_ego_collisions_by_sumos_role_and_type(tmp_path):
 
 
 def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path):
-    from kdqn_sumo.aggregate import behaviour_changes
+    from kdqn_sumo.cli.aggregate import behaviour_changes
 
     def git(*argv):
         return subprocess.run(
@@ -486,7 +486,10 @@ def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path)
     git("init", "-q")
     base = commit("kdqn_sumo/env.py", "a = 1\n", "the env")
     commit("kdqn_sumo/env.py", "a = 1  # moved\n", "a refactor\n\nBehaviour: unchanged")
-    commit("kdqn_sumo/report.py", "b = 2\n", "the report (result-neutral)")
+    commit("kdqn_sumo/cli/report.py", "b = 2\n", "the report (result-neutral)")
+    commit("kdqn_sumo/world/drawing.py", "d = 2\n", "the drawing (result-neutral)")
+    # a result-neutral module at its path before the sub-packages (a cell's older history)
+    commit("kdqn_sumo/report.py", "b = 3\n", "the report at its old path")
     assert behaviour_changes(base, tmp_path) == []
     changed = commit("kdqn_sumo/env.py", "a = 2\n", "a new rule")
     assert behaviour_changes(base, tmp_path) == [changed]

@@ -12,7 +12,7 @@ import gymnasium as gym
 import pytest
 import torch
 
-from kdqn_sumo.evaluate import load_policy
+from kdqn_sumo.cli.evaluate import load_policy
 from kdqn_sumo.learning.learner import load_checkpoint
 from kdqn_sumo.world.metrics import CSV_COLUMNS
 
@@ -253,7 +253,7 @@ def test_eval_greedy_held_out_rows_and_load_policy(cli, tmp_path: Path, fast_con
 
 
 def test_no_planner_reaches_the_env_the_checkpoint_and_resume(cli, tmp_path):
-    from kdqn_sumo.evaluate import load_policy
+    from kdqn_sumo.cli.evaluate import load_policy
 
     out = tmp_path / "run"
     code, _, err = cli(

@@ -3,7 +3,7 @@
 The drawing that both views share, on matplotlib: :class:`SceneViewer` draws the scene *now*
 for ``RoundaboutEnv.render`` (an RGB array, or a matplotlib window in ``"human"`` mode): every
 vehicle, the ego in red, its planned route and lane, the inspector's last override;
-``kdqn-sumo render`` (:mod:`kdqn_sumo.render`) draws a *finished* episode with the same pieces.
+``kdqn-sumo render`` (:mod:`kdqn_sumo.cli.render`) draws a *finished* episode with the same pieces.
 
 Nothing here talks to SUMO: the network comes from its file (read as XML), the vehicles from
 the records the environment gathers. matplotlib draws on its Agg canvas (no display needed)

@@ -11,11 +11,11 @@ evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mo
 ``eval_table.{csv,md}`` puts them side by side per mode: the paper's Table IV.
 
 A folder written by ``kdqn-sumo study`` (it holds ``study.json``) is aggregated over its seeds
-instead (:mod:`kdqn_sumo.aggregate`: ``summary.csv`` in long form with 95 % intervals,
+instead (:mod:`kdqn_sumo.cli.aggregate`: ``summary.csv`` in long form with 95 % intervals,
 ``summary.md``, plots), into ``--out`` or, without it, into the study's folder; a warning names
 cells made by older code than the checkout's. With ``--against REFERENCE`` (another study, e.g.
 the floors) every policy is also compared with every reference policy on the same held-out
-episodes (:mod:`kdqn_sumo.paired`: ``paired.csv``, ``paired.md``).
+episodes (:mod:`kdqn_sumo.cli.paired`: ``paired.csv``, ``paired.md``).
 """
 
 from __future__ import annotations
@@ -240,8 +240,8 @@ def main(args: argparse.Namespace) -> int:
 def _report_studies(
     dirs: list[Path], studies: list[Path], out: Path | None, against: Path | None = None
 ) -> int:
-    from kdqn_sumo.aggregate import aggregate_study
-    from kdqn_sumo.paired import write_paired
+    from kdqn_sumo.cli.aggregate import aggregate_study
+    from kdqn_sumo.cli.paired import write_paired
 
     if against is not None and not (against / "study.json").is_file():
         raise UserError(f"--against {against}: not a study folder (no study.json)")

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from kdqn_sumo.aggregate import _label, _read_csv, cell_table, mean_ci95
+from kdqn_sumo.cli.aggregate import _label, _read_csv, cell_table, mean_ci95
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
 

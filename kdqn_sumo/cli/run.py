@@ -12,7 +12,7 @@ episodes (not S + i, which made seeds 0, 1 and 2 share almost all their episodes
 policy run with seed S meets exactly the traffic that ``eval --seed S`` shows a trained policy.
 
 The CSV is rewritten (atomically) after every episode. SIGINT or SIGTERM ends the run after the
-current episode with status 130 or 143 (:mod:`kdqn_sumo.signals`), and ``--resume`` continues
+current episode with status 130 or 143 (:mod:`kdqn_sumo.cli.signals`), and ``--resume`` continues
 the CSV: the resumed rows are those of an uninterrupted run (each episode has its own seed; the
 ``random`` policy's generator is advanced past the actions of the episodes already done).
 """
@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kdqn_sumo.decision_log import DecisionLog
+from kdqn_sumo.cli.decision_log import DecisionLog
+from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
-from kdqn_sumo.signals import GracefulStop
 from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.world.scenario import MODES
 
@@ -246,7 +246,7 @@ def make_policy(
     if path.is_dir():
         raise UserError(f"--policy {name}: is a directory, expected a checkpoint file")
     from kdqn_sumo import ENV_ID
-    from kdqn_sumo.evaluate import check_fits, load_policy
+    from kdqn_sumo.cli.evaluate import check_fits, load_policy
 
     policy = load_policy(path)
 

@@ -63,7 +63,7 @@ policy = ["random"]
 mode = ["normal"]
 seed = [0, 1, 2, 3, 4, 5, 6, 7]
 """
-MPC_SCENES = Path(__file__).resolve().parent / "data" / "mpc_scenes.json"
+MPC_SCENES = Path(__file__).resolve().parents[1] / "data" / "mpc_scenes.json"  # kdqn_sumo/data
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -454,7 +454,7 @@ def _train_setups(seed: int, config: str | None) -> dict[str, tuple[Any, Any]]:
     Raises:
         UserError: a bad ``config`` (named ``--train-config``).
     """
-    from kdqn_sumo import train
+    from kdqn_sumo.cli import train
 
     parser = argparse.ArgumentParser()
     train.add_arguments(parser)
@@ -476,7 +476,7 @@ def bench_study() -> dict[str, float]:
     import io
     import tempfile
 
-    from kdqn_sumo.study import run_study
+    from kdqn_sumo.cli.study import run_study
 
     def timed(tmp: Path, name: str, **kw: Any) -> float:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -575,7 +575,7 @@ def bench_soak(resets: int, steps: int, seed: int) -> dict[str, Any]:
 
 
 def _warm_worker() -> int:
-    import kdqn_sumo.study  # noqa: F401
+    import kdqn_sumo.cli.study  # noqa: F401
 
     time.sleep(0.5)  # hold the CPU so that the two calls land on two workers
     return os.getpid()

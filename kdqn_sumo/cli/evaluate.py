@@ -23,13 +23,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
+from kdqn_sumo.cli.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.cli.signals import GracefulStop
+from kdqn_sumo.cli.train import _non_negative_int
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file
-from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
-from kdqn_sumo.signals import GracefulStop
-from kdqn_sumo.train import _non_negative_int
 from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 from kdqn_sumo.world.scenario import MODES
 

@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from kdqn_sumo.cli.report import CURVES, ROLLING, save_png
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
-from kdqn_sumo.report import CURVES, ROLLING, save_png
 from kdqn_sumo.world.metrics import TRAFFIC_COLUMNS
 
 # metric -> (table heading, unit); the order of the tables.
@@ -415,7 +415,7 @@ def behaviour_changes(commit: str, repo: Path | None = None) -> list[str]:
     the two trees are compared instead: ``["<commit>..HEAD"]`` if they differ. Raises
     ``subprocess.SubprocessError`` / ``OSError`` if git cannot answer.
     """
-    from kdqn_sumo.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL
+    from kdqn_sumo.cli.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL
 
     def git(*argv: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
@@ -446,7 +446,7 @@ def stale_warnings(study: dict[str, Any]) -> list[str]:
     aggregation, the report, the benchmarks or the drawing does not make a cell stale, nor a
     commit marked ``Behaviour: unchanged`` (:func:`behaviour_changes`).
     """
-    from kdqn_sumo.study import code_version
+    from kdqn_sumo.cli.study import code_version
 
     here = code_version()
     commits: dict[str, int] = {}

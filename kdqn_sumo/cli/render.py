@@ -2,7 +2,7 @@
 
 ``kdqn-sumo render DIR --episode N --out PNG [--gif GIF]`` draws it from the files that
 ``kdqn-sumo run --sumo-output DIR`` keeps: SUMO's fcd output (every vehicle at every step) and
-the decision log beside it (:mod:`kdqn_sumo.decision_log`): the ego's path coloured by its speed
+the decision log beside it (:mod:`kdqn_sumo.cli.decision_log`): the ego's path coloured by its speed
 over the ground, the HDVs' paths, the inspector's overrides and the MPC's fallbacks marked where
 the decision was taken, a collision where it happened; as a PNG, and as an animated GIF. The
 drawing itself (the network, the vehicles, the speed scale) is :mod:`kdqn_sumo.world.drawing`'s,
@@ -42,7 +42,7 @@ from kdqn_sumo.world.drawing import (
 from kdqn_sumo.world.records import VEHICLE_LENGTH, VEHICLE_WIDTH, VehiclePose
 
 if TYPE_CHECKING:
-    from kdqn_sumo.decision_log import Decision
+    from kdqn_sumo.cli.decision_log import Decision
 
 EPISODE_VIEW_MIN = 45.0  # [m] half-size of an episode picture at least: the whole ring in view
 GIF_STEP_S = 0.5  # [s] of simulated time between two GIF frames (default)
@@ -193,7 +193,7 @@ def load_episode(output_dir: Path, episode: int, net_file: Path | None = None) -
     Raises:
         UserError: no such folder, no fcd output in it, no such episode, no ego in it.
     """
-    from kdqn_sumo.decision_log import decision_log_path, read_decision_log
+    from kdqn_sumo.cli.decision_log import decision_log_path, read_decision_log
     from kdqn_sumo.env import DEFAULT_NET, episode_output_prefix
     from kdqn_sumo.world.sumo_adapter import EGO_ID, lane_table
 

@@ -17,7 +17,7 @@ may raise the total): episode ``e`` is always seeded from (seed, e) and the lear
 restored exactly, so an interrupted-and-resumed run writes the same CSV rows as an
 uninterrupted one; this holds for every algorithm (PPO/A2C/ACKTR checkpoint their partly
 filled rollout buffer). Ctrl-C (SIGINT) or SIGTERM (a scheduler's stop) lets the current
-episode finish, saves a checkpoint and exits with status 130 or 143 (:mod:`kdqn_sumo.signals`; a
+episode finish, saves a checkpoint and exits with status 130 or 143 (:mod:`kdqn_sumo.cli.signals`; a
 second signal aborts at once; the last checkpoint stays valid). One run folder is trained by one
 process at a time: a second ``train`` on it is refused (a ``flock`` on the folder).
 
@@ -47,12 +47,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
+from kdqn_sumo.cli.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
-from kdqn_sumo.run import add_demand_arguments, check_env_config, demand_kwargs
-from kdqn_sumo.signals import GracefulStop
 from kdqn_sumo.world.metrics import EpisodeCsv
 from kdqn_sumo.world.scenario import MODES
 

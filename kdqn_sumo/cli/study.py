@@ -25,7 +25,7 @@ cells, resumes an interrupted training cell from its checkpoint and re-runs the 
 SIGTERM stops the cells (a training cell saves a checkpoint first), keeps every finished cell and
 exits 130 / 143. A failed cell is recorded with its error line and the others go on; the study
 then exits 1 and names the failed cells. At the end the study is aggregated
-(:mod:`kdqn_sumo.aggregate`: ``summary.csv``, ``summary.md``, plots).
+(:mod:`kdqn_sumo.cli.aggregate`: ``summary.csv``, ``summary.md``, plots).
 """
 
 from __future__ import annotations
@@ -75,17 +75,21 @@ POLICY_NAME = "policy.pt"
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what makes the results
 # ... except the modules that only run, aggregate, time or draw cells: a change to them does not
-# make a finished cell stale (git pathspecs).
+# make a finished cell stale (git pathspecs). Each at its path now and at the one it had before
+# the sub-packages, so that the commits of the cells' history that touched only those still do
+# not count.
+_NEUTRAL_MODULES = (
+    *(f"cli/{m}" for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")),
+    "world/drawing",
+)
 RESULT_NEUTRAL = (
-    *(
-        f":(exclude)kdqn_sumo/{m}.py"
-        for m in ("study", "aggregate", "paired", "report", "bench", "render", "drawing", "signals")
-    ),
+    *(f":(exclude)kdqn_sumo/{m}.py" for m in _NEUTRAL_MODULES),
+    *(f":(exclude)kdqn_sumo/{m.split('/')[1]}.py" for m in _NEUTRAL_MODULES),
     # the generator makes the committed networks, which are what the cells read: a change to it
     # that leaves them byte-identical changes no number
     ":(exclude)sumo_net/generate.py",
 )
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]  # kdqn_sumo/cli/study.py
 _INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
 STOP_POLL_S = 1.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
 
@@ -343,7 +347,7 @@ def _check_flag(kind, where, key, value, dests, bad, cwd: Path) -> Any:
     if dests[key] != "flag" and isinstance(value, bool):
         raise bad(where, f"takes a value, got {value!r}")
     if key in PATH_FLAGS and isinstance(value, str):
-        from kdqn_sumo.run import NAMED_POLICIES
+        from kdqn_sumo.cli.run import NAMED_POLICIES
 
         named = key == "policy" and value in NAMED_POLICIES
         inline = key == "config" and value.lstrip().startswith("{")  # a JSON object, not a file
@@ -358,7 +362,7 @@ class _RaisingParser(argparse.ArgumentParser):
 
 
 def _parser(kind: str) -> argparse.ArgumentParser:
-    from kdqn_sumo import run, train
+    from kdqn_sumo.cli import run, train
 
     p = _RaisingParser(prog=f"kdqn-sumo {kind}", add_help=False)
     (run if kind == "run" else train).add_arguments(p)
@@ -376,7 +380,7 @@ def _flag_dests(kind: str) -> dict[str, str]:
 
 
 def _check_cell(cell: Cell, where: str) -> None:
-    from kdqn_sumo import run, train
+    from kdqn_sumo.cli import run, train
 
     argv = cell.commands()[0][1:]
     try:
@@ -842,7 +846,7 @@ def run_study(
         )
         return 128 + stop.signum
     if aggregate:
-        from kdqn_sumo.aggregate import aggregate_study
+        from kdqn_sumo.cli.aggregate import aggregate_study
 
         written = aggregate_study(state.out)
         print(f"wrote {', '.join(str(p) for p in written)}")
@@ -856,7 +860,7 @@ def run_study(
 def _cell_line(state: StudyState, result: CellResult) -> str:
     line = f"{result.status:<7} {result.id}  {result.seconds:.1f} s"
     if result.status == "done":
-        from kdqn_sumo.aggregate import cell_metrics
+        from kdqn_sumo.cli.aggregate import cell_metrics
 
         m = cell_metrics(state.cell_dir(result.id), state.cells[result.id].kind)
         line += (

@@ -1,8 +1,15 @@
 """The ``kdqn-sumo`` command line (INTERFACE.md).
 
-Each sub-command lives in the module of its part and exposes ``add_arguments(parser)`` and
-``main(args) -> int``. Bad input raises :class:`~kdqn_sumo.errors.UserError`, reported here as
-one line with exit status 2 and no traceback.
+Each sub-command lives in a module of this package (``COMMANDS``; ``net`` in ``sumo_net``) and
+exposes ``add_arguments(parser)`` and ``main(args) -> int``. Bad input raises
+:class:`~kdqn_sumo.errors.UserError`, reported here as one line with exit status 2 and no
+traceback. Beside the commands: what only they use (the study runner's aggregation and paired
+comparison, the decision log, the signal handling).
+
+Imports: everything (the top level, ``world``, ``safety``, ``learning``, the environment); nothing
+imports it but the console script (``kdqn-sumo = kdqn_sumo.cli:main``) and ``python -m
+kdqn_sumo.cli`` (``tests/test_layers.py`` checks it). Each command imports what it needs when it
+runs, so that ``kdqn-sumo --help`` loads neither torch nor SUMO.
 """
 
 from __future__ import annotations
@@ -13,19 +20,25 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from kdqn_sumo.cli.signals import exit_status
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.signals import exit_status
 
 # sub-command -> (module, help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "net": ("sumo_net.generate", "(re)generate the roundabout network"),
-    "run": ("kdqn_sumo.run", "headless episodes with a policy (idm, random or a checkpoint)"),
-    "train": ("kdqn_sumo.train", "train an agent and write checkpoints, config and CSV"),
-    "eval": ("kdqn_sumo.evaluate", "greedy evaluation of a checkpoint on held-out seeds"),
-    "report": ("kdqn_sumo.report", "tables and plots from run folders"),
-    "bench": ("kdqn_sumo.bench", "performance figures (env, kan, mpc, train, study, soak)"),
-    "study": ("kdqn_sumo.study", "run every cell of a study spec, resumably, then aggregate it"),
-    "render": ("kdqn_sumo.render", "a picture (PNG, GIF) of one episode from SUMO's fcd output"),
+    "run": ("kdqn_sumo.cli.run", "headless episodes with a policy (idm, random or a checkpoint)"),
+    "train": ("kdqn_sumo.cli.train", "train an agent and write checkpoints, config and CSV"),
+    "eval": ("kdqn_sumo.cli.evaluate", "greedy evaluation of a checkpoint on held-out seeds"),
+    "report": ("kdqn_sumo.cli.report", "tables and plots from run folders"),
+    "bench": ("kdqn_sumo.cli.bench", "performance figures (env, kan, mpc, train, study, soak)"),
+    "study": (
+        "kdqn_sumo.cli.study",
+        "run every cell of a study spec, resumably, then aggregate it",
+    ),
+    "render": (
+        "kdqn_sumo.cli.render",
+        "a picture (PNG, GIF) of one episode from SUMO's fcd output",
+    ),
 }
 
 
@@ -72,7 +85,3 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return exit_status(signum)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
