@@ -416,6 +416,13 @@ class RoundaboutEnv(gym.Env):
             )
             self._mpc = MpcController(self.mpc_config)
 
+    @property
+    def ego_state(self) -> VehicleState | None:
+        """The ego's state at the last decision (after ``reset`` or ``step``); None without an
+        ego. What a rule-based policy may read besides the observation (``run --policy
+        keep-right``)."""
+        return self._ego
+
     def set_action_preferences(self, q_values: np.ndarray | None) -> None:
         """The policy's preference over actions for the next step (e.g. K-DQN's Q-values); the
         action inspector orders its priority list P_t by it (Alg. 2)."""

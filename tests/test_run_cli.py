@@ -207,3 +207,33 @@ def test_every_ego_collision_has_sumos_role_type_and_lane(cli, tmp_path):
     assert rows.loc[0, "collision_lane"].startswith(":")  # inside a junction
     assert tuple(rows.loc[2, ["collision_role", "collision_type"]]) == ("collider", "side")
     assert tuple(rows.loc[4, ["collision_role", "collision_type"]]) == ("victim", "collision")
+
+
+def test_keep_right_moves_to_the_right_entrance_lane_then_presses_faster():
+    """The rule-based reference: LANE_RIGHT while on an entrance's left lane, FASTER after;
+    an ego starting on the right lane never changes lane."""
+    import gymnasium as gym
+
+    from kdqn_sumo import ENV_ID
+    from kdqn_sumo.cli.run import keep_right
+    from kdqn_sumo.env import FASTER, LANE_RIGHT
+    from kdqn_sumo.world.records import Road
+
+    env = gym.make(ENV_ID, mode="normal", inspector=False, mpc=False)
+    try:
+        for start_lane in (1, 0):
+            obs, _ = env.reset(seed=3, options={"ego_lane": start_lane, "entry_arm": 0})
+            actions, lanes = [], []
+            while env.unwrapped.ego_state.road is Road.APPROACH:
+                lanes.append(env.unwrapped.ego_state.lane_index)
+                actions.append(keep_right(obs, env))
+                obs, _, terminated, truncated, _ = env.step(actions[-1])
+                assert not (terminated or truncated)
+            assert lanes[0] == start_lane
+            if start_lane == 1:
+                assert actions[0] == LANE_RIGHT and set(actions[1:]) == {FASTER}
+                assert lanes[1:] and set(lanes[1:]) == {0}
+            else:
+                assert set(actions) == {FASTER} and set(lanes) == {0}
+    finally:
+        env.close()

@@ -2,7 +2,9 @@
 
 Policies: ``idm`` (SUMO drives the ego with its IDM and right-of-way rules: a sane reference),
 ``random`` (uniform actions from a seeded generator), the constant floors ``faster`` (always
-FASTER) and ``idle`` (always IDLE: the ego keeps its initial target speed), or the path of a
+FASTER) and ``idle`` (always IDLE: the ego keeps its initial target speed), the rule
+``keep-right`` (LANE_RIGHT while the ego is on an entrance's left lane, then always FASTER: the
+right entrance lane joins the outer ring lane and yields to it alone), or the path of a
 checkpoint written by ``kdqn-sumo train`` (its greedy policy). Every policy but ``idm`` goes
 through the safety layer and the controller like a learned one.
 
@@ -140,7 +142,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy",
         default="idm",
-        help="idm, random, faster, idle, or a checkpoint path (default idm)",
+        help="idm, random, faster, idle, keep-right, or a checkpoint path (default idm)",
     )
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument(
@@ -202,10 +204,29 @@ class Summary:
 
 
 # The fixed policies by name (a checkpoint path is the other kind of policy); "faster" and
-# "idle" always take that action (resolved in make_policy: the env module is not imported to
-# build the command line).
+# "idle" always take that action, "keep-right" is a rule on the ego's lane (resolved in
+# make_policy: the env module is not imported to build the command line).
 CONSTANT_POLICIES: tuple[str, ...] = ("faster", "idle")
-NAMED_POLICIES: tuple[str, ...] = ("idm", "random", *CONSTANT_POLICIES)
+RULE_POLICIES: tuple[str, ...] = ("keep-right",)
+NAMED_POLICIES: tuple[str, ...] = ("idm", "random", *CONSTANT_POLICIES, *RULE_POLICIES)
+
+
+def keep_right(obs: object, env: object) -> int:
+    """``keep-right``: LANE_RIGHT while the ego is on an entrance lane left of the rightmost,
+    else FASTER. The right entrance lane joins the outer ring lane and yields only to it; the
+    left one crosses the outer lane onto the inner and must wait for a gap in both."""
+    from kdqn_sumo.env import FASTER, LANE_RIGHT
+    from kdqn_sumo.world.records import Road
+
+    ego = env.unwrapped.ego_state
+    if ego is not None and ego.road is Road.APPROACH and ego.lane_index > 0:
+        return LANE_RIGHT
+    return FASTER
+
+
+def _needs_roundabout(env: object) -> None:
+    if not hasattr(env.unwrapped, "ego_state"):
+        raise UserError("--policy keep-right: only for the roundabout environment")
 
 
 def check_policy(name: str) -> None:
@@ -242,6 +263,8 @@ def make_policy(
 
         action = {"faster": FASTER, "idle": IDLE}[name]
         return name, lambda obs, env: action, {}, fits_any
+    if name == "keep-right":
+        return name, keep_right, {}, _needs_roundabout
     path = Path(name)
     if path.is_dir():
         raise UserError(f"--policy {name}: is a directory, expected a checkpoint file")
