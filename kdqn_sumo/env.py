@@ -25,6 +25,7 @@ Observation Space:
 Rewards:
     Eq. 11, r = w1 r_c + w2 r_s + w3 r_lc + w4 r_h + w5 r_a, plus the low-speed penalty of
     Sec. IV-C; ``info["rewards"]`` holds each weighted term by name and the reward is their sum.
+    ``time`` is not the paper's: ``-RewardConfig.time_cost`` per second (0 by default).
 
 Starting State:
     ``n_circulating`` HDVs (normal 6, hard 10) placed at random on the ring and spread by a
@@ -138,6 +139,11 @@ class RewardConfig:
     low_speed_threshold: float = 5.0  # [m/s] the "expected speed" of Sec. IV-C (not given)
     low_speed_time: float = 3.0  # [s] below it for longer than this is penalized (paper)
     low_speed_penalty: float = -1.0  # per decision while the condition holds
+    # Not the paper's: a cost per second on the road (0 = eq. 11 as published). Eq. 11's speed
+    # term summed over a trip is w2 * distance / v_max, fixed by the route, so the paper's reward
+    # values arriving sooner only through the discount; this term makes every second count
+    # (`--time-cost`, issue 10's "what would change it").
+    time_cost: float = 0.0  # [1/s] reward -time_cost per second of the decision
 
 
 @dataclass(frozen=True, slots=True)
@@ -650,6 +656,7 @@ class RoundaboutEnv(gym.Env):
             "headway": rw.w_headway * r_h,
             "arrival": rw.w_arrival * (rw.arrival if sim.arrived else 0.0),
             "low_speed": rw.low_speed_penalty if self._low_speed_time > rw.low_speed_time else 0.0,
+            "time": -rw.time_cost * decision_time,
         }
 
     def _end(self, sim: _Simulated) -> tuple[bool, bool]:

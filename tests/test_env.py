@@ -25,7 +25,7 @@ from kdqn_sumo.errors import UserError
 from kdqn_sumo.world.records import Road
 
 INFO_KEYS = {"rewards", "collision", "arrived", "speed", "inspector_override", "mpc_fallback"}
-REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed"}
+REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed", "time"}
 
 
 @pytest.fixture
@@ -88,6 +88,27 @@ def test_info_and_reward_terms(env):
     assert info["rewards"]["speed"] == pytest.approx(0.3 * np.mean(info["speed_samples"]) / 25.0)
     assert len(info["speed_samples"]) == env.cfg.decision_period
     assert not info["inspector_override"] and not info["mpc_fallback"]
+    assert info["rewards"]["time"] == 0.0  # eq. 11 as published: no time cost
+
+
+def test_the_time_cost_charges_every_second_and_nothing_else():
+    """``RewardConfig.time_cost`` (``--time-cost``, not the paper's) adds -c per second of the
+    decision to the same steps, every other term unchanged."""
+    from kdqn_sumo.env import RewardConfig
+
+    runs = {}
+    for cost in (0.0, 0.5):
+        e = gym.make(ENV_ID, mode="normal", reward=RewardConfig(time_cost=cost)).unwrapped
+        try:
+            e.reset(seed=1)
+            runs[cost] = [e.step(a)[4]["rewards"] for a in (FASTER, IDLE, FASTER)]
+        finally:
+            e.close()
+    for plain, timed in zip(runs[0.0], runs[0.5], strict=True):
+        assert timed["time"] == pytest.approx(-0.5 * 1.0)  # one decision = 1 s
+        assert {k: v for k, v in timed.items() if k != "time"} == {
+            k: v for k, v in plain.items() if k != "time"
+        }
 
 
 def test_target_speed_is_tracked_within_the_ego_limits(env):

@@ -215,11 +215,18 @@ def test_keep_right_moves_to_the_right_entrance_lane_then_presses_faster():
     import gymnasium as gym
 
     from kdqn_sumo import ENV_ID
-    from kdqn_sumo.cli.run import keep_right
+    from kdqn_sumo.cli.run import keep_right, make_policy
     from kdqn_sumo.env import FASTER, LANE_RIGHT
+    from kdqn_sumo.errors import UserError
     from kdqn_sumo.world.records import Road
 
+    check = make_policy("keep-right", 0)[3]
+    cartpole = gym.make("CartPole-v1")
+    with pytest.raises(UserError, match="only for the roundabout"):
+        check(cartpole)
+    cartpole.close()
     env = gym.make(ENV_ID, mode="normal", inspector=False, mpc=False)
+    check(env)  # before reset, as `run` calls it
     try:
         for start_lane in (1, 0):
             obs, _ = env.reset(seed=3, options={"ego_lane": start_lane, "entry_arm": 0})

@@ -268,3 +268,28 @@ def test_no_planner_reaches_the_env_the_checkpoint_and_resume(cli, tmp_path):
         "--out", out, "--resume",
     )  # fmt: skip
     assert code == 2 and "planner=False" in err
+
+
+def test_the_time_cost_reaches_training_the_checkpoint_eval_and_resume(cli, tmp_path):
+    from kdqn_sumo.cli.evaluate import load_policy
+
+    out = tmp_path / "run"
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "2", "--no-mpc",
+        "--time-cost", "0.5", "--out", out,
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((out / "config.json").read_text())["run"]["time_cost"] == 0.5
+    policy = load_policy(out / "checkpoint.pt")
+    assert policy.info["env_kwargs"]["reward"].time_cost == 0.5
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "3", "--no-mpc",
+        "--out", out, "--resume",
+    )  # fmt: skip
+    assert code == 2 and "time_cost=0.5" in err
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--episodes", "2", "--time-cost", "-1", "--out",
+        tmp_path / "bad",
+    )  # fmt: skip
+    assert code == 2 and "--time-cost must be a finite number >= 0" in err
+    assert not (tmp_path / "bad").exists()

@@ -23,7 +23,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.cli.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.cli.run import (
+    add_demand_arguments,
+    check_env_config,
+    demand_kwargs,
+    reward_config,
+)
 from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.cli.train import _non_negative_int
 from kdqn_sumo.config import config_from_dict
@@ -83,6 +88,8 @@ def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
     env_kwargs |= {
         k: run[k] for k in ("world", "hdvs", "merge_rate_veh_h") if run.get(k) is not None
     }  # a demand the policy was trained on, unless eval overrides it
+    if run["env_id"] == ENV_ID and run.get("time_cost") is not None:
+        env_kwargs["reward"] = reward_config(run["time_cost"])  # the reward it was trained on
     info = {
         "algo": algo,
         "env_id": run["env_id"],
@@ -160,7 +167,9 @@ def evaluate(
         kwargs["mode"] = label = mode
     if demand:  # --hdvs / --merge-rate: another demand than the training run's
         if info["env_id"] != ENV_ID:
-            raise UserError(f"--hdvs/--merge-rate apply to the roundabout, not to {info['env_id']}")
+            raise UserError(
+                f"--hdvs/--merge-rate/--time-cost apply to the roundabout, not to {info['env_id']}"
+            )
         kwargs.update(demand)
         check_env_config(kwargs)
     env = make_env(info["env_id"], seed, **kwargs)

@@ -88,11 +88,27 @@ def add_demand_arguments(p: argparse.ArgumentParser) -> None:
         "--merge-rate", type=float, default=None, metavar="R",
         help="merging HDVs per entrance [veh/h] (default: the mode's, normal 144, hard 216)",
     )  # fmt: skip
+    p.add_argument(
+        "--time-cost", type=float, default=None, metavar="C",
+        help="reward -C per second on the road, beside eq. 11 (not the paper's; default 0)",
+    )  # fmt: skip
+
+
+def reward_config(time_cost: float):
+    """Eq. 11's weights with a time cost of ``time_cost`` [1/s] (``--time-cost``)."""
+    from kdqn_sumo.env import RewardConfig
+
+    if not (math.isfinite(time_cost) and time_cost >= 0.0):
+        raise UserError(f"--time-cost must be a finite number >= 0, got {time_cost}")
+    return RewardConfig(time_cost=time_cost)
 
 
 def demand_kwargs(args: argparse.Namespace) -> dict:
-    """The env's demand overrides from :func:`add_demand_arguments`' options."""
+    """The env's demand overrides from :func:`add_demand_arguments`' options (and the reward's
+    time cost, which ``train`` records and ``eval`` reuses the same way)."""
     kw = {}
+    if getattr(args, "time_cost", None) is not None:
+        kw["reward"] = reward_config(args.time_cost)
     if getattr(args, "world", None) is not None:
         kw["world"] = args.world
     if getattr(args, "hdvs", None) is not None:
@@ -225,7 +241,7 @@ def keep_right(obs: object, env: object) -> int:
 
 
 def _needs_roundabout(env: object) -> None:
-    if not hasattr(env.unwrapped, "ego_state"):
+    if not hasattr(type(env.unwrapped), "ego_state"):  # a property: read it only after reset
         raise UserError("--policy keep-right: only for the roundabout environment")
 
 

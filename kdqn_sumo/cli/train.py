@@ -47,7 +47,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.cli.run import add_demand_arguments, check_env_config, demand_kwargs
+from kdqn_sumo.cli.run import (
+    add_demand_arguments,
+    check_env_config,
+    demand_kwargs,
+    reward_config,
+)
 from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
 from kdqn_sumo.env_factory import make_env, space_dims
@@ -90,6 +95,7 @@ class RunConfig:
     world: str | None = None  # roundabout only: "paper" or "physical" (None: paper)
     hdvs: int | None = None  # roundabout only: circulating HDVs (None: the mode's preset)
     merge_rate_veh_h: float | None = None  # roundabout only: [veh/h] per entrance (None: preset)
+    time_cost: float | None = None  # roundabout only: [1/s] reward per second (None: eq. 11's 0)
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -103,6 +109,7 @@ class RunConfig:
             "horizon": self.horizon,
             **{k: v for k, v in (("world", self.world), ("hdvs", self.hdvs),
                                  ("merge_rate_veh_h", self.merge_rate_veh_h)) if v is not None},
+            **({"reward": reward_config(self.time_cost)} if self.time_cost is not None else {}),
         }  # fmt: skip
 
 
@@ -197,6 +204,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
                 ("--hdvs", args.hdvs is not None),
                 ("--world", args.world is not None),
                 ("--merge-rate", args.merge_rate is not None),
+                ("--time-cost", args.time_cost is not None),
             )
             if on
         ]
@@ -216,6 +224,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             "world": args.world,
             "hdvs": args.hdvs,
             "merge_rate_veh_h": args.merge_rate,
+            "time_cost": args.time_cost,
         }
         check_env_config({"mode": mode, **demand_kwargs(args)})
     preset = args.preset
@@ -296,7 +305,7 @@ def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     old = ckpt["run"]
     for key in (
         "algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner", "hdvs",
-        "merge_rate_veh_h", "world",
+        "merge_rate_veh_h", "world", "time_cost",
     ):  # fmt: skip
         was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
         if was != getattr(run, key):
