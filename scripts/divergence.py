@@ -30,7 +30,10 @@ from kdqn_sumo.env import ACTION_NAMES as ACTIONS
 from kdqn_sumo.io import atomic_write_text
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 
-RING_OUTER_RADIUS_M = RoundaboutGeometry().outer_radius  # [m] the committed ring's
+_GEO = RoundaboutGeometry()
+RING_OUTER_RADIUS_M = _GEO.outer_radius  # [m] the committed ring's
+# [m] from an arm's axis: the line between its entrance's two lanes (lane 1 nearer the axis)
+ENTRANCE_LANE_LINE_M = _GEO.splitter_width / 2 + _GEO.lane_width
 RING_MARGIN_M = 1.0  # [m] a front bumper within this of the outer edge counts as on the ring
 SAME_SPEED_MPS = 0.1  # [m/s] episodes closer than this count as equal (as in `report --against`)
 COLOURS = {"approach": "tab:blue", "ring": "tab:orange", "exit": "tab:green", "none": "tab:gray"}
@@ -48,6 +51,19 @@ def regions(log: pd.DataFrame) -> list[str]:
         seen = seen or r
         out.append("ring" if r else ("exit" if seen else "approach"))
     return out
+
+
+def entrance_lane(log: pd.DataFrame) -> int:
+    """The entrance lane (0 right, 1 left) the ego held at its last decision before the ring,
+    from its distance to the arm's axis (the ego approaches radially, on an axis at a multiple of
+    90 degrees); -1 when the episode has no decision on the approach."""
+    approach = [i for i, r in enumerate(regions(log)) if r == "approach"]
+    if not approach:
+        return -1
+    x, y = float(log.x_m.iloc[approach[-1]]), float(log.y_m.iloc[approach[-1]])
+    angle = math.atan2(y, x)
+    axis = round(angle / (math.pi / 2)) * (math.pi / 2)
+    return 0 if abs(math.hypot(x, y) * math.sin(angle - axis)) > ENTRANCE_LANE_LINE_M else 1
 
 
 def first_divergence(a: pd.DataFrame, b: pd.DataFrame) -> dict[str, object]:
@@ -91,6 +107,11 @@ def compare(csv_a: Path, csv_b: Path) -> pd.DataFrame:
                 "end_b": eb.end_reason,
                 "overrides_a": int(ea.inspector_overrides),
                 "overrides_b": int(eb.inspector_overrides),
+                "start_lane": int(entrance_lane(logs[0].iloc[:1])),
+                "entrance_lane_a": entrance_lane(logs[0]),
+                "entrance_lane_b": entrance_lane(logs[1]),
+                "trip_time_a_s": ea.sim_time_s,
+                "trip_time_b_s": eb.sim_time_s,
             }
         )
     return pd.DataFrame(rows)
@@ -130,6 +151,20 @@ def summary(df: pd.DataFrame, label_a: str, label_b: str) -> str:
         lines.append(
             f"| {r.episode} | {r.decision} | {r.region} | {r.pair} | {r.time_difference_s:+.1f} |"
         )
+    lines += [
+        "",
+        "Trip time by the entrance lane each run entered the ring from (0 right: joins the outer "
+        "ring lane and yields to it alone; 1 left: crosses it onto the inner lane and yields to "
+        "both), for the episodes that started on each lane:",
+        "",
+        "| run | start lane | entrance lane | episodes | mean trip time [s] |",
+        "|---|---|---|---|---|",
+    ]
+    for label, side in ((label_a, "a"), (label_b, "b")):
+        for (start, lane), g in df.groupby(["start_lane", f"entrance_lane_{side}"]):
+            lines.append(
+                f"| {label} | {start} | {lane} | {len(g)} | {g[f'trip_time_{side}_s'].mean():.1f} |"
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -45,3 +45,17 @@ def test_the_first_applied_difference_is_found_with_its_region_and_actions():
 def test_identical_episodes_do_not_diverge_even_if_one_is_longer():
     a, b = _log(PATH, [3] * 5), _log(PATH[:3], [3] * 3)
     assert divergence.first_divergence(a, b)["region"] == "none"
+
+
+def test_the_entrance_lane_is_read_from_the_distance_to_the_arms_axis():
+    """Lane 1 is centred 2.25 m from the axis, lane 0 6.25 m (0.5 m splitter, 4 m lanes), on
+    whichever arm; the lane at the last decision before the ring counts."""
+    west_left = [(-80.0, -2.25), (-40.0, -2.25), (-24.0, 0.0)]
+    west_moved_right = [(-80.0, -2.25), (-40.0, -6.25), (-24.0, 0.0)]
+    south_right = [(6.25, -80.0), (6.25, -40.0), (0.0, -24.0)]
+    on_ring = [(-24.0, 0.0), (0.0, 24.0)]
+    assert divergence.entrance_lane(_log(west_left, [3] * 3)) == 1
+    assert divergence.entrance_lane(_log(west_moved_right, [2, 3, 3])) == 0
+    assert divergence.entrance_lane(_log(west_moved_right[:1], [2])) == 1  # where it started
+    assert divergence.entrance_lane(_log(south_right, [3] * 3)) == 0
+    assert divergence.entrance_lane(_log(on_ring, [3] * 2)) == -1
