@@ -490,6 +490,8 @@ def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path)
     commit("kdqn_sumo/world/drawing.py", "d = 2\n", "the drawing (result-neutral)")
     # a result-neutral module at its path before the sub-packages (a cell's older history)
     commit("kdqn_sumo/report.py", "b = 3\n", "the report at its old path")
+    commit("kdqn_sumo/cli.py", "c = 1\n", "the dispatcher at its old path")
+    commit("kdqn_sumo/cli/__init__.py", "c = 2\n", "the dispatcher")
     assert behaviour_changes(base, tmp_path) == []
     changed = commit("kdqn_sumo/env.py", "a = 2\n", "a new rule")
     assert behaviour_changes(base, tmp_path) == [changed]

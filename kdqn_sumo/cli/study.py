@@ -85,6 +85,11 @@ _NEUTRAL_MODULES = (
 RESULT_NEUTRAL = (
     *(f":(exclude)kdqn_sumo/{m}.py" for m in _NEUTRAL_MODULES),
     *(f":(exclude)kdqn_sumo/{m.split('/')[1]}.py" for m in _NEUTRAL_MODULES),
+    # the dispatcher (kdqn_sumo/cli.py before the sub-packages) hands argv to a command's own
+    # add_arguments and main and has no option of its own: it can change no number
+    ":(exclude)kdqn_sumo/cli/__init__.py",
+    ":(exclude)kdqn_sumo/cli/__main__.py",
+    ":(exclude)kdqn_sumo/cli.py",
     # the generator makes the committed networks, which are what the cells read: a change to it
     # that leaves them byte-identical changes no number
     ":(exclude)sumo_net/generate.py",
