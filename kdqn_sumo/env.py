@@ -150,7 +150,7 @@ class RewardConfig:
 class EnvConfig:
     """Everything that defines an environment instance. Variants via ``dataclasses.replace``."""
 
-    mode: str = "normal"  # "normal" or "hard" (paper Fig. 7): a named preset of the demand
+    mode: str = "normal"  # "normal" or "hard" (paper Fig. 5): a named preset of the demand
     # Demand overrides of the mode's preset (traffic-density studies): circulating HDVs at the
     # ego's start, and merging HDVs per entrance [veh/h]; None keeps the preset's.
     hdvs: int | None = None
@@ -431,7 +431,7 @@ class RoundaboutEnv(gym.Env):
 
     def set_action_preferences(self, q_values: np.ndarray | None) -> None:
         """The policy's preference over actions for the next step (e.g. K-DQN's Q-values); the
-        action inspector orders its priority list P_t by it (Alg. 2)."""
+        action inspector orders its priority list P_t by it (Alg. 1)."""
         self._preferences = None if q_values is None else np.asarray(q_values, dtype=np.float64)
 
     # --- gymnasium API ----------------------------------------------------------------------
@@ -542,7 +542,7 @@ class RoundaboutEnv(gym.Env):
     # --- the steps of step() ----------------------------------------------------------------
 
     def _decide(self, action: int) -> _Decided:
-        """The route plan (eqs. 27-30) and the inspector's verdict on the policy's action (Alg.
+        """The route plan (eqs. 32-35) and the inspector's verdict on the policy's action (Alg.
         2), or, without the inspector, only the scene's time to collision."""
         cfg = self.cfg
         agent = cfg.ego_driver == "agent"
@@ -948,7 +948,7 @@ class RoundaboutEnv(gym.Env):
         )
 
     def _replan(self) -> None:
-        """The modified BFS (eqs. 27-30) on live vehicle counts; SUMO's route follows the plan."""
+        """The modified BFS (eqs. 32-35) on live vehicle counts; SUMO's route follows the plan."""
         from kdqn_sumo.safety.planner import plan_route
 
         current = self.adapter.ego_road()

@@ -52,7 +52,7 @@ def test_registered_id_builds_both_modes():
         try:
             obs, info = e.reset(seed=3)
             assert e.observation_space.contains(obs)
-            assert info["n_circulating"] == n_hdv  # all HDVs of Fig. 7 are in the ring at the start
+            assert info["n_circulating"] == n_hdv  # all HDVs of Fig. 5 are in the ring at the start
             assert info["n_vehicles"] >= n_hdv + 1
         finally:
             e.close()

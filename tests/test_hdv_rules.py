@@ -1,4 +1,4 @@
-"""HDV rules (Sec. IV-A): IDM (eqs. 18-19) and the inner-lane following rule, without SUMO."""
+"""HDV rules (Sec. IV-A): IDM (eqs. 26-27) and the inner-lane following rule, without SUMO."""
 
 from __future__ import annotations
 

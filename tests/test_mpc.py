@@ -1,4 +1,4 @@
-"""MPC speed control (paper Sec. V, eqs. 36-37, Alg. 3): behaviour on hand-built scenes."""
+"""MPC speed control (paper Sec. V, eqs. 42-44, Alg. 3): behaviour on hand-built scenes."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def chord(s_gap: float, radius: float = R_IN) -> float:
 
 
 def assert_within_bounds(r, cfg: MpcConfig = CFG) -> None:
-    """Eq. 37 on a plan: u, v and delta bounds, and D_safe when the plan is the MPC's."""
+    """Eq. 43 on a plan: u, v and delta bounds, and D_safe when the plan is the MPC's."""
     assert np.all(r.u_plan >= cfg.a_min - TOL) and np.all(r.u_plan <= cfg.a_max + TOL)
     assert cfg.a_min - TOL <= r.u <= cfg.a_max + TOL
     assert np.all(np.abs(r.delta) <= cfg.delta_max)
@@ -261,7 +261,7 @@ def test_independent_check_rejects_a_plan_the_solver_accepted() -> None:
 
 
 def test_prediction_follows_the_lanes() -> None:
-    # the ego's bicycle model (eq. 36) with compute_steering stays on its lane
+    # the ego's bicycle model (eq. 42) with compute_steering stays on its lane
     ctrl = MpcController()
     r = ctrl.solve(ring("ego", 0.0, 20.0), 20.0, [], PathSpec.ring(R_IN))
     radii = np.hypot(r.states[:, 0], r.states[:, 1])
@@ -461,7 +461,7 @@ def test_fast_selection_matches_the_full_one(cfg: MpcConfig) -> None:
 
 
 def test_margins_checks_and_initial_guess_match_numpy() -> None:
-    # the warm-start margin and the check of eq. 37 are CasADi reductions, the candidates of
+    # the warm-start margin and the check of eq. 43 are CasADi reductions, the candidates of
     # the initial guess are screened one by one: the same numbers and the same choice as the
     # numpy reductions over all candidates (the code before)
     rng = np.random.default_rng(5)

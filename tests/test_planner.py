@@ -50,7 +50,7 @@ def ego_at_entrance(speed: float = 12.0) -> VehicleState:
     return on_approach("ego", 0, 0, 45.0, speed, exit_arm=2)
 
 
-# --- TTC (eq. 23) -----------------------------------------------------------------------------
+# --- TTC (eq. 28) -----------------------------------------------------------------------------
 
 
 def test_ttc_1d_closing_and_not_closing() -> None:
@@ -59,7 +59,7 @@ def test_ttc_1d_closing_and_not_closing() -> None:
     assert time_to_collision_1d(-1.0, 10.0, 15.0) == 0.0
 
 
-# --- initial-lane selection (Alg. 1, eqs. 22-26, Fig. 5) ------------------------------------
+# --- initial-lane selection (Alg. 1, eqs. 28-31, Fig. 4) ------------------------------------
 
 
 def test_no_hdv_selects_inner_lane() -> None:
@@ -140,7 +140,7 @@ def test_weighted_case_scores_follow_eq26() -> None:
 
 def test_weighted_lower_score_rule_can_contradict_the_higher_ttc_rule() -> None:
     """The contradiction documented in docs/safety_layer.md: with w1 > 0, "lower score" prefers
-    the lane with the *lower* TTC, the opposite of eq. 25. An empty inner lane (TTC capped at
+    the lane with the *lower* TTC, the opposite of eq. 30. An empty inner lane (TTC capped at
     its maximum, TDT 0) against an outer lane with two slow HDVs just past the merge point (TTC
     under 2 s): with the TTC term weighted up, the paper's rule sends the ego behind them."""
     cfg = PlannerConfig(ttc_weight=1.0, tdt_weight=0.1)
@@ -161,7 +161,7 @@ def test_initial_lane_needs_the_exit_arm() -> None:
         initial_lane(on_approach("ego", 0, 0, 45.0, 12.0), [], G)
 
 
-# --- modified BFS (eqs. 27-30) --------------------------------------------------------------
+# --- modified BFS (eqs. 32-35) --------------------------------------------------------------
 
 
 def _two_routes() -> RoadGraph:
@@ -275,7 +275,7 @@ def test_graph_from_the_roundabout_network() -> None:
     ]  # fmt: skip
 
 
-# --- lane selection mechanism (eqs. 31-35) ---------------------------------------------------
+# --- lane selection mechanism (eqs. 36-40) ---------------------------------------------------
 
 
 def test_omega_is_zero_before_half_way_and_beta_at_the_exit() -> None:

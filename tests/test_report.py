@@ -95,7 +95,7 @@ def test_bad_input(cli, tmp_path):
 
 
 def test_eval_table_has_one_row_per_run_label(cli, tmp_path):
-    """Table IV: evaluation runs of a comparison folder, per label (algo and setting) and mode."""
+    """Table III: evaluation runs of a comparison folder, per label (algo and setting) and mode."""
     comp = tmp_path / "comparison"
     for label, algo, coll in (("kdqn", "kdqn", 0), ("ppo", "ppo", 1), ("ppo-plain", "ppo", 1)):
         for mode, speed in (("normal", 12.0), ("hard", 8.0)):

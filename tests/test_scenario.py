@@ -1,4 +1,4 @@
-"""Demand of the two modes (paper Fig. 7) and the placement of circulating HDVs."""
+"""Demand of the two modes (paper Fig. 5) and the placement of circulating HDVs."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ def test_committed_route_files_are_regenerated_exactly(mode):
 
 
 def test_modes_have_the_papers_vehicle_counts():
-    assert scenario_for("normal").n_circulating == 6  # + ego = 7 (Fig. 7a)
-    assert scenario_for("hard").n_circulating == 10  # + ego = 11 (Fig. 7b)
+    assert scenario_for("normal").n_circulating == 6  # + ego = 7 (Fig. 5a)
+    assert scenario_for("hard").n_circulating == 10  # + ego = 11 (Fig. 5b)
     assert scenario_for("hard").merge_rate > scenario_for("normal").merge_rate > 0
     with pytest.raises(ValueError, match="unknown mode"):
         scenario_for("extreme")

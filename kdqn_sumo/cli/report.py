@@ -6,9 +6,9 @@ standard deviation, reward, inspector overrides per episode and the MPC's fallba
 runs also the same figures over their last 100 episodes (``last100_*``, the end of the training
 curve). Runs with ``phase == train`` get a plot of their training curves (rolling over 100
 episodes, the paper's "collisions per 100 episodes"), and when several training runs share a
-mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 11 and 13). With
+mode, one plot overlays them (``compare_<mode>.png``, as the paper's Figs. 8 and 10). With
 evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mode>/eval.csv``),
-``eval_table.{csv,md}`` puts them side by side per mode: the paper's Table IV.
+``eval_table.{csv,md}`` puts them side by side per mode: the paper's Table III.
 
 A folder written by ``kdqn-sumo study`` (it holds ``study.json``) is aggregated over its seeds
 instead (:mod:`kdqn_sumo.cli.aggregate`: ``summary.csv`` in long form with 95 % intervals,
@@ -115,7 +115,7 @@ def _label(run: str, mode: str) -> str:
 
 
 def eval_table(table: pd.DataFrame) -> pd.DataFrame | None:
-    """The paper's Table IV from the evaluation runs: one row per run label (its folder, e.g.
+    """The paper's Table III from the evaluation runs: one row per run label (its folder, e.g.
     ``ppo`` or ``ppo-plain``), per mode the collision rate [%], arrival rate [%] and average
     speed [m/s]; None unless there are evaluation runs of at least two labels."""
     ev = table[table["phase"] == "eval"].copy()

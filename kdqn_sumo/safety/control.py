@@ -120,7 +120,7 @@ def line_stop_acceleration(
     *,
     desired_speed: float | None = None,
 ) -> float | None:
-    """IDM's (eq. 18) acceleration [m/s^2] towards the ego's yield line
+    """IDM's (eq. 26) acceleration [m/s^2] towards the ego's yield line
     (:func:`stop_line_gap`), the line as a standing leader, no harder than the ego's controller
     brakes (``ego_brake_max``); None without a line, past it, or when even that braking,
     applied one SUMO step from now (``_REACTION_S``), cannot stop the ego at the line (too
@@ -179,7 +179,7 @@ def idm_follow_command(
 ) -> float:
     """The ego's acceleration [m/s^2] in the inspector's IDM following mode; call every step.
 
-    1. IDM (eq. 18) behind the nearest vehicle ahead on the ego's own path (its lane, through
+    1. IDM (eq. 26) behind the nearest vehicle ahead on the ego's own path (its lane, through
        the entry, round the ring and out to its outlet); free-road IDM when there is none.
     2. If that command, held over the horizon, overlaps nobody else (with the same prediction
        as :func:`inspect`), it is the answer.

@@ -6,7 +6,7 @@ each candidate and every neighbour's within D_safe over T_n steps, and walks P_t
 
 * no overlap: execute the action;
 * overlap with a vehicle ahead in the same lane (lane-keeping actions only): follow it with IDM
-  (eq. 18);
+  (eq. 26);
 * any other overlap (adjacent lane, crossing at a merge or diverge, an HDV behind that could
   not brake for the ego): replace it with the next action of P_t;
 * nothing safe: IDM following "until a safe action appears".
@@ -17,7 +17,7 @@ neighbour hypotheses, oriented rectangles; the ego's is expanded by half a width
 side and half a length (2.35 m) at each end, as Sec. IV-C says; overlap is a separating-axis
 test, checked ``substeps`` times per prediction step. Here is the decision on that prediction:
 which overlap counts (an HDV that would end up behind the ego in its lane may brake for it with
-IDM up to MOBIL's b_safe), the safety margin (eq. 36) and the walk of P_t.
+IDM up to MOBIL's b_safe), the safety margin (eq. 41) and the walk of P_t.
 
 While following, the environment calls :func:`kdqn_sumo.safety.control.idm_follow_command`
 every ``follow_period`` SUMO steps for the ego's acceleration;
@@ -84,7 +84,7 @@ class InspectorConfig:
     # passing between two checks (it moves 5 m, the overlap window is ~9 m).
     substeps: int = 2
     # [m] D_safe of Alg. 2: neighbours closer than this are predicted. A circulating HDV at
-    # 20 m/s covers 80 m in the 4 s horizon. (Eq. 33 has its own D_safe, PlannerConfig.d_safe.)
+    # 20 m/s covers 80 m in the 4 s horizon. (Eq. 38 has its own D_safe, PlannerConfig.d_safe.)
     d_safe: float = 80.0
     # [m] expansion of the ego's boundary on each side: half the width (paper, Sec. IV-C).
     margin_lateral: float = 1.05
@@ -164,12 +164,12 @@ class InspectorConfig:
     # [m/s] desired speed of the IDM following mode: the paper's mean HDV speed ("synchronising
     # with traffic flow", Sec. IV-C); capped by the geometry's speed limit.
     follow_desired_speed: float = 20.0
-    # [m] neighbours closer than this enter the relative-angle safety margin (eq. 36).
+    # [m] neighbours closer than this enter the relative-angle safety margin (eq. 41).
     margin_radius: float = 15.0
     # [s] horizon of the time-to-collision metric (min_ttc_s), sampled every prediction_dt /
     # substeps. Fixed, so that the metric does not change with T_n.
     ttc_horizon_s: float = 5.0
-    # IDM parameters (eqs. 18-19): the ego's following mode and the HDVs' predicted braking.
+    # IDM parameters (eqs. 26-27): the ego's following mode and the HDVs' predicted braking.
     idm: IdmConfig = field(default_factory=IdmConfig)
 
     def __post_init__(self) -> None:
@@ -226,7 +226,7 @@ class ActionAssessment:
     status: Status
     score: float  # priority score of Alg. 1 [-]
     time_to_overlap_s: float  # [s] first predicted overlap that counts, inf if none
-    safety_margin: float  # [rad] eq. 36: smallest relative angle to a close neighbour
+    safety_margin: float  # [rad] eq. 41: smallest relative angle to a close neighbour
     conflicts: tuple[str, ...]  # ids of the neighbours that make it LEADER / UNSAFE
     kind: str  # "", "leader", "adjacent", "crossing" or "behind" (the first conflict's)
 
@@ -239,7 +239,7 @@ class InspectorDecision:
     follow_idm: bool  # True: drive by idm_follow_command() every step, keep the lane
     overridden: bool  # the executed command differs from the policy's action
     min_ttc_s: float  # [s] time_to_collision() of the scene now, inf if none within 5 s
-    safety_margin: float  # [rad] eq. 36 for the executed action (pi/2 when nobody is close)
+    safety_margin: float  # [rad] eq. 41 for the executed action (pi/2 when nobody is close)
     reason: str  # short human-readable explanation
     priority: tuple[int, ...]  # P_t, the order in which the actions were tried
     assessments: tuple[ActionAssessment, ...]  # the actions tried, in P_t order
@@ -338,7 +338,7 @@ def priority_list(
     planner's lane, the target speed and the lane-change cost together outweigh it. With
     ``cfg.policy_leads`` the policy's action comes first whatever its score (then the others by
     score). Equal scores keep action order; :func:`inspect` breaks them by the safety margin
-    (eq. 36) instead.
+    (eq. 41) instead.
     """
     cfg = cfg or _DEFAULT_CFG
     scores = priority_scores(
@@ -369,7 +369,7 @@ def _follower_brakes_in_time(
     cfg: InspectorConfig,
 ) -> bool:
     """Whether HDV row ``j``, behind the ego in its lane at the instants ``follower`` (K,), can
-    keep clear of ego candidate ``a`` by braking with IDM (eq. 18, the HDV rule of Sec. IV-A)
+    keep clear of ego candidate ``a`` by braking with IDM (eq. 26, the HDV rule of Sec. IV-A)
     no harder than ``follower_max_decel`` and keep ``follower_min_gap`` (MOBIL's safety
     criterion).
 
@@ -463,7 +463,7 @@ def classify_pair(
 
 
 def _angle_margin(scene: Scene, a: int, radius: float) -> float:
-    """Safety margin of eq. 36 for candidate ``a`` [rad]: the smallest angle between the ego's
+    """Safety margin of eq. 41 for candidate ``a`` [rad]: the smallest angle between the ego's
     heading axis and the line of sight to a neighbour closer than ``radius``, over the horizon.
 
     Folded to [0, pi/2]: a vehicle dead ahead or behind gives 0 (paths can meet), one abeam
@@ -500,11 +500,11 @@ def inspect(
     planner_lane: int | None = None,
     lane_changes: bool = True,
 ) -> InspectorDecision:
-    """The action inspector, once per decision (Alg. 1 lines 13-17, Alg. 2, eq. 36).
+    """The action inspector, once per decision (Alg. 1 lines 13-17, Alg. 2, eq. 41).
 
     Every feasible action is predicted over T_n steps against every neighbour within D_safe
     and classified (:class:`Status`); P_t (:func:`priority_list`, equal scores ordered by the
-    safety margin of eq. 36: later first overlap, then wider relative angle) is walked as
+    safety margin of eq. 41: later first overlap, then wider relative angle) is walked as
     Alg. 2 does: the first SAFE action is executed; a LEADER action (it only closes on a vehicle
     ahead in its lane) switches to IDM following; UNSAFE actions are replaced by the next one;
     when none is left, IDM following.
@@ -565,7 +565,7 @@ def inspect(
         min_ttc = first_contact(scene, len(candidates), len(nbs))
         half_len = np.array([0.5 * (ego.length + n.length) for n, _, _ in hyps])
         scene = head(scene, len(candidates), cfg.horizon_steps * cfg.substeps + 1, half_len, cfg)
-    # P_t: equal scores are ordered by the safety margin of eq. 36, i.e. a later first
+    # P_t: equal scores are ordered by the safety margin of eq. 41, i.e. a later first
     # overlap, then a wider relative angle to the close neighbours.
     row_of = {a: i for i, a in enumerate(candidates)}
     first_overlap: dict[int, float] = {}

@@ -1,14 +1,14 @@
-"""MPC speed control (paper Sec. V, eqs. 36-37, Alg. 3) with a PID fallback; pure, no SUMO.
+"""MPC speed control (paper Sec. V, eqs. 42-44, Alg. 3) with a PID fallback; pure, no SUMO.
 
 The high-level action gives a target speed v*; this module turns it into the ego's longitudinal
 acceleration u[0]. One CasADi ``Opti`` problem is built once per controller and turned into a
 function (``opti.to_function``); every call only changes its parameters (ego state, v*, the path,
 the predicted neighbour positions) and its initial guess (the previous solution, shifted).
 
-Problem (Alg. 3), k = 0 .. N_p - 1, decision variables u(0 .. N_c - 1), u(k) = u(N_c - 1) after
-(:meth:`MpcController._build`):
+Problem (eq. 44, Alg. 3), k = 0 .. N_p - 1, decision variables u(0 .. N_c - 1), u(k) = u(N_c - 1)
+after (:meth:`MpcController._build`):
 
-* model, eq. 36 (kinematic bicycle, forward Euler, sampling time dt, wheelbase L)::
+* model, eq. 42 (kinematic bicycle, forward Euler, sampling time dt, wheelbase L)::
 
       p(k+1) = p(k) + v(k) [cos h(k), sin h(k)] dt
       v(k+1) = v(k) + u(k) dt          (rounded at 0: a braking car stops, _stop_at_zero)
@@ -16,15 +16,15 @@ Problem (Alg. 3), k = 0 .. N_p - 1, decision variables u(0 .. N_c - 1), u(k) = u
 
   with delta(k) from Alg. 3's ``compute_steering`` (in :func:`_rollout_function`): curvature
   feed-forward atan(L kappa) plus a linearised pure-pursuit correction on the lateral and
-  heading errors, saturated smoothly inside the delta bounds (so eq. 37's delta bounds hold by
+  heading errors, saturated smoothly inside the delta bounds (so eq. 43's delta bounds hold by
   construction). In SUMO the ego is kept on its lane by SUMO; the steering only makes the
   predicted positions follow the planned lane. Forward Euler on a circle drifts outward (about
   2 m over the horizon at 20 m/s on r = 22 m: half a lane, enough to hide a leader), so h(k) is
   read as the heading held over step k: the heading reference leads the tangent by half a step
-  (v dt kappa / 2), which brings the drift below 0.2 m without changing the form of eq. 36;
-* constraints, eq. 37: v_min <= v(k) <= v_max, a_min <= u(k) <= a_max, |delta(k)| <= delta_max
+  (v dt kappa / 2), which brings the drift below 0.2 m without changing the form of eq. 42;
+* constraints, eq. 43: v_min <= v(k) <= v_max, a_min <= u(k) <= a_max, |delta(k)| <= delta_max
   and ||p_EV(k) - p_NV(k)|| >= D_safe for the selected neighbours (hard, as in the paper; no
-  slack). The state at k = 1 does not depend on u (eq. 36 is explicit), so the distance
+  slack). The state at k = 1 does not depend on u (eq. 42 is explicit), so the distance
   constraint is imposed for k = 2 .. N_p and checked beforehand for k = 1 (a violation there is
   infeasible at once);
 * cost J_c = sum_k (v(k) - v*)^2 + w_d sum_k sum_i phi(d_i(k)) + lambda sum_{k<N_c} u(k)^2.
@@ -48,7 +48,7 @@ stop from 18 m/s) and the controller is solved every 3 SUMO steps (sample-and-ho
 one MPC period; :meth:`MpcController.control`), or at once when v* changes.
 
 Solver: the problem is condensed (single shooting: the 5 controls are the only variables, the
-states are the rollout of eq. 36), which leaves 5 variables and at most 5 + 10 + 9 M constraints.
+states are the rollout of eq. 42), which leaves 5 variables and at most 5 + 10 + 9 M constraints.
 It is solved by CasADi's ``sqpmethod`` with the dense active-set QP solver DAQP, exact Hessian
 (eigenvalues clipped to keep the QPs convex), ``expand=True``, quiet, warm-started from the
 shifted previous solution (primal and dual) and evaluated through ``Function.buffer`` on
@@ -69,7 +69,7 @@ reference's (tests/mpc_reference.py) neighbours, predictions and solutions bit f
 the tests pin it).
 
 The function from ``to_function`` never raises on failure: the solver status is read on every
-solve *and* the rollout of the returned plan is checked against eq. 37; a failure, an
+solve *and* the rollout of the returned plan is checked against eq. 43; a failure, an
 infeasible problem or a failed check hands the step to :class:`PidSpeedController` (Alg. 3's
 ``PID_controller``, on v* as in the paper) and is counted (``MpcController.n_fallbacks``; the env
 puts it in ``info["mpc_fallback"]``).
@@ -138,7 +138,7 @@ class MpcConfig:
     solver: SolverName = "sqp_daqp"
     max_iter: int = 15  # [-] SQP iterations per solve (successes take <= 5; measured)
     tol: float = 1e-6  # [-] solver tolerance (primal and dual)
-    check_tol: float = 1e-3  # [m, m/s, m/s^2] tolerance of the independent check of eq. 37
+    check_tol: float = 1e-3  # [m, m/s, m/s^2] tolerance of the independent check of eq. 43
     pid_kp: float = 1.0  # [1/s] PID fallback on speed (Alg. 3), proportional gain
     pid_ki: float = 0.1  # [1/s^2] integral gain
     pid_kd: float = 0.0  # [-] derivative gain: off, the speed error needs no damping here
@@ -260,7 +260,7 @@ def lookahead_gains(speed: float, cfg: MpcConfig) -> tuple[float, float]:
 
 
 # --------------------------------------------------------------------------------------------
-# The model (eq. 36) and the problem (eq. 37, J_c), in CasADi
+# The model (eq. 42) and the problem (eqs. 43-44, J_c), in CasADi
 # --------------------------------------------------------------------------------------------
 
 
@@ -282,7 +282,7 @@ def _rollout_function(cfg: MpcConfig) -> ca.Function:
     """``rollout(x0[4], u[n_c], path[5], gains[2]) -> (X[4, n_p+1], delta[1, n_p])``.
 
     x0 = (x [m], y [m], v [m/s], h [rad]) measured; X's columns are the predicted states at
-    k = 0 .. n_p (eq. 36), delta(k) [rad] the steering of Alg. 3's ``compute_steering``.
+    k = 0 .. n_p (eq. 42), delta(k) [rad] the steering of Alg. 3's ``compute_steering``.
     """
     x0 = ca.SX.sym("x0", 4)
     u = ca.SX.sym("u", cfg.n_c)
@@ -873,7 +873,7 @@ def _constant_profile(speed: float, accel: float, cfg: MpcConfig) -> list[float]
 def constant_profiles(speed: float, accels: np.ndarray, cfg: MpcConfig) -> np.ndarray:
     """Control sequences (m, n_c) [m/s^2] that hold each acceleration of ``accels`` (m,) as far
     as the speed bounds allow (the last move is held to k = n_p, so it is limited over that
-    whole stretch): within eq. 37's u and v bounds whenever ``speed`` is."""
+    whole stretch): within eq. 43's u and v bounds whenever ``speed`` is."""
     v = np.full(accels.shape, float(speed))
     out = np.empty((accels.size, cfg.n_c))
     for k in range(cfg.n_c):
@@ -990,7 +990,7 @@ class MpcController:
         margin, check = _distance_functions(rollout, cfg)
         self._margin1 = _Buffered(margin)  # an initial guess's D_safe
         self._cands = _Buffered(_candidates_function(rollout, cfg))  # and all candidates'
-        self._checker = _Buffered(check)  # eq. 37 on the solution
+        self._checker = _Buffered(check)  # eq. 43 on the solution
         self._checker_pid = _Buffered(check)  # and on the fallback's plan
         for f in (self._rollout, self._margin1):
             for i in (0, 2, 3):
@@ -1043,10 +1043,10 @@ class MpcController:
             else:
                 J += cfg.w_dist * w[i] * ca.sumsqr(ca.fmin(d - comfort, 0.0))
             if n_p > 1:
-                opti.subject_to(d[1:] >= cfg.d_safe)  # eq. 37, k = 2..n_p (k = 1 checked before)
+                opti.subject_to(d[1:] >= cfg.d_safe)  # eq. 43, k = 2..n_p (k = 1 checked before)
         J += cfg.lam * ca.sumsqr(u)
-        opti.subject_to(opti.bounded(cfg.a_min, u, cfg.a_max))  # eq. 37
-        opti.subject_to(vs <= cfg.v_max)  # eq. 37
+        opti.subject_to(opti.bounded(cfg.a_min, u, cfg.a_max))  # eq. 43
+        opti.subject_to(vs <= cfg.v_max)  # eq. 43
         if cfg.v_min > 0.0:  # v >= 0 holds by the model (see _rollout_function)
             opti.subject_to(vs >= cfg.v_min)
         opti.minimize(J)
@@ -1147,7 +1147,7 @@ class MpcController:
         n_used, ex, ey, speed = len(chosen), ego.x, ego.y, ego.speed
         a = self._solver.args
 
-        # p(1) does not depend on u (eq. 36 is explicit): a violation there cannot be repaired.
+        # p(1) does not depend on u (eq. 42 is explicit): a violation there cannot be repaired.
         h_mid = ego.heading + 0.5 * speed * cfg.dt * path.curvature
         p1x = ex + speed * math.cos(h_mid) * cfg.dt
         p1y = ey + speed * math.sin(h_mid) * cfg.dt
@@ -1328,7 +1328,7 @@ class MpcController:
     def _check(
         self, u: np.ndarray, states: np.ndarray, delta: np.ndarray, n_used: int
     ) -> tuple[float, bool]:
-        """Check eq. 37 on a plan and its rollout, independently of the solver's status:
+        """Check eq. 43 on a plan and its rollout, independently of the solver's status:
         (least distance to a constrained neighbour over k = 1..n_p [m], all bounds hold). In
         numpy; :meth:`_check_by` computes the same in one CasADi call."""
         cfg, tol = self.cfg, self.cfg.check_tol

@@ -2,15 +2,15 @@
 
 Three parts, each a pure function over :class:`~kdqn_sumo.world.records.VehicleState` records:
 
-* **initial-lane selection** at the entrance (Alg. 1 lines 1-12, eqs. 22-26):
+* **initial-lane selection** at the entrance (Alg. 1 lines 1-12, eqs. 28-31):
   :func:`initial_lane` / :func:`initial_lane_decision`;
-* the **modified BFS** over the road graph (eqs. 27-30): :class:`RoadGraph`,
+* the **modified BFS** over the road graph (eqs. 32-35): :class:`RoadGraph`,
   :func:`modified_bfs`, :func:`plan_route`;
-* the **lane selection mechanism** on the ring (eqs. 31-35): :func:`lane_density`,
+* the **lane selection mechanism** on the ring (eqs. 36-40): :func:`lane_density`,
   :func:`lane_change_cost`, :func:`omega`, :func:`lane_choice`.
 
-Equation numbers follow the issue tracker's numbering of the paper (eq. 26 is the weighted TTC,
-eqs. 27-30 the BFS, eqs. 31-35 the lane selection, eq. 36 the inspector's safety margin). Ring
+Equation numbers are the compiled paper's (``docs/equations.md``: eq. 31 is the weighted TTC,
+eqs. 32-35 the BFS, eqs. 36-40 the lane selection, eq. 41 the inspector's safety margin). Ring
 lanes: 0 is the outer lane, 1 the inner lane (see :mod:`kdqn_sumo.world.records`). Every value the
 paper leaves open is a field of :class:`PlannerConfig` with its unit and the reason for it;
 ``docs/safety_layer.md`` collects them.
@@ -35,7 +35,7 @@ RING_LANES = (OUTER_LANE, INNER_LANE)
 
 
 class WeightedRule(StrEnum):
-    """How the weighted score of eq. 26 picks a lane when several HDVs are present."""
+    """How the weighted score of eq. 31 picks a lane when several HDVs are present."""
 
     # The paper's text: "the lane with the lower score is chosen", score = w1 TTC + w2 TDT.
     LOWER_SCORE = "lower_score"
@@ -48,35 +48,35 @@ class WeightedRule(StrEnum):
 class PlannerConfig:
     """Parameters of the route planner. The paper fixes only ``beta``; the rest are ours."""
 
-    # --- initial-lane selection (Alg. 1, eqs. 22-26) ---
-    # [-] w1 of eq. 26. Equal weights: both terms are times in seconds and the paper gives no
+    # --- initial-lane selection (Alg. 1, eqs. 28-31) ---
+    # [-] w1 of eq. 31. Equal weights: both terms are times in seconds and the paper gives no
     # preference between them.
     ttc_weight: float = 0.5
-    # [-] w2 of eq. 26 (see ttc_weight).
+    # [-] w2 of eq. 31 (see ttc_weight).
     tdt_weight: float = 0.5
-    # [s] TTC above this carries no risk information; the cap keeps eq. 26 finite when a lane
+    # [s] TTC above this carries no risk information; the cap keeps eq. 31 finite when a lane
     # has no HDV or no closing HDV.
     ttc_cap_s: float = 10.0
     # [m] ring distance upstream of the ego's merge point within which a circulating HDV counts:
     # 2 s of traffic at the paper's 20 m/s mean HDV speed.
     look_back: float = 40.0
-    # [m/s] floor on an HDV's speed in the TDT of eq. 26 (a stopped HDV has a finite time).
+    # [m/s] floor on an HDV's speed in the TDT of eq. 31 (a stopped HDV has a finite time).
     tdt_speed_floor: float = 1.0
-    # Which lane eq. 26 picks; the default is the paper's wording.
+    # Which lane eq. 31 picks; the default is the paper's wording.
     weighted_rule: WeightedRule = WeightedRule.LOWER_SCORE
-    # --- modified BFS (eqs. 27-30) ---
-    # [1/m] w1 of eq. 27: one cost unit per metre of road.
+    # --- modified BFS (eqs. 32-35) ---
+    # [1/m] w1 of eq. 32: one cost unit per metre of road.
     distance_weight: float = 1.0
-    # [m/veh] w2 of eq. 27: a jammed edge (one vehicle per ~7 m, 0.14 veh/m) costs as much as
+    # [m/veh] w2 of eq. 32: a jammed edge (one vehicle per ~7 m, 0.14 veh/m) costs as much as
     # ~30 m of extra road, about the length of one ring edge between two ports.
     density_weight: float = 200.0
-    # --- lane selection (eqs. 31-35) ---
-    # [m] D_safe of eq. 33: the IDM desired gap at 15 m/s (2 m + 15 m/s x 1.2 s, about 20 m).
+    # --- lane selection (eqs. 36-40) ---
+    # [m] D_safe of eq. 38: the IDM desired gap at 15 m/s (2 m + 15 m/s x 1.2 s, about 20 m).
     d_safe: float = 20.0
-    # [m] floor on D(EV, NV) in eq. 33, so that a vehicle level with the ego gives a large but
+    # [m] floor on D(EV, NV) in eq. 38, so that a vehicle level with the ego gives a large but
     # finite cost (D_safe / 0.5 m = 40).
     min_distance: float = 0.5
-    # [-] beta of eq. 34, the outer-lane preference at the exit (paper: 0.3).
+    # [-] beta of eq. 39, the outer-lane preference at the exit (paper: 0.3).
     beta: float = 0.3
     # [-] two lane costs closer than this are a tie, broken by position (Sec. IV-B).
     tie_tolerance: float = 1e-9
@@ -112,7 +112,7 @@ def entry_point(geometry: RoundaboutGeometry, arm: int, ring_lane: int) -> tuple
 
 
 def time_to_collision_1d(gap: float, follower_speed: float, leader_speed: float) -> float:
-    """TTC [s] of two vehicles in one lane (eq. 23): gap / (v_follower - v_leader).
+    """TTC [s] of two vehicles in one lane (eq. 28): gap / (v_follower - v_leader).
 
     Args:
         gap: bumper-to-bumper gap [m]; ``<= 0`` means they already touch (TTC 0).
@@ -129,16 +129,16 @@ def time_to_collision_1d(gap: float, follower_speed: float, leader_speed: float)
 
 
 # ---------------------------------------------------------------------------------------------
-# Initial-lane selection (Alg. 1 lines 1-12, eqs. 22-26)
+# Initial-lane selection (Alg. 1 lines 1-12, eqs. 28-31)
 # ---------------------------------------------------------------------------------------------
 
 
 class InitialLaneCase(StrEnum):
     """Which case of Sec. IV-B decided the initial lane."""
 
-    NO_HDV = "no_hdv"  # eq. 24
-    ONE_PER_LANE = "one_per_lane"  # eq. 25, Fig. 5 (a) and (b)
-    WEIGHTED = "weighted"  # eq. 26
+    NO_HDV = "no_hdv"  # eq. 29
+    ONE_PER_LANE = "one_per_lane"  # eq. 30, Fig. 4 (a) and (b)
+    WEIGHTED = "weighted"  # eq. 31
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,9 +147,9 @@ class LaneTraffic:
 
     lane: int
     hdv_ids: tuple[str, ...]  # relevant HDVs on this lane, nearest first
-    ttc_min_s: float  # [s] smallest TTC of these HDVs (eq. 23), inf if none
-    ttc_nearest_s: float  # [s] TTC of the nearest of them (TTC_nearest of eq. 26)
-    tdt_s: float  # [s] TDT of eq. 26: their summed driving time to the ego's outlet
+    ttc_min_s: float  # [s] smallest TTC of these HDVs (eq. 28), inf if none
+    ttc_nearest_s: float  # [s] TTC of the nearest of them (TTC_nearest of eq. 31)
+    tdt_s: float  # [s] TDT of eq. 31: their summed driving time to the ego's outlet
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,7 +159,7 @@ class InitialLaneDecision:
     lane: int  # the selected ring lane (0 outer, 1 inner)
     case: InitialLaneCase
     traffic: tuple[LaneTraffic, LaneTraffic]  # indexed by ring lane
-    scores: tuple[float, float] | None  # eq. 26 score per lane (WEIGHTED case only)
+    scores: tuple[float, float] | None  # eq. 31 score per lane (WEIGHTED case only)
 
 
 def _ego_ring_reference(
@@ -185,11 +185,11 @@ def _lane_traffic(
     lane: int,
     cfg: PlannerConfig,
 ) -> LaneTraffic:
-    """TTC (eq. 23) and TDT (eq. 26) of the HDVs on ``lane`` that matter to the ego's path.
+    """TTC (eq. 28) and TDT (eq. 31) of the HDVs on ``lane`` that matter to the ego's path.
 
     An HDV matters when it is on the lane between ``look_back`` metres upstream of the ego's merge
     point and the ego's outlet. TTC uses the 1-D gap between the virtual ego and the HDV, in the
-    direction of closing (an HDV ahead: ego speed - HDV speed, as in eq. 23; an HDV behind: the
+    direction of closing (an HDV ahead: ego speed - HDV speed, as in eq. 28; an HDV behind: the
     reverse).
     """
     if ego.exit_arm is None:
@@ -231,14 +231,14 @@ def initial_lane_decision(
     geometry: RoundaboutGeometry,
     cfg: PlannerConfig | None = None,
 ) -> InitialLaneDecision:
-    """Initial-lane selection at the entrance (Alg. 1 lines 1-12, eqs. 22-26).
+    """Initial-lane selection at the entrance (Alg. 1 lines 1-12, eqs. 28-31).
 
-    * no relevant HDV on the ring: the inner lane (eq. 24);
-    * at most one HDV per lane (Fig. 5 (a) and (b)): the lane with the higher TTC (eq. 23), the
-      inner lane on ties (eq. 25); an empty lane has TTC = inf;
-    * a lane with two or more HDVs: TTC_weighted = w1 TTC_nearest + w2 TDT per lane (eq. 26),
+    * no relevant HDV on the ring: the inner lane (eq. 29);
+    * at most one HDV per lane (Fig. 4 (a) and (b)): the lane with the higher TTC (eq. 28), the
+      inner lane on ties (eq. 30); an empty lane has TTC = inf;
+    * a lane with two or more HDVs: TTC_weighted = w1 TTC_nearest + w2 TDT per lane (eq. 31),
       TTC capped at ``ttc_cap_s``; by default the lane with the **lower** score, as the paper
-      says (``cfg.weighted_rule``; see docs/safety_layer.md for why this contradicts eq. 25).
+      says (``cfg.weighted_rule``; see docs/safety_layer.md for why this contradicts eq. 30).
 
     Args:
         ego: the ego vehicle, on an approach (``arm`` set) or already on the ring; its
@@ -279,7 +279,7 @@ def initial_lane(
 
 
 # ---------------------------------------------------------------------------------------------
-# Modified BFS over the road graph (eqs. 27-30)
+# Modified BFS over the road graph (eqs. 32-35)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -290,7 +290,7 @@ class GraphEdge:
     id: str
     from_node: str
     to_node: str
-    length: float  # [m] L_e of eq. 28, D(e) of eq. 27
+    length: float  # [m] L_e of eq. 33, D(e) of eq. 32
 
     def __post_init__(self) -> None:
         if not self.length > 0.0:
@@ -372,7 +372,7 @@ class RoadGraph:
 
 
 def edge_cost(edge: GraphEdge, n_vehicles: int, cfg: PlannerConfig | None = None) -> float:
-    """C(e) = w1 D(e) + w2 N_e / L_e (eqs. 27-28) [-]: length plus live traffic density."""
+    """C(e) = w1 D(e) + w2 N_e / L_e (eqs. 32-33) [-]: length plus live traffic density."""
     cfg = cfg or PlannerConfig()
     if n_vehicles < 0:
         raise ValueError(f"edge {edge.id!r}: negative vehicle count {n_vehicles}")
@@ -424,19 +424,19 @@ def modified_bfs(
     vehicle_counts: Mapping[str, int] | None = None,
     cfg: PlannerConfig | None = None,
 ) -> list[str]:
-    """The paper's "modified BFS" (eqs. 29-30): the minimum-cost path from node to node.
+    """The paper's "modified BFS" (eqs. 34-35): the minimum-cost path from node to node.
 
-    p* = argmin over paths s -> ... -> g of the summed edge cost C(e) (eq. 27), with the live
+    p* = argmin over paths s -> ... -> g of the summed edge cost C(e) (eq. 32), with the live
     vehicle counts ``N_e``. A first-in-first-out BFS returns the path with the fewest edges, which
     is not the cheapest when costs differ, so this is a uniform-cost (Dijkstra) search: the
-    frontier is expanded cheapest first, which is exactly eq. 30 for non-negative costs.
+    frontier is expanded cheapest first, which is exactly eq. 35 for non-negative costs.
 
     Args:
         graph: the road graph.
         start: start node (junction) id.
         goal: goal node id.
         vehicle_counts: vehicles per edge id (missing edges count 0).
-        cfg: planner parameters (w1, w2 of eq. 27).
+        cfg: planner parameters (w1, w2 of eq. 32).
 
     Returns:
         The edge ids of the cheapest path, in driving order (``[]`` when ``start == goal``).
@@ -463,7 +463,7 @@ def plan_route(
     vehicle_counts: Mapping[str, int] | None = None,
     cfg: PlannerConfig | None = None,
 ) -> list[str]:
-    """The cheapest edge route from the edge a vehicle is on to a target edge (eqs. 27-30).
+    """The cheapest edge route from the edge a vehicle is on to a target edge (eqs. 32-35).
 
     The same search as :func:`modified_bfs`, but between edges and respecting the connections,
     so the result can be given to SUMO as a route (``traci.vehicle.setRoute``).
@@ -489,18 +489,18 @@ def path_cost(
     vehicle_counts: Mapping[str, int] | None = None,
     cfg: PlannerConfig | None = None,
 ) -> float:
-    """Summed edge cost of a path (the objective of eq. 30)."""
+    """Summed edge cost of a path (the objective of eq. 35)."""
     counts = vehicle_counts or {}
     return sum(edge_cost(graph.edge(e), int(counts.get(e, 0)), cfg) for e in path)
 
 
 # ---------------------------------------------------------------------------------------------
-# Lane selection mechanism on the ring (eqs. 31-35)
+# Lane selection mechanism on the ring (eqs. 36-40)
 # ---------------------------------------------------------------------------------------------
 
 
 def ring_node(geometry: RoundaboutGeometry, polar_angle: float) -> int:
-    """The lane node ``n`` of eq. 31 at a polar angle: the ring segment between two ports.
+    """The lane node ``n`` of eq. 36 at a polar angle: the ring segment between two ports.
 
     The ring is cut at every diverge and merge point, as highway-env's roundabout cuts it into
     lanes between its nodes: segment ``2 i`` runs from arm i's diverge point to its merge point
@@ -534,7 +534,7 @@ def lane_density(
     geometry: RoundaboutGeometry,
     lane: int,
 ) -> int:
-    """D(n, l) of eq. 31: vehicles on the ego's node in lane ``l`` minus those in the other lane.
+    """D(n, l) of eq. 36: vehicles on the ego's node in lane ``l`` minus those in the other lane.
 
     Only vehicles on the ring count (the node is a ring segment, :func:`ring_node`).
     """
@@ -555,9 +555,9 @@ def lane_change_cost(
     lane: int,
     cfg: PlannerConfig | None = None,
 ) -> float:
-    """C(n, l) of eq. 33: sum of D_safe / D(EV, NV) over the vehicles closer than D_safe.
+    """C(n, l) of eq. 38: sum of D_safe / D(EV, NV) over the vehicles closer than D_safe.
 
-    As printed, eq. 33 does not depend on ``l``; here D(EV, NV) is measured from the ego's
+    As printed, eq. 38 does not depend on ``l``; here D(EV, NV) is measured from the ego's
     position moved onto lane ``l`` (same polar angle, that lane's radius), so C is the cost of
     *being* in lane ``l``: a vehicle level with the ego in the other lane makes a change there
     expensive. For the ego's own lane this is (nearly) the paper's formula. D is floored at
@@ -578,7 +578,7 @@ def lane_change_cost(
 
 
 def omega(d: float, d_total: float, beta: float = 0.3) -> float:
-    """Outer-lane preference omega(d) of eq. 34 [-].
+    """Outer-lane preference omega(d) of eq. 39 [-].
 
     0 before half the distance to the exit, then rising linearly to ``beta`` at the exit.
 
@@ -599,7 +599,7 @@ def omega(d: float, d_total: float, beta: float = 0.3) -> float:
 def ring_progress(
     ego: VehicleState, geometry: RoundaboutGeometry, entry_arm: int
 ) -> tuple[float, float]:
-    """(d, d_total) of eq. 34 [m] on the ego's lane: travelled since the merge point, and the
+    """(d, d_total) of eq. 39 [m] on the ego's lane: travelled since the merge point, and the
     whole way from the merge point to the ego's outlet (``ego.exit_arm``)."""
     if ego.exit_arm is None:
         raise ValueError(f"ego {ego.id!r} has no exit arm")
@@ -618,11 +618,11 @@ def ring_progress(
 class LaneChoice:
     """Result of :func:`lane_choice_decision`."""
 
-    lane: int  # l_c of eq. 35 (0 outer, 1 inner)
+    lane: int  # l_c of eq. 40 (0 outer, 1 inner)
     costs: tuple[float, float]  # D + C - omega 1(outer), indexed by ring lane
-    density: tuple[int, int]  # D(n, l), eq. 31
-    change_cost: tuple[float, float]  # C(n, l), eq. 33
-    omega: float  # omega(d), eq. 34
+    density: tuple[int, int]  # D(n, l), eq. 36
+    change_cost: tuple[float, float]  # C(n, l), eq. 38
+    omega: float  # omega(d), eq. 39
     tie: bool  # the costs were equal and the position decided
 
 
@@ -634,7 +634,7 @@ def lane_choice_decision(
     *,
     entry_arm: int,
 ) -> LaneChoice:
-    """Lane selection on the ring (eqs. 31-35).
+    """Lane selection on the ring (eqs. 36-40).
 
     l_c = argmin over l of D(n, l) + C(n, l) - omega(d) 1(l = outer). On a tie the vehicle's
     position decides (Sec. IV-B): the lane whose centre line is nearer the ego, i.e. the lane it
@@ -645,7 +645,7 @@ def lane_choice_decision(
         neighbours: the other vehicles.
         geometry: the roundabout.
         cfg: planner parameters.
-        entry_arm: the arm the ego entered by (for d of eq. 34). On the ring a VehicleState's
+        entry_arm: the arm the ego entered by (for d of eq. 39). On the ring a VehicleState's
             ``arm`` is the ring edge's, not the entry's, so it has to be given.
     """
     cfg = cfg or PlannerConfig()
@@ -673,7 +673,7 @@ def lane_choice(
     *,
     entry_arm: int,
 ) -> int:
-    """l_c of eq. 35 (0 outer, 1 inner); see :func:`lane_choice_decision`."""
+    """l_c of eq. 40 (0 outer, 1 inner); see :func:`lane_choice_decision`."""
     return lane_choice_decision(ego, neighbours, geometry, cfg, entry_arm=entry_arm).lane
 
 

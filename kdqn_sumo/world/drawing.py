@@ -289,8 +289,8 @@ class Scene:
     time_s: float  # [s] episode time
     vehicles: tuple[VehiclePose, ...]
     ego_id: str
-    planned_edges: tuple[str, ...] = ()  # the planner's route (eqs. 27-30), from the ego's edge
-    planned_lane: int | None = None  # the planner's lane (eqs. 31-35) at the last decision
+    planned_edges: tuple[str, ...] = ()  # the planner's route (eqs. 32-35), from the ego's edge
+    planned_lane: int | None = None  # the planner's lane (eqs. 36-40) at the last decision
     override: Mark | None = None  # the inspector's last override (env.OverrideMark)
     target_speed: float | None = None  # [m/s]
     title: str = ""

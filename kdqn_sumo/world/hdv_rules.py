@@ -1,8 +1,8 @@
 """Driving rules of the HDVs (paper Sec. IV-A): pure functions, no SUMO.
 
-* Entry rule (eq. 17): an entering HDV yields to circulating traffic. SUMO enforces it through
+* Entry rule (eq. 25): an entering HDV yields to circulating traffic. SUMO enforces it through
   the network's ``<roundabout>`` priorities; nothing to compute here.
-* IDM car following (eqs. 18-19): SUMO's IDM with :class:`~kdqn_sumo.world.idm.IdmConfig`.
+* IDM car following (eqs. 26-27): SUMO's IDM with :class:`~kdqn_sumo.world.idm.IdmConfig`.
 * Inner-lane following rule: an HDV on the inner lane matches the speed of the nearest vehicle
   ahead *even if that vehicle is on the outer lane*. SUMO's IDM only sees leaders on its own
   lane, so :func:`inner_lane_speed_caps` computes the speed each inner-lane HDV must not exceed,

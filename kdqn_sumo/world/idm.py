@@ -1,4 +1,4 @@
-"""Intelligent Driver Model (paper Sec. IV-A, eqs. 18-19): pure maths, no SUMO.
+"""Intelligent Driver Model (paper Sec. IV-A, eqs. 26-27): pure maths, no SUMO.
 
 HDVs are driven by SUMO's own IDM with these parameters (``scenarios`` writes them into the
 vehicle types); the inspector's IDM-following mode and the inner-lane rule use this function.
@@ -20,7 +20,7 @@ class IdmConfig:
     emergency_decel: float = 9.0  # [m/s^2] physical braking limit
     time_gap: float = 1.2  # [s] desired time gap T_e
     min_gap: float = 2.0  # [m] standstill gap h_e (bumper to bumper)
-    delta: float = 4.0  # [-] acceleration exponent (the 4 of eq. 18)
+    delta: float = 4.0  # [-] acceleration exponent (the 4 of eq. 26)
     reaction_time: float = 0.2  # [s] HDVs decide every 0.2 s (SUMO actionStepLength; human-like)
 
     def __post_init__(self) -> None:
@@ -35,7 +35,7 @@ _DEFAULT = IdmConfig()
 
 
 def desired_gap(speed: float, leader_speed: float, cfg: IdmConfig) -> float:
-    """h* of eq. 19 [m]: h_e + v T_e + v (v - v_lead) / (2 sqrt(a_max c)), never below h_e."""
+    """h* of eq. 27 [m]: h_e + v T_e + v (v - v_lead) / (2 sqrt(a_max c)), never below h_e."""
     dv = speed - leader_speed
     h = (
         cfg.min_gap
@@ -52,7 +52,7 @@ def idm_acceleration(
     leader_speed: float | None = None,
     cfg: IdmConfig | None = None,
 ) -> float:
-    """IDM acceleration [m/s^2] (eq. 18), clipped to [-emergency_decel, a_max].
+    """IDM acceleration [m/s^2] (eq. 26), clipped to [-emergency_decel, a_max].
 
     Args:
         speed: own speed [m/s].

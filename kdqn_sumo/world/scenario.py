@@ -1,4 +1,4 @@
-"""Traffic demand for the two modes of the paper (Sec. VI, Fig. 7): pure, no SUMO.
+"""Traffic demand for the two modes of the paper (Sec. VI, Fig. 5): pure, no SUMO.
 
 Each mode has ``n_circulating`` HDVs in the roundabout when the ego starts (normal: 6, hard: 10;
 with the ego, the paper's 7 and 11 vehicles) and HDVs merging in from every entrance.
@@ -31,7 +31,7 @@ class ScenarioConfig:
     """Demand of one mode."""
 
     mode: str = "normal"
-    n_circulating: int = 6  # [-] HDVs in the roundabout at the ego's start (paper Fig. 7)
+    n_circulating: int = 6  # [-] HDVs in the roundabout at the ego's start (paper Fig. 5)
     merge_rate: float = 0.04  # [veh/s] merging HDVs per entrance (SUMO flow probability per s)
     hdv_speed_mean: float = 20.0  # [m/s] mean HDV desired speed (paper Sec. VI)
     hdv_speed_spread: float = 0.15  # [-] HDV desired speeds stay within +-15 % of the mean

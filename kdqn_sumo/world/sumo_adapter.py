@@ -609,7 +609,7 @@ class SumoAdapter:
         return raw[libsumo.VAR_ROAD_ID] if raw else ""
 
     def edge_vehicle_counts(self, edge_ids: Iterable[str]) -> dict[str, int]:
-        """Vehicles on each edge in the last step (the N_e of eq. 27)."""
+        """Vehicles on each edge in the last step (the N_e of eq. 33)."""
         return {e: self._sim.edge.getLastStepVehicleNumber(e) for e in edge_ids}
 
     def set_ego_route(self, edges: Sequence[str]) -> None:
