@@ -21,6 +21,8 @@ Observation Space:
     sin of the target arm's polar angle; then for the K nearest vehicles within ``obs_range``,
     nearest first: presence flag, relative position in the ego's frame (forward, left) /
     ``obs_range``, relative speed / ``v_max``, relative heading / pi. Absent rows are zero.
+    With ``observe_lane`` (not the paper's state), ``(9 + 5 K,)``: the ego's lane (0 right /
+    outer, 1 left / inner) follows the eight ego features.
 
 Rewards:
     Eq. 11, r = w1 r_c + w2 r_s + w3 r_lc + w4 r_h + w5 r_a, plus the low-speed penalty of
@@ -190,6 +192,10 @@ class EnvConfig:
     n_neighbours: int = 6  # K
     obs_range: float = 100.0  # [m]
     route_scale: float = 250.0  # [m] remaining-route normaliser (longest route: about 210 m)
+    # Not the paper's state: the ego's lane (0 the right entrance / outlet lane or the outer ring
+    # lane, 1 the left / inner) as one more ego feature after the eight. The position shows it
+    # only as 4 m in 128 m, yet the entrance lane decides most of a trip's time (issue 10).
+    observe_lane: bool = False
     # HDVs
     inner_rule_lookahead: float = 25.0  # [m] reach of the inner-lane following rule
     # Who drives the ego: "agent" (the actions, through our controller, SUMO's checks off) or
@@ -341,8 +347,9 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         self.geo = cfg.geometry
         self.dt = cfg.step_length
+        self._ego_features = EGO_FEATURES + int(cfg.observe_lane)
         self.observation_space = spaces.Box(
-            -1.0, 1.0, shape=(EGO_FEATURES + 5 * cfg.n_neighbours,), dtype=np.float32
+            -1.0, 1.0, shape=(self._ego_features + 5 * cfg.n_neighbours,), dtype=np.float32
         )
         self.action_space = spaces.Discrete(5)
         self.metadata = {
@@ -1088,7 +1095,9 @@ class RoundaboutEnv(gym.Env):
             ((ego.distance_to(n), n) for n in self._neigh),
             key=lambda t: t[0],
         )
-        row = EGO_FEATURES
+        if cfg.observe_lane:
+            obs[EGO_FEATURES] = _lane_feature(ego)
+        row = self._ego_features
         for d, n in near[: cfg.n_neighbours]:
             if d > cfg.obs_range:
                 break
@@ -1103,6 +1112,15 @@ class RoundaboutEnv(gym.Env):
             row += 5
         np.clip(obs, -1.0, 1.0, out=obs)
         return obs
+
+
+def _lane_feature(ego: VehicleState) -> float:
+    """``observe_lane``: 0 on the right entrance / outlet lane or the outer ring lane, 1 on the
+    left / inner one (SUMO's lane index on the ring's junction lanes, where ``ring_lane`` is not
+    known)."""
+    if ego.road is Road.RING and ego.ring_lane is not None:
+        return float(ego.ring_lane)
+    return float(min(max(ego.lane_index, 0), 1))
 
 
 def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float]:

@@ -362,3 +362,24 @@ def test_without_the_planner_the_route_stays_and_p_t_has_no_planner_lane():
                 break
     finally:
         env.close()
+
+
+def test_observe_lane_adds_the_ego_lane_after_the_ego_features_and_changes_nothing_else():
+    """``observe_lane`` (not the paper's state): a ninth ego feature, 1 on the entrance's left
+    lane, 0 once the ego has moved right; the other features are those of the default."""
+    obs = {}
+    for on in (False, True):
+        e = gym.make(ENV_ID, mode="normal", observe_lane=on, inspector=False, mpc=False)
+        try:
+            first, _ = e.reset(seed=5, options={"ego_lane": 1, "entry_arm": 0})
+            after = e.step(LANE_RIGHT)[0]
+            assert e.unwrapped.ego_state.lane_index == 0
+            obs[on] = (first, after)
+            assert e.observation_space.shape == ((9 if on else 8) + 5 * 6,)
+            assert e.observation_space.contains(first)
+        finally:
+            e.close()
+    (plain0, plain1), (lane0, lane1) = obs[False], obs[True]
+    assert lane0[8] == 1.0 and lane1[8] == 0.0
+    for plain, lane in ((plain0, lane0), (plain1, lane1)):
+        assert np.array_equal(np.delete(lane, 8), plain)

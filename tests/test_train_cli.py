@@ -293,3 +293,32 @@ def test_the_time_cost_reaches_training_the_checkpoint_eval_and_resume(cli, tmp_
     )  # fmt: skip
     assert code == 2 and "--time-cost must be a finite number >= 0" in err
     assert not (tmp_path / "bad").exists()
+
+
+def test_observe_lane_reaches_training_the_checkpoint_eval_and_resume(cli, tmp_path):
+    from kdqn_sumo.cli.evaluate import load_policy
+
+    out = tmp_path / "run"
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "2", "--no-mpc",
+        "--observe-lane", "--out", out,
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((out / "config.json").read_text())["run"]["observe_lane"] is True
+    policy = load_policy(out / "checkpoint.pt")
+    assert policy.info["env_kwargs"]["observe_lane"] is True and policy.info["obs_dim"] == 39
+    code, _, err = cli(
+        "eval", "--checkpoint", out / "checkpoint.pt", "--episodes", "1", "--csv",
+        tmp_path / "eval.csv",
+    )  # fmt: skip
+    assert code == 0, err
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "3", "--no-mpc",
+        "--out", out, "--resume",
+    )  # fmt: skip
+    assert code == 2 and "observe_lane=True" in err
+    code, _, err = cli(
+        "run", "--policy", out / "checkpoint.pt", "--episodes", "1", "--no-progress", "--csv",
+        tmp_path / "run.csv",
+    )  # fmt: skip
+    assert code == 2 and "(observation 38," in err and "with --observe-lane" in err

@@ -90,6 +90,8 @@ def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
     }  # a demand the policy was trained on, unless eval overrides it
     if run["env_id"] == ENV_ID and run.get("time_cost") is not None:
         env_kwargs["reward"] = reward_config(run["time_cost"])  # the reward it was trained on
+    if run["env_id"] == ENV_ID and run.get("observe_lane"):
+        env_kwargs["observe_lane"] = True  # the observation it was trained on
     info = {
         "algo": algo,
         "env_id": run["env_id"],
@@ -119,6 +121,7 @@ def check_fits(policy: GreedyPolicy | GreedyActorCritic, env_id: str, env: Any) 
         f"checkpoint {info.get('path', '')} does not fit {env_id} (observation {dims[0]}, "
         f"{dims[1]} actions): it was trained on {info['env_id']} (observation "
         f"{info['obs_dim']}, {info['n_actions']} actions)"
+        + (" with --observe-lane" if info["env_kwargs"].get("observe_lane") else "")
     )
 
 

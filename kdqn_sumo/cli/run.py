@@ -92,6 +92,11 @@ def add_demand_arguments(p: argparse.ArgumentParser) -> None:
         "--time-cost", type=float, default=None, metavar="C",
         help="reward -C per second on the road, beside eq. 11 (not the paper's; default 0)",
     )  # fmt: skip
+    p.add_argument(
+        "--observe-lane", action="store_true", default=None,
+        help="the ego's lane (0 right/outer, 1 left/inner) as a ninth ego feature of the "
+        "observation (not the paper's state)",
+    )  # fmt: skip
 
 
 def reward_config(time_cost: float):
@@ -109,6 +114,8 @@ def demand_kwargs(args: argparse.Namespace) -> dict:
     kw = {}
     if getattr(args, "time_cost", None) is not None:
         kw["reward"] = reward_config(args.time_cost)
+    if getattr(args, "observe_lane", False):
+        kw["observe_lane"] = True
     if getattr(args, "world", None) is not None:
         kw["world"] = args.world
     if getattr(args, "hdvs", None) is not None:

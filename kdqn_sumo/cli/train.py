@@ -96,6 +96,7 @@ class RunConfig:
     hdvs: int | None = None  # roundabout only: circulating HDVs (None: the mode's preset)
     merge_rate_veh_h: float | None = None  # roundabout only: [veh/h] per entrance (None: preset)
     time_cost: float | None = None  # roundabout only: [1/s] reward per second (None: eq. 11's 0)
+    observe_lane: bool | None = None  # roundabout only: the ego's lane in the observation
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
 
     def env_kwargs(self) -> dict[str, Any]:
@@ -110,6 +111,7 @@ class RunConfig:
             **{k: v for k, v in (("world", self.world), ("hdvs", self.hdvs),
                                  ("merge_rate_veh_h", self.merge_rate_veh_h)) if v is not None},
             **({"reward": reward_config(self.time_cost)} if self.time_cost is not None else {}),
+            **({"observe_lane": True} if self.observe_lane else {}),
         }  # fmt: skip
 
 
@@ -205,6 +207,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
                 ("--world", args.world is not None),
                 ("--merge-rate", args.merge_rate is not None),
                 ("--time-cost", args.time_cost is not None),
+                ("--observe-lane", bool(args.observe_lane)),
             )
             if on
         ]
@@ -225,6 +228,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             "hdvs": args.hdvs,
             "merge_rate_veh_h": args.merge_rate,
             "time_cost": args.time_cost,
+            "observe_lane": args.observe_lane,
         }
         check_env_config({"mode": mode, **demand_kwargs(args)})
     preset = args.preset
@@ -305,7 +309,7 @@ def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     old = ckpt["run"]
     for key in (
         "algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner", "hdvs",
-        "merge_rate_veh_h", "world", "time_cost",
+        "merge_rate_veh_h", "world", "time_cost", "observe_lane",
     ):  # fmt: skip
         was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
         if was != getattr(run, key):
