@@ -20,7 +20,7 @@ from kdqn_sumo.env import EnvConfig, RoundaboutEnv
 from kdqn_sumo.errors import UserError
 
 INFO_KEYS = {"rewards", "collision", "arrived", "speed", "inspector_override", "mpc_fallback"}
-REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed"}
+REWARD_TERMS = {"collision", "speed", "lane_change", "headway", "arrival", "low_speed", "time"}
 END_REASONS = {"collision", "arrived", "time_limit", "ego_removed"}
 EPISODE_S = 20.0  # [s] max_episode_time_s of these tests
 MAX_DECISIONS = int(EPISODE_S / (EnvConfig().decision_period * EnvConfig().step_length))
