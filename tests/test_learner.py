@@ -310,3 +310,84 @@ def test_the_kdqn_paper_preset_has_eq8_and_eq9_on_as_the_study_chose():
     hidden, out = net.layers
     assert hidden.group_size == 4 and out.group_size == 1  # the output layer is never shared
     assert net.has_regularization and float(net.regularization()) > 0.0
+
+
+# ------------------------------------------------------------------------------------------------
+# n-step returns (an option beside eq. 2)
+
+
+def _stored(agent: DQNAgent) -> list[tuple[float, int, float, float, float, int]]:
+    """(obs[0], action, reward, next_obs[0], done, steps) of every stored transition."""
+    m = agent.replay
+    return [
+        (
+            float(m.obs[i, 0]),
+            int(m.actions[i]),
+            round(float(m.rewards[i]), 5),
+            float(m.next_obs[i, 0]),
+            float(m.dones[i]),
+            int(m.steps[i]),
+        )
+        for i in range(len(m))
+    ]
+
+
+def _play(agent: DQNAgent, rewards: list[float], end: str) -> None:
+    """One episode of len(rewards) steps; obs t is [t, 0]; it ends terminated or truncated."""
+    for t, r in enumerate(rewards):
+        last = t == len(rewards) - 1
+        agent.observe(
+            np.array([t, 0.0]),
+            t % 2,
+            r,
+            np.array([t + 1, 0.0]),
+            last and end == "terminated",
+            last and end == "truncated",
+        )
+
+
+def test_n_step_window_sums_discounted_rewards_and_flushes_at_the_end() -> None:
+    cfg = dataclasses.replace(LearnerConfig(), n_step=3, gamma=0.5, learning_starts=10**6)
+    agent = DQNAgent(2, 2, "dqn", cfg, seed=0)
+    _play(agent, [1.0, 2.0, 4.0, 8.0], "terminated")
+    assert _stored(agent) == [
+        (0.0, 0, 1.0 + 0.5 * 2.0 + 0.25 * 4.0, 3.0, 0.0, 3),
+        (1.0, 1, 2.0 + 0.5 * 4.0 + 0.25 * 8.0, 4.0, 1.0, 3),
+        (2.0, 0, 4.0 + 0.5 * 8.0, 4.0, 1.0, 2),  # the shorter tail, done as the episode
+        (3.0, 1, 8.0, 4.0, 1.0, 1),
+    ]
+    assert agent.env_steps == 4 and not agent._window
+    # a truncated episode shorter than n: every transition bootstraps from the last state
+    _play(agent, [1.0, 1.0], "truncated")
+    assert _stored(agent)[4:] == [(0.0, 0, 1.5, 2.0, 0.0, 2), (1.0, 1, 1.0, 2.0, 0.0, 1)]
+
+
+def test_n_step_target_discounts_the_bootstrap_by_gamma_to_the_steps() -> None:
+    next_q = torch.tensor([[1.0, 3.0], [2.0, 0.0]])
+    y = td_target(torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), next_q, 0.5,
+                  torch.tensor([2.0, 3.0]))  # fmt: skip
+    assert torch.allclose(y, torch.tensor([1.0 + 0.25 * 3.0, 1.0]))
+    # one step is eq. 2 exactly
+    one = td_target(torch.tensor([1.0, 1.0]), torch.zeros(2), next_q, 0.5, torch.ones(2))
+    assert torch.equal(one, td_target(torch.tensor([1.0, 1.0]), torch.zeros(2), next_q, 0.5))
+
+
+def test_one_step_default_stores_every_transition_as_it_comes() -> None:
+    agent = DQNAgent(2, 2, "dqn", dataclasses.replace(LearnerConfig(), learning_starts=10**6), 0)
+    _play(agent, [1.0, 2.0], "truncated")
+    assert _stored(agent) == [(0.0, 0, 1.0, 1.0, 0.0, 1), (1.0, 1, 2.0, 2.0, 0.0, 1)]
+    with pytest.raises(ValueError, match="n_step"):
+        LearnerConfig(n_step=0)
+
+
+def test_n_step_replay_survives_a_checkpoint() -> None:
+    cfg = dataclasses.replace(LearnerConfig(), n_step=2, learning_starts=10**6)
+    a = DQNAgent(2, 2, "dqn", cfg, seed=0)
+    _play(a, [1.0, 2.0, 3.0], "terminated")
+    b = DQNAgent(2, 2, "dqn", cfg, seed=1)
+    b.load_state_dict(a.state_dict())
+    assert _stored(b) == _stored(a)
+    state = a.state_dict()
+    del state["replay"]["steps"]  # a checkpoint from before n-step returns: one-step transitions
+    b.load_state_dict(state)
+    assert [row[5] for row in _stored(b)] == [1, 1, 1]

@@ -8,6 +8,10 @@ layer widths. The update is the TD target of eq. (2),
 
 with theta' the target network (a hard copy of the Q-network every C environment steps), and
 the squared loss of eq. (3) (or its Huber variant) plus, for the KAN, R(theta) of eq. (8).
+``n_step`` > 1 (an option beside the paper, off in every preset) replaces eq. (2) by the n-step
+target y = sum_{i<k} gamma^i r_{t+i} + gamma^k (1 - done) max_a' Q(s_{t+k}, a'; theta'), k = n
+(or what is left of the episode): a lane change that pays off many decisions later is credited
+in fewer backups (Sutton and Barto, Sec. 7.1).
 Exploration is epsilon-greedy, epsilon decaying linearly from 0.9 to 0.1 (Sec. III-A; presets may
 change the floor).
 
@@ -18,6 +22,7 @@ a ``torch.Generator`` (network initialisation), so a seed fixes a run.
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import io
@@ -62,6 +67,7 @@ class LearnerConfig:
     eps_start: float = 0.9  # epsilon at step 0 (paper, Sec. III-A)
     eps_end: float = 0.1  # epsilon after the decay (paper, Sec. III-A)
     eps_decay_steps: int = 20_000  # [steps] of the linear decay from eps_start to eps_end
+    n_step: int = 1  # [steps] summed in the TD target before it bootstraps (1: eq. 2)
     huber: bool = True  # Huber (smooth L1) instead of the squared loss of eq. (3)
     max_grad_norm: float | None = 10.0  # gradient-norm clip (None: no clipping)
     kan: KanConfig = field(default_factory=KanConfig)  # the KAN of algo "kdqn"
@@ -73,7 +79,7 @@ class LearnerConfig:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
-        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps"):
+        for name in ("batch_size", "buffer_size", "train_freq", "gradient_steps", "n_step"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.target_update_interval < 1:
@@ -140,9 +146,15 @@ def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     return start + (end - start) * (t / duration)
 
 
-def td_target(rewards: Tensor, dones: Tensor, next_q: Tensor, gamma: float) -> Tensor:
-    """eq. (2): y = r + gamma * (1 - done) * max_a' Q_target(s', a'); ``next_q`` is (B, A)."""
-    return rewards + gamma * (1.0 - dones) * next_q.max(dim=1).values
+def td_target(
+    rewards: Tensor, dones: Tensor, next_q: Tensor, gamma: float, steps: Tensor | None = None
+) -> Tensor:
+    """eq. (2): y = r + gamma * (1 - done) * max_a' Q_target(s', a'); ``next_q`` is (B, A).
+
+    With ``steps`` (B,), the number of rewards summed in ``rewards`` (n-step returns), the
+    bootstrap is discounted by gamma^steps."""
+    discount = gamma if steps is None else torch.pow(gamma, steps)
+    return rewards + discount * (1.0 - dones) * next_q.max(dim=1).values
 
 
 def hard_update(target: nn.Module, source: nn.Module) -> None:
@@ -176,10 +188,12 @@ class ReplayBatch(NamedTuple):
     rewards: Tensor  # (B,) float32
     next_obs: Tensor  # (B, obs_dim) float32
     dones: Tensor  # (B,) float32: 1 where the episode terminated at next_obs (not truncated)
+    steps: Tensor | None = None  # (B,) float32: environment steps obs -> next_obs (n-step)
 
 
 class ReplayMemory:
-    """Fixed-capacity ring buffer of transitions (s, a, r, s', done) in numpy arrays."""
+    """Fixed-capacity ring buffer of transitions (s, a, r, s', done, k) in numpy arrays; k is
+    the number of environment steps from s to s' (r their discounted sum), 1 unless n-step."""
 
     def __init__(self, capacity: int, obs_dim: int) -> None:
         self.capacity = int(capacity)
@@ -189,6 +203,7 @@ class ReplayMemory:
         self.actions = np.zeros(self.capacity, dtype=np.int64)
         self.rewards = np.zeros(self.capacity, dtype=np.float32)
         self.dones = np.zeros(self.capacity, dtype=np.float32)
+        self.steps = np.ones(self.capacity, dtype=np.float32)
         self.pos = 0
         self.size = 0
 
@@ -196,7 +211,13 @@ class ReplayMemory:
         return self.size
 
     def add(
-        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+        self,
+        obs: np.ndarray,
+        action: int,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        steps: int = 1,
     ) -> None:
         """Store one transition. A truncated (time-limit) step is stored with done = 0, so that
         the target still bootstraps from s' (the episode did not end for the task)."""
@@ -206,6 +227,7 @@ class ReplayMemory:
         self.actions[i] = action
         self.rewards[i] = reward
         self.dones[i] = float(terminated)
+        self.steps[i] = steps
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -221,6 +243,7 @@ class ReplayMemory:
             rewards=torch.tensor(self.rewards[idx]),
             next_obs=torch.tensor(self.next_obs[idx]),
             dones=torch.tensor(self.dones[idx]),
+            steps=torch.tensor(self.steps[idx]),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -235,6 +258,7 @@ class ReplayMemory:
             "actions": torch.from_numpy(self.actions[:n].copy()),
             "rewards": torch.from_numpy(self.rewards[:n].copy()),
             "dones": torch.from_numpy(self.dones[:n].copy()),
+            "steps": torch.from_numpy(self.steps[:n].copy()),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -246,6 +270,8 @@ class ReplayMemory:
         n = int(state["size"])
         for name in ("obs", "next_obs", "actions", "rewards", "dones"):
             getattr(self, name)[:n] = state[name].numpy()
+        # (checkpoints from before n-step returns hold one-step transitions only)
+        self.steps[:n] = state["steps"].numpy() if "steps" in state else 1.0
         self.size, self.pos = n, int(state["pos"])
 
 
@@ -395,6 +421,8 @@ class DQNAgent:
         self.grad_steps = 0  # gradient steps taken
         self.episodes_done = 0
         self._last_loss: Tensor | None = None
+        # n-step returns: the episode's last n - 1 (obs, action, reward), not yet stored
+        self._window: collections.deque[tuple[np.ndarray, int, float]] = collections.deque()
 
     # -- acting ---------------------------------------------------------------------------------
 
@@ -423,23 +451,45 @@ class DQNAgent:
     # -- learning -------------------------------------------------------------------------------
 
     def observe(
-        self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool
+        self,
+        obs: np.ndarray,
+        action: int,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool = False,
     ) -> None:
-        """Store (s, a, r, s', done) and run the gradient steps and target sync that are due."""
+        """Store (s, a, r, s', done) and run the gradient steps and target sync that are due.
+
+        With ``n_step`` > 1 the transition stored is the one that starts n - 1 steps earlier
+        (its n rewards summed, discounted); ``terminated`` or ``truncated`` ends the episode and
+        stores the shorter ones that remain (bootstrapping from ``next_obs`` unless terminated).
+        """
         c = self.cfg
-        self.replay.add(
-            np.asarray(obs).reshape(-1),
-            action,
-            reward,
-            np.asarray(next_obs).reshape(-1),
-            terminated,
-        )
+        next_obs = np.asarray(next_obs).reshape(-1)
+        if c.n_step == 1:
+            self.replay.add(np.asarray(obs).reshape(-1), action, reward, next_obs, terminated)
+        else:
+            self._window.append((np.asarray(obs).reshape(-1), action, reward))
+            if len(self._window) == c.n_step:
+                self._store_window(next_obs, terminated)
+            if terminated or truncated:
+                while self._window:
+                    self._store_window(next_obs, terminated)
         self.env_steps += 1
         if self.env_steps >= c.learning_starts and self.env_steps % c.train_freq == 0:
             for _ in range(c.gradient_steps):
                 self.update()
         if self.env_steps % c.target_update_interval == 0:
             hard_update(self.target_net, self.q_net)
+
+    def _store_window(self, next_obs: np.ndarray, terminated: bool) -> None:
+        """Store the oldest transition of the window with the discounted sum of its rewards."""
+        ret = 0.0
+        for _, _, r in reversed(self._window):
+            ret = r + self.cfg.gamma * ret
+        obs, action, _ = self._window.popleft()
+        self.replay.add(obs, action, ret, next_obs, terminated, steps=len(self._window) + 1)
 
     def update(self) -> None:
         """One gradient step on a uniformly sampled mini-batch."""
@@ -449,7 +499,11 @@ class DQNAgent:
         """TD target (eq. 2), loss (eq. 3, + R(theta) of eq. 8 for the KAN), Adam; the loss."""
         with torch.no_grad():
             y = td_target(
-                batch.rewards, batch.dones, self.target_net(batch.next_obs), self.cfg.gamma
+                batch.rewards,
+                batch.dones,
+                self.target_net(batch.next_obs),
+                self.cfg.gamma,
+                None if self.cfg.n_step == 1 else batch.steps,
             )
         q = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)  # (B,)
         loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
@@ -537,7 +591,9 @@ def run_episode(
         recorder.step(float(reward), bool(terminated), bool(truncated), info)
         if learner is not None:
             executed = int(info.get("action_executed", action))
-            learner.observe(obs, executed, float(reward), next_obs, bool(terminated))
+            learner.observe(
+                obs, executed, float(reward), next_obs, bool(terminated), bool(truncated)
+            )
         if terminated or truncated:
             return recorder.row()
         obs = next_obs
