@@ -502,3 +502,48 @@ def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path)
     assert behaviour_changes(other, tmp_path) == []
     git("checkout", "-q", base)
     assert behaviour_changes(other, tmp_path) == [f"{other}..HEAD"]
+
+
+def _measured(out: Path, density: float) -> None:
+    for cell in (out / "cells").iterdir():
+        df = pd.read_csv(cell / "run.csv")
+        df["ring_density_veh_per_km"] = density
+        df["ring_flow_veh_per_h"] = 50.0 * density
+        df["ring_speed_mps"] = 10.0
+        df["entry_wait_s"] = 2.0
+        df.to_csv(cell / "run.csv", index=False)
+
+
+def _as_checkpoint_policy(out: Path, template: str) -> None:
+    """Make the fake study's policy a checkpoint per seed, as studies/density_kdqn.toml has."""
+    record = json.loads((out / "study.json").read_text())
+    record["spec"]["grid"]["policy"] = [template]
+    for c in record["cells"]:
+        c["flags"]["policy"] = template.replace("{seed}", str(c["flags"]["seed"]))
+    (out / "study.json").write_text(json.dumps(record))
+
+
+def test_a_checkpoint_per_seed_groups_as_one_policy_named_by_its_training_cell(tmp_path):
+    out = _fake_study(tmp_path, code_version())
+    _as_checkpoint_policy(out, "/x/cells/seed-{seed}__mode-hard__algo-kdqn__layer/policy.pt")
+    aggregate_study(out)
+    s = pd.read_csv(out / "summary.csv")
+    assert set(s["policy"]) == {"mode-hard__algo-kdqn__layer"} and set(s["n_seeds"]) == {3}
+
+
+def test_report_of_several_studies_puts_their_groups_side_by_side(tmp_path, cli):
+    ref = _fake_study(tmp_path / "ref", code_version())
+    trained = _fake_study(tmp_path / "trained", code_version())
+    _as_checkpoint_policy(trained, "/x/cells/seed-{seed}__mode-normal__algo-kdqn__layer/policy.pt")
+    _measured(ref, 20.0)
+    _measured(trained, 30.0)
+    code, stdout, _ = cli("report", ref, trained, "--out", tmp_path / "both")
+    assert code == 0, stdout
+    s = pd.read_csv(tmp_path / "both" / "summary.csv")
+    density = s[s["metric"] == "ring_density_veh_per_km"].set_index("policy")["mean"]
+    assert density.to_dict() == {"faster": 20.0, "mode-normal__algo-kdqn__layer": 30.0}
+    assert (tmp_path / "both" / "density.png").stat().st_size > 0
+    assert str(ref) in (tmp_path / "both" / "summary.md").read_text()
+    assert not (ref / "summary.csv").exists()  # each study's own report is left alone
+    code, _, stderr = cli("report", ref, trained, "--out", tmp_path / "x", "--against", ref)
+    assert code == 2 and "one study" in stderr

@@ -188,6 +188,21 @@ def group_keys(spec: dict[str, Any]) -> list[str]:
     return keys + (["variant"] if spec.get("variant") else [])
 
 
+def _template_of(values: list[Any], filled: Any, flags: dict[str, Any]) -> Any:
+    """The grid value with ``{name}`` fields (e.g. ``.../seed-{seed}__.../policy.pt``) that a
+    cell's ``filled`` value came from, so that the seeds of one template form one group."""
+    from kdqn_sumo.cli.study import _fill
+
+    for v in values:
+        if isinstance(v, str) and "{" in v:
+            try:
+                if _fill(v, flags) == filled:
+                    return v
+            except KeyError:
+                continue
+    return filled
+
+
 def cell_table(out: Path) -> tuple[pd.DataFrame, list[str], dict[str, Any]]:
     """One row per finished cell: its group keys, seed and metrics."""
     study = load_study(out)
@@ -199,6 +214,10 @@ def cell_table(out: Path) -> tuple[pd.DataFrame, list[str], dict[str, Any]]:
             continue
         flags = rec["flags"]
         row = {k: flags.get(k, False if k != "variant" else "") for k in keys}
+        for k in keys:  # a templated value (a checkpoint per seed) groups as its template
+            row[k] = _template_of(spec["grid"].get(k, ()), row[k], flags)
+        if isinstance(row.get("policy"), str) and "/" in row["policy"]:
+            row["policy"] = _checkpoint_label(row["policy"])
         row["seed"] = int(flags.get("seed", 0))
         row["cell"] = rec["id"]
         row.update(cell_metrics(Path(out) / "cells" / rec["id"], spec["kind"]))
@@ -266,6 +285,15 @@ def summary_markdown(
             lines.append("| " + " | ".join(cells_) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _checkpoint_label(path: str) -> str:
+    """A checkpoint policy's group name: the training cell it comes from without its seed
+    (``.../cells/seed-{seed}__mode-hard__algo-kdqn__layer/policy.pt`` ->
+    ``mode-hard__algo-kdqn__layer``), not a path that only this machine has."""
+    p = Path(path)
+    name = p.parent.name if p.stem in ("checkpoint", "policy") else p.stem
+    return "__".join(x for x in name.split("__") if not x.startswith("seed-")) or name
 
 
 def _label(row: pd.Series | dict, keys: list[str]) -> str:
@@ -370,13 +398,18 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     series = [k for k in keys if k not in DEMAND_KEYS and long[k].nunique(dropna=False) > 1]
     wide = long.pivot_table(index=[*series, *demand] or keys, columns="metric",
                             values=["mean", "ci95_low", "ci95_high"], dropna=False).reset_index()  # fmt: skip
-    panels = (
+    panels = (  # the traffic (SUMO's measures), then the ego's figures; the legend top right
         ("ring_flow_veh_per_h", "ring flow [veh/h]"),
         ("ring_speed_mps", "ring speed [m/s]"),
+        ("entry_wait_s", "wait at the entries per vehicle [s]"),
         ("eval_speed_mps", "ego speed, pooled [m/s]"),
         ("eval_collision_rate", "ego collisions [%]"),
+        ("eval_arrival_rate", "ego arrivals within the time limit [%]"),
+        ("eval_travel_time_s", "ego travel time, arrivals [s]"),
     )
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8))
+    fig, grid = plt.subplots(2, 4, figsize=(16.8, 7.6))
+    axes = [*grid[0, :3], *grid[1, :]]
+    grid[0, 3].axis("off")
     groups = wide.groupby(series, sort=False) if series else [((), wide)]
     for name, g in groups:
         name = name if isinstance(name, tuple) else (name,)
@@ -393,7 +426,8 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
             ax.set_title(title, fontsize=9)
             ax.set_xlabel("ring density [veh/km]")
             ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    grid[0, 3].legend(handles, labels, fontsize=8, loc="center")
     fig.suptitle(
         f"demand levels ({', '.join(demand) or 'cells'}): mean over seeds, 95 % interval",
         fontsize=10,
@@ -508,6 +542,43 @@ def collision_markdown(table: pd.DataFrame, keys: list[str]) -> list[str]:
         lines.append("| " + " | ".join(str(r[k]) for k in [*keys, "collision_role",
                                                              "collision_type", "episodes"]) + " |")  # fmt: skip
     return [*lines, ""]
+
+
+def aggregate_studies(outs: list[Path], dest: Path) -> list[Path]:
+    """Several studies in one report in ``dest``: their groups side by side in ``summary.csv``,
+    ``summary.md``, ``collisions.csv`` and the plots (e.g. ``results/density`` and
+    ``results/density_kdqn``: the reference rows and the trained policies on one density axis).
+    A key one study lacks reads "" in its rows. Returns the paths written."""
+    tables = [(Path(o), *cell_table(Path(o))) for o in outs]
+    keys = list(dict.fromkeys(k for _, _, ks, _ in tables for k in ks))
+    frames, collisions, warnings, records = [], [], [], []
+    for out, cells, _, study in tables:
+        if cells.empty:
+            raise UserError(f"{out}: no finished cell to aggregate")
+        frames.append(cells.assign(**{k: "" for k in keys if k not in cells}))
+        hits = collision_table(out)
+        collisions.append(hits.assign(**{k: "" for k in keys if k not in hits}))
+        warnings += [f"{out}: {w}" for w in stale_warnings(study)]
+        records += study["cells"]
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    kinds = sorted({study["spec"]["kind"] for *_, study in tables})
+    merged = {"spec": {"kind": " and ".join(kinds)}, "cells": records}
+    long = summary_long(pd.concat(frames, ignore_index=True), keys)
+    hits = pd.concat(collisions, ignore_index=True)[[*keys, "collision_role", "collision_type",
+                                                     "episodes"]]  # fmt: skip
+    paths = [dest / "summary.csv", dest / "summary.md", dest / "collisions.csv"]
+    with atomic_open(paths[0], "w", encoding="utf-8", newline="") as fh:
+        long.to_csv(fh, index=False, float_format="%.6g")
+    with atomic_open(paths[2], "w", encoding="utf-8", newline="") as fh:
+        hits.to_csv(fh, index=False)
+    sources = ", ".join(f"`{o}`" for o, *_ in tables)
+    md = summary_markdown(long, keys, merged, warnings)
+    md = md.replace("\n", f"\n\nStudies: {sources}.\n", 1)
+    atomic_write_text(paths[1], md + "\n".join(["", *collision_markdown(hits, keys)]))
+    paths += plot_metrics(long, keys, dest)
+    paths += plot_density(long, keys, dest)
+    return paths
 
 
 def aggregate_study(out: Path, dest: Path | None = None) -> list[Path]:

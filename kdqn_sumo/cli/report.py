@@ -13,7 +13,9 @@ evaluation runs of two or more run folders (e.g. ``results/comparison/<algo>/<mo
 A folder written by ``kdqn-sumo study`` (it holds ``study.json``) is aggregated over its seeds
 instead (:mod:`kdqn_sumo.cli.aggregate`: ``summary.csv`` in long form with 95 % intervals,
 ``summary.md``, plots), into ``--out`` or, without it, into the study's folder; a warning names
-cells made by older code than the checkout's. With ``--against REFERENCE`` (another study, e.g.
+cells made by older code than the checkout's. Several studies with ``--out`` make one report
+of them side by side (:func:`kdqn_sumo.cli.aggregate.aggregate_studies`: e.g. the density
+study's reference rows and the trained policies on one density axis). With ``--against REFERENCE`` (another study, e.g.
 the floors) every policy is also compared with every reference policy on the same held-out
 episodes (:mod:`kdqn_sumo.cli.paired`: ``paired.csv``, ``paired.md``).
 """
@@ -249,8 +251,16 @@ def _report_studies(
     if len(studies) != len(dirs):
         others = ", ".join(str(d) for d in dirs if d not in studies)
         raise UserError(f"study folders cannot be mixed with run folders ({others})")
-    if out is not None and len(studies) > 1:
-        raise UserError("--out takes one study; without it each study is reported in its folder")
+    if out is not None and len(studies) > 1:  # one report of them all, side by side
+        from kdqn_sumo.cli.aggregate import aggregate_studies
+
+        if against is not None:
+            raise UserError("--against pairs one study with its reference: give one study")
+        dest = ensure_writable_dir(out)
+        paths = aggregate_studies(studies, dest)
+        print((dest / "summary.md").read_text(encoding="utf-8"), end="")
+        print(f"wrote {', '.join(str(p) for p in paths)}")
+        return 0
     for study in studies:
         dest = ensure_writable_dir(out) if out is not None else study
         paths = aggregate_study(study, dest)
