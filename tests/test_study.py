@@ -547,3 +547,41 @@ def test_report_of_several_studies_puts_their_groups_side_by_side(tmp_path, cli)
     assert not (ref / "summary.csv").exists()  # each study's own report is left alone
     code, _, stderr = cli("report", ref, trained, "--out", tmp_path / "x", "--against", ref)
     assert code == 2 and "one study" in stderr
+
+
+# --- reusing the cells of another study -----------------------------------------------------------
+
+
+def test_reuse_adopts_only_finished_cells_that_ran_the_same_commands(tmp_path):
+    from kdqn_sumo.cli.study import StudyState, reuse_finished
+
+    src = _fake_study(tmp_path, "a" * 40)  # run cells: faster, hard, seeds 0-2, 4 episodes
+    record = json.loads((src / "study.json").read_text())
+    record["cells"][1]["status"] = "pending"  # seed 1 did not finish there
+    for cell in (src / "cells").iterdir():
+        (cell / "run.config.json").write_text("{}")  # a finished run cell has both files
+    (src / "study.json").write_text(json.dumps(record))
+    spec = spec_from_dict({"kind": "run", "episodes": 4,
+                           "grid": {"seed": [0, 1, 2], "mode": ["hard"], "policy": ["faster"]},
+                           "variant": [{"name": "full"}, {"name": "T3", "horizon": 3}]})  # fmt: skip
+    out = tmp_path / "ablation"
+    out.mkdir()
+    state = StudyState.open(out, spec)
+    adopted = reuse_finished(state, [src])
+    assert adopted == ["seed-0__mode-hard__policy-faster__full",
+                       "seed-2__mode-hard__policy-faster__full"]  # fmt: skip
+    rec = state.records[adopted[0]]
+    assert rec["status"] == "done" and rec["commit"] == "a" * 40
+    assert rec["reused_from"] == os.path.join(
+        "..", "fake", "cells", "policy-faster__mode-hard__seed-0"
+    )
+    assert state.finished(adopted[0]) and not state.finished(
+        "seed-1__mode-hard__policy-faster__full"
+    )
+    copied = (out / "cells" / adopted[0] / "run.csv").read_bytes()
+    assert copied == (src / "cells" / "policy-faster__mode-hard__seed-0" / "run.csv").read_bytes()
+    saved = json.loads((out / "study.json").read_text())
+    assert sum(c["status"] == "done" for c in saved["cells"]) == 2
+    assert reuse_finished(state, [src]) == []  # nothing left to adopt
+    with pytest.raises(UserError, match="not a readable study"):
+        reuse_finished(state, [tmp_path / "nowhere"])

@@ -37,6 +37,7 @@ import itertools
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -596,6 +597,55 @@ class StudyState:
         atomic_write_text(self.path, json.dumps(payload, indent=1) + "\n")
 
 
+def _run_key(cell: Cell) -> str:
+    """What makes two cells the same run: the kind, the episode counts and the flags (in any
+    order; the variant's name is only a label)."""
+    flags = sorted((k, str(v)) for k, v in cell.flags.items())
+    return json.dumps([cell.kind, cell.episodes, cell.eval_episodes, flags])
+
+
+def reuse_finished(state: StudyState, sources: list[Path]) -> list[str]:
+    """Adopt the finished cells of other studies that ran the same commands as unfinished cells
+    of this one (:func:`_run_key`; e.g. the ablation's ``full`` is the comparison's K-DQN with
+    the layer): the folder is copied and the record keeps the source's commit and seconds, with
+    ``reused_from`` (the source cell, relative to this study). Returns the cell ids adopted.
+
+    Raises:
+        UserError: a source is not a readable study folder.
+    """
+    wanted = {_run_key(c): c for c in state.cells.values() if not state.finished(c.id)}
+    adopted: list[str] = []
+    for src in sources:
+        src = Path(src)
+        try:
+            old = json.loads((src / "study.json").read_text(encoding="utf-8"))
+            cells = spec_from_dict(old["spec"], f"--reuse {src}").cells()
+            records = {r["id"]: r for r in old["cells"]}
+        except (OSError, ValueError, KeyError, TypeError):
+            raise UserError(f"--reuse {src}: not a readable study folder (no study.json)") from None
+        for c in cells:
+            mine, rec = wanted.get(_run_key(c)), records.get(c.id, {})
+            folder = src / "cells" / c.id
+            if mine is None or rec.get("status") != "done":
+                continue
+            if not all((folder / n).is_file() for n in CELL_FILES[c.kind]):
+                continue
+            dest = state.cell_dir(mine.id)
+            tmp = dest.with_name(f".{dest.name}.reusing")
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(folder, tmp)
+            shutil.rmtree(dest, ignore_errors=True)  # an interrupted attempt of its own
+            tmp.rename(dest)
+            state.records[mine.id].update(
+                status="done", seconds=rec.get("seconds", 0.0), commit=rec.get("commit", ""),
+                error="", reused_from=os.path.relpath(folder, state.out),
+            )  # fmt: skip
+            del wanted[_run_key(c)]
+            adopted.append(mine.id)
+    state.save()
+    return adopted
+
+
 def _jsonable(obj: Any) -> Any:
     return json.loads(json.dumps(obj, default=str))
 
@@ -774,6 +824,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--ray-address", default=None, metavar="ADDR", help="join this Ray cluster")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--reuse", type=Path, action="append", default=[], metavar="STUDY",
+        help="adopt the finished cells of this study that ran the same commands (repeatable)",
+    )  # fmt: skip
 
 
 def _cores() -> int:
@@ -788,9 +842,12 @@ def run_study(
     ray_address: str | None = None,
     progress: bool = True,
     aggregate: bool = True,
+    reuse: list[Path] | None = None,
 ) -> int:
     """Run every unfinished cell of the study; the exit status of ``kdqn-sumo study``.
-    ``aggregate=False`` skips the summary at the end (``bench study`` times the cells alone)."""
+    ``aggregate=False`` skips the summary at the end (``bench study`` times the cells alone);
+    ``reuse``: studies whose finished cells are adopted where they ran the same commands
+    (:func:`reuse_finished`)."""
     spec = load_spec(spec_path)
     workers = _cores() if workers is None else workers
     if workers < 1:
@@ -803,6 +860,8 @@ def run_study(
     if not spec_copy.exists():
         atomic_write_bytes(spec_copy, Path(spec_path).read_bytes())
     state.save()
+    for cell_id in reuse_finished(state, list(reuse or [])):
+        print(f"reused  {cell_id}  from {state.records[cell_id]['reused_from']}")
 
     todo = [c for c in state.cells.values() if not state.finished(c.id)]
     for cell in state.cells.values():  # cells finished by a version that kept no policy.pt
@@ -879,8 +938,9 @@ def _cell_line(state: StudyState, result: CellResult) -> str:
 
 def main(args: argparse.Namespace) -> int:
     return run_study(
-        args.spec, args.out, args.workers, args.backend, args.ray_address, not args.no_progress
-    )
+        args.spec, args.out, args.workers, args.backend, args.ray_address, not args.no_progress,
+        reuse=args.reuse,
+    )  # fmt: skip
 
 
 __all__ = ["Cell", "Spec", "load_spec", "run_study", "execute_cell", "code_version"]
