@@ -585,3 +585,32 @@ def test_reuse_adopts_only_finished_cells_that_ran_the_same_commands(tmp_path):
     assert reuse_finished(state, [src]) == []  # nothing left to adopt
     with pytest.raises(UserError, match="not a readable study"):
         reuse_finished(state, [tmp_path / "nowhere"])
+
+
+def test_training_curves_put_the_variants_in_rows_of_panels(tmp_path):
+    """The comparison's layout: one line per algorithm, one row of panels per variant (with the
+    layer and plain differ in scale); one row when only the algorithm varies."""
+    import matplotlib.image
+
+    def fake(out: Path, variants: list[str]) -> Path:
+        cells = []
+        for algo in ("kdqn", "dqn"):
+            for variant in variants:
+                for seed in (0, 1):
+                    cid = f"seed-{seed}__algo-{algo}__{variant}"
+                    _fake_run_cell(out / "cells" / cid, [0, 1, 0, 0], 100.0, 10.0)
+                    run = pd.read_csv(out / "cells" / cid / "run.csv")
+                    run.to_csv(out / "cells" / cid / "eval.csv", index=False)
+                    run.assign(phase="train").to_csv(out / "cells" / cid / "episodes.csv")
+                    cells.append({"id": cid, "status": "done", "seconds": 1.0, "error": "",
+                                  "commit": code_version(), "flags": {"seed": seed, "algo": algo,
+                                  "mode": "hard", "variant": variant}})  # fmt: skip
+        spec = {"kind": "train", "episodes": 4, "grid": {"seed": [0, 1], "mode": ["hard"],
+                "algo": ["kdqn", "dqn"]}, "variant": [{"name": v} for v in variants]}  # fmt: skip
+        (out / "study.json").write_text(json.dumps({"format": "x", "spec": spec, "cells": cells}))
+        aggregate_study(out)
+        return out / "training_hard.png"
+
+    two = matplotlib.image.imread(fake(tmp_path / "a", ["layer", "plain"]))
+    one = matplotlib.image.imread(fake(tmp_path / "b", ["layer"]))
+    assert two.shape[1] == one.shape[1] and two.shape[0] > 1.8 * one.shape[0]

@@ -341,7 +341,11 @@ def plot_metrics(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
 
 
 def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) -> list[Path]:
-    """Per mode: the training curves of each group, mean over seeds, the seeds' range shaded."""
+    """Per mode: the training curves of each group, mean over seeds, the seeds' range shaded.
+
+    The first key that varies (e.g. the algorithm) is the line, one colour per value in every
+    row; the other varying keys (e.g. with the layer or plain) are the rows of panels, so that
+    curves on different scales do not share an axis."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -351,29 +355,44 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
     row_keys = [k for k in keys if k != "mode"]
     modes = cells.groupby("mode", sort=False) if "mode" in keys else [("all", cells)]
     for mode, frame in modes:
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
-        groups = frame.groupby(row_keys, sort=False) if row_keys else [((), frame)]
-        for _, g in groups:
-            curves = []
-            for _, cell in g.iterrows():
-                df = _read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
-                    "episode"
-                )
-                curves.append(df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean())
-            n = min(len(c) for c in curves)
-            label = _label(g.iloc[0], row_keys)
-            for ax, (col, _) in zip(axes, CURVES, strict=True):
-                stack = np.stack([c[col].to_numpy()[:n] for c in curves])
-                x = np.arange(n)
-                (line,) = ax.plot(x, stack.mean(axis=0), linewidth=1.2, label=label)
-                if len(curves) > 1:
-                    ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), alpha=0.2,
-                                    color=line.get_color(), linewidth=0)  # fmt: skip
-        for ax, (_, name) in zip(axes, CURVES, strict=True):
-            ax.set_xlabel("episode")
-            ax.set_title(name, fontsize=9)
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7)
+        varying = [k for k in row_keys if frame[k].nunique(dropna=False) > 1]
+        line_keys, panel_keys = varying[:1], varying[1:]
+        colours = {}
+        if line_keys:
+            for v in frame[line_keys[0]].drop_duplicates():
+                colours[v] = f"C{len(colours) % 10}" if len(colours) < 10 else None
+        panels = frame.groupby(panel_keys, sort=False) if panel_keys else [((), frame)]
+        panels = list(panels)
+        fig, grid = plt.subplots(len(panels), 3, figsize=(13, 3.2 * len(panels) + 0.4),
+                                 squeeze=False)  # fmt: skip
+        for axes, (_, pframe) in zip(grid, panels, strict=True):
+            lines = pframe.groupby(line_keys, sort=False) if line_keys else [((), pframe)]
+            for _, g in lines:
+                curves = []
+                for _, cell in g.iterrows():
+                    df = _read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
+                        "episode"
+                    )
+                    curves.append(
+                        df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean()
+                    )
+                n = min(len(c) for c in curves)
+                label = _label(g.iloc[0], line_keys or row_keys)
+                colour = colours.get(g.iloc[0][line_keys[0]]) if line_keys else None
+                for ax, (col, _) in zip(axes, CURVES, strict=True):
+                    stack = np.stack([c[col].to_numpy()[:n] for c in curves])
+                    x = np.arange(n)
+                    (line,) = ax.plot(x, stack.mean(axis=0), linewidth=1.2, label=label,
+                                      color=colour)  # fmt: skip
+                    if len(curves) > 1:
+                        ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), alpha=0.2,
+                                        color=line.get_color(), linewidth=0)  # fmt: skip
+            where = _label(pframe.iloc[0], panel_keys) if panel_keys else ""
+            for ax, (_, name) in zip(axes, CURVES, strict=True):
+                ax.set_xlabel("episode")
+                ax.set_title(f"{name}, {where}" if where else name, fontsize=9)
+                ax.grid(alpha=0.3)
+            axes[0].legend(fontsize=7)
         fig.suptitle(f"training, {mode} mode: mean over seeds, range shaded", fontsize=10)
         paths.append(save_png(fig, out / f"training_{mode}.png"))
     return paths
