@@ -373,9 +373,7 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
                     df = _read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
                         "episode"
                     )
-                    curves.append(
-                        df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean()
-                    )
+                    curves.append(df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean())
                 n = min(len(c) for c in curves)
                 label = _label(g.iloc[0], line_keys or row_keys)
                 colour = colours.get(g.iloc[0][line_keys[0]]) if line_keys else None
