@@ -1,0 +1,53 @@
+"""The scripts that make the README's tables from committed studies: run on those studies."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name: str, *args: str) -> str:
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / name), *args],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_table3_sets_the_papers_figures_beside_the_comparisons():
+    out = _script("table3.py").splitlines()
+    rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in out[2:]}
+    assert "| 1 | 21.59 |" in rows[("normal", "kdqn")]  # the paper's K-DQN, normal mode
+    assert "| 52 | 17.7 |" in rows[("hard", "dqn")]
+    floors = pd.read_csv(ROOT / "results" / "floors" / "summary.csv")
+    faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
+                    & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
+    assert f"{faster['mean'].iloc[0]:.2f} [" in rows[("hard", "faster (floor)")]
+    assert len(rows) == 2 * 6 + 2 * 2 + 1  # six learners and two floors a mode, the ceiling
+
+
+def test_reward_gap_pairs_the_episodes_of_two_run_studies():
+    out = _script("reward_gap.py", "results/keep_right", "keep-right", "results/floors", "faster",
+                  "--time-costs", "0", "1")  # fmt: skip
+    lines = [line for line in out.splitlines() if line.startswith("| normal") or
+             line.startswith("| hard")]  # fmt: skip
+    assert len(lines) == 6 and all("| 100 |" in line for line in lines)
+    kr = pd.read_csv(
+        ROOT / "results/keep_right/cells/policy-keep-right__mode-hard__seed-2__layer/run.csv"
+    )
+    fa = pd.read_csv(ROOT / "results/floors/cells/policy-faster__mode-hard__seed-2__layer/run.csv")
+    m = kr.merge(fa, on="episode_seed", suffixes=("_k", "_f"))
+    gap0 = (m.reward_k - m.reward_f).mean()
+    gap1 = gap0 - (m.sim_time_s_k - m.sim_time_s_f).mean()
+    assert lines[-1].split("|")[4:6] == [f" {gap0:+.2f} ", f" {gap1:+.2f} "]
+
+
+def test_density_table_has_a_row_per_level():
+    out = _script("density_table.py", "results/density").splitlines()
+    assert [line.split("|")[1].strip() for line in out[2:]] == [f"L{k}" for k in range(9)]
