@@ -614,3 +614,33 @@ def test_training_curves_put_the_variants_in_rows_of_panels(tmp_path):
     two = matplotlib.image.imread(fake(tmp_path / "a", ["layer", "plain"]))
     one = matplotlib.image.imread(fake(tmp_path / "b", ["layer"]))
     assert two.shape[1] == one.shape[1] and two.shape[0] > 1.8 * one.shape[0]
+
+
+def test_the_density_plot_draws_no_line_for_a_group_no_study_has(tmp_path, cli, monkeypatch):
+    """Side by side, a study run in one world only must not add the other world's empty lines
+    (the pivot of the long table holds every combination of keys)."""
+    import matplotlib.axes
+
+    labels = []
+    real = matplotlib.axes.Axes.errorbar
+    monkeypatch.setattr(matplotlib.axes.Axes, "errorbar",
+                        lambda self, *a, **k: labels.append(k.get("label")) or real(self, *a, **k))  # fmt: skip
+    ref = _fake_study(tmp_path / "ref", code_version())
+    record = json.loads((ref / "study.json").read_text())  # the reference in two worlds
+    record["spec"]["grid"]["world"] = ["paper", "physical"]
+    for i, c in enumerate(record["cells"]):
+        c["flags"]["world"] = "paper" if i < 2 else "physical"
+    (ref / "study.json").write_text(json.dumps(record))
+    trained = _fake_study(tmp_path / "trained", code_version())
+    _as_checkpoint_policy(trained, "/x/cells/seed-{seed}__mode-normal__algo-kdqn__layer/policy.pt")
+    record = json.loads((trained / "study.json").read_text())  # the trained policy in one
+    record["spec"]["grid"]["world"] = ["paper"]
+    for c in record["cells"]:
+        c["flags"]["world"] = "paper"
+    (trained / "study.json").write_text(json.dumps(record))
+    _measured(ref, 20.0)
+    _measured(trained, 30.0)
+    code, stdout, _ = cli("report", ref, trained, "--out", tmp_path / "both")
+    assert code == 0, stdout
+    assert {x for x in labels if not str(x).startswith("_")} == {"faster world=paper", "faster world=physical",
+                           "mode-normal__algo-kdqn__layer world=paper"}  # fmt: skip

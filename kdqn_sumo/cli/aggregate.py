@@ -431,6 +431,9 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     for name, g in groups:
         name = name if isinstance(name, tuple) else (name,)
         label = _label(dict(zip(series, name, strict=True)), series)
+        g = g.dropna(subset=[("mean", "ring_density_veh_per_km")])
+        if g.empty:  # a combination of keys no cell has (e.g. a study run in one world only)
+            continue
         g = g.sort_values(("mean", "ring_density_veh_per_km"))
         x = g[("mean", "ring_density_veh_per_km")]
         for ax, (metric, title) in zip(axes, panels, strict=True):
