@@ -97,3 +97,31 @@ def test_against_a_folder_that_is_no_study_is_one_line_and_status_2(tmp_path, cl
     code, _, stderr = cli("report", learner, "--against", tmp_path / "empty")
     assert code == 2 and "not a study folder" in stderr and len(stderr.strip().splitlines()) == 1
     assert not (learner / "paired.csv").exists()
+
+
+def test_density_levels_pair_only_with_the_same_demand(tmp_path):
+    """A density study's levels are variants setting --hdvs / --merge-rate: the same seed's
+    episodes at another level are other traffic, never a pair."""
+    eps = list(range(12))
+
+    def levels(out: Path, who: str, name: str, dist: dict[str, float]) -> Path:
+        out.mkdir(parents=True)
+        _study(out, "run", who, [name], {})
+        record = json.loads((out / "study.json").read_text())
+        record["spec"]["variant"] = [{"name": "L0", "hdvs": 0}, {"name": "L8", "hdvs": 24}]
+        for level, hdvs in (("L0", 0), ("L8", 24)):
+            for seed in (0, 1):
+                cid = f"{who}-{name}__mode-hard__seed-{seed}__{level}"
+                _cell(out / "cells" / cid, "run.csv", eps, [dist[level]] * 12, [0] * 12)
+                record["cells"].append({"id": cid, "status": "done", "seconds": 1.0,
+                                        "commit": "x", "error": "", "flags": {who: name,
+                                        "mode": "hard", "seed": seed, "hdvs": hdvs,
+                                        "variant": level}})  # fmt: skip
+        (out / "study.json").write_text(json.dumps(record))
+        return out
+
+    trained = levels(tmp_path / "a", "policy", "kdqn", {"L0": 150.0, "L8": 30.0})
+    reference = levels(tmp_path / "b", "policy", "faster", {"L0": 190.0, "L8": 25.0})
+    table, _, _ = paired_table(trained, reference)
+    got = {(r.variant, r.ref_variant): r.d_speed_mps for r in table.itertuples()}
+    assert got == {("L0", "L0"): pytest.approx(-4.0), ("L8", "L8"): pytest.approx(0.5)}

@@ -14,7 +14,9 @@ the draw, and it is measured per episode:
   says whether the per-episode differences lean one way beyond chance.
 
 Cells are paired when they agree on every key the two studies share (``mode``, ``world``,
-``hdvs``... but not the policy, the algorithm or the variant) and on the seed. ``paired.csv``
+``hdvs``... but not the policy, the algorithm or the variant), on the seed, and on the demand
+their flags set (``hdvs``, ``merge-rate``, wherever they come from: a density study's levels are
+variants, so the same seed's episodes at another level are not the same traffic). ``paired.csv``
 holds one row per (policy group, reference group); ``paired.md`` the same as tables per mode.
 """
 
@@ -34,6 +36,7 @@ from kdqn_sumo.io import atomic_open, atomic_write_text
 TIE_MPS = 0.1  # [m/s] per-episode speeds closer than this count as a tie
 # What identifies a policy inside a study, never a pairing key.
 POLICY_KEYS = ("algo", "policy", "variant")
+DEMAND_FLAGS = ("hdvs", "merge-rate")  # the traffic a cell's flags set, a pairing condition
 COLUMNS = (
     "d_speed_mps", "d_speed_low", "d_speed_high",
     "d_collision_pct", "d_collision_low", "d_collision_high",
@@ -70,6 +73,15 @@ def pair_cells(a: pd.DataFrame, b: pd.DataFrame) -> dict[str, float]:
     }
 
 
+def _with_demand(cells: pd.DataFrame, record: dict[str, Any]) -> pd.DataFrame:
+    """``cells`` with ``_demand``: the demand flags of each cell's record, as text."""
+    flags = {c["id"]: c.get("flags", {}) for c in record["cells"]}
+    demand = [
+        "/".join(str(flags.get(cid, {}).get(k, "")) for k in DEMAND_FLAGS) for cid in cells["cell"]
+    ]
+    return cells.assign(_demand=demand)
+
+
 def paired_table(study: Path, reference: Path) -> tuple[pd.DataFrame, list[str], list[str]]:
     """One row per (policy group of ``study``, reference group of ``reference``)."""
     from scipy import stats
@@ -78,6 +90,7 @@ def paired_table(study: Path, reference: Path) -> tuple[pd.DataFrame, list[str],
     cells_b, keys_b, rec_b = cell_table(reference)
     if cells_a.empty or cells_b.empty:
         raise UserError(f"no finished cell in {study if cells_a.empty else reference}")
+    cells_a, cells_b = _with_demand(cells_a, rec_a), _with_demand(cells_b, rec_b)
     match = [k for k in keys_a if k in keys_b and k not in POLICY_KEYS]
     who_a = [k for k in keys_a if k not in match]
     who_b = [k for k in keys_b if k not in match]
@@ -100,7 +113,7 @@ def paired_table(study: Path, reference: Path) -> tuple[pd.DataFrame, list[str],
             gb = gb if isinstance(gb, tuple) else (gb,)
             per_seed, va, vb = [], [], []
             for _, ra in fa.iterrows():
-                rb = fb[fb["seed"] == ra["seed"]]
+                rb = fb[(fb["seed"] == ra["seed"]) & (fb["_demand"] == ra["_demand"])]
                 if rb.empty:
                     continue
                 ea = eps(study, ra, rec_a["spec"]["kind"])
