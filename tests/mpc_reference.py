@@ -96,8 +96,8 @@ def select_neighbours(
     A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor (laterally
     between the ego's current offset and the path, widened by half the two widths and a margin),
     ahead of the least the ego can travel and within the most it can travel plus the comfort
-    distance; and it is not behind the ego in its corridor now, nor on the ring past where the
-    ego's path leaves it (``path.leave_s``).
+    distance; and it is not behind the ego in its corridor now, nor behind it on the same approach,
+    nor on the ring past where the ego's path leaves it (``path.leave_s``).
     """
     pred = predict_neighbours(neighbours, cfg)
     if not neighbours:
@@ -113,6 +113,13 @@ def select_neighbours(
     reach = s_max + cfg.d_safe + cfg.time_gap * cfg.v_max
     ahead = (s > s_min[None, :]) & (s <= reach[None, :])
     behind_now = in_corridor[:, 0] & (s[:, 0] <= 0.0)
+    if ego.road is Road.APPROACH:  # behind the ego on its approach, in either lane
+        ux, uy = np.cos(ego.heading), np.sin(ego.heading)
+        behind_now |= np.array([
+            nv.road is Road.APPROACH and nv.arm == ego.arm
+            and (nv.x - ego.x) * ux + (nv.y - ego.y) * uy < -1e-6
+            for nv in neighbours
+        ])  # fmt: skip
     relevant = np.any((in_corridor & ahead)[:, 1:], axis=1) & ~behind_now
     if path.kind is PathKind.RING and np.isfinite(path.leave_s):  # past the ego's exit now
         on_ring = np.array([nv.road is Road.RING and np.hypot(nv.x, nv.y) > 1.0 + 1e-6

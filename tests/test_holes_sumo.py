@@ -49,3 +49,31 @@ def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
         assert info["end_reason"] == "arrived", info["end_reason"]
     finally:
         env.close()
+
+
+# The random policy's episode 457 (hard): its actions are the draws of
+# ``np.random.default_rng(500000)`` after the 13,330 that episodes 0-456 took at commit e6ccf16
+# (results/conflicts). SLOWER to 0 m/s 6.3 m before the yield line at 5 m/s: the MPC kept its
+# distance from a vehicle behind in the other approach lane and accelerated, the ego could no
+# longer stop at the line and entered in front of an HDV circulating on the outer lane (the ego
+# as SUMO's collider). A vehicle behind on the ego's approach is no longer the MPC's neighbour.
+RANDOM_DRAWS_BEFORE_457 = 13330
+
+
+@pytest.mark.slow
+def test_the_random_policys_collider_episode_is_gone() -> None:
+    import numpy as np
+
+    rng = np.random.default_rng(RUN_SEED)
+    rng.integers(5, size=RANDOM_DRAWS_BEFORE_457)
+    env = RoundaboutEnv(mode="hard")
+    try:
+        env.reset(seed=episode_seed(RUN_SEED, 457, held_out=True))
+        done, info = False, {}
+        while not done:
+            _, _, terminated, truncated, info = env.step(int(rng.integers(5)))
+            done = terminated or truncated
+        assert not info["collision"], (info["collision_role"], info["collision_lane"])
+        assert info["end_reason"] == "arrived", info["end_reason"]
+    finally:
+        env.close()

@@ -540,3 +540,34 @@ def test_the_compiled_solver_gives_the_virtual_machines_solutions_bit_for_bit(
     compiled = solutions(MpcController())
     monkeypatch.setenv("KDQN_MPC_JIT", "0")
     assert solutions(MpcController()) == compiled
+
+
+def _approach(vid: str, x: float, y: float, speed: float, lane: int, accel: float = 0.0):
+    """A vehicle on arm 1's approach (y = 2.25 the left lane, 6.25 the right), heading west."""
+    return VehicleState(vid, x, y, speed, -math.pi, Road.APPROACH, None, lane, arm=1, accel=accel)
+
+
+def test_a_vehicle_behind_on_the_same_approach_does_not_push_the_ego_over_its_line() -> None:
+    # Held-out hard episode 457 of results/conflicts (random policy), 6.3 m before the yield
+    # line at 5 m/s with SLOWER to 0 m/s: the MPC held a D_safe constraint with a vehicle
+    # behind in the other approach lane and accelerated (+1.1 m/s^2), so that the ego could no
+    # longer stop at the line and entered in front of a circulating HDV. That vehicle yields at
+    # its own line: it is no neighbour of the MPC, and the ego brakes.
+    ego = dataclasses.replace(_approach("ego", 34.34, 2.25, 4.96, 1, -2.15), exit_arm=2)
+    behind = _approach("behind", 43.13, 6.25, 8.93, 0, -3.30)
+    ring_nbs = [
+        VehicleState("in", 21.93, 1.77, 10.0, -4.70, Road.RING, 1, 1, arm=1, accel=1.56),
+        VehicleState("out", 17.17, 19.51, 12.94, -3.96, Road.RING, 0, 0, arm=1, accel=-1.73),
+    ]
+    path = PathSpec.ring(R_IN)
+    for nbs in ([behind, *ring_nbs], [*ring_nbs, behind]):
+        chosen, _ = select_neighbours(ego, path, nbs, CFG)
+        assert "behind" not in [nbs[i].id for i in chosen]
+        r = MpcController().solve(ego, 0.0, nbs, path)
+        assert "behind" not in r.neighbours
+        assert r.u < -0.5, r.u
+    # the same vehicle ahead of the ego in the other lane is still one
+    ahead = _approach("ahead", 30.0, 6.25, 4.0, 0)
+    chosen, _ = select_neighbours(ego, path, [ahead], CFG)
+    assert chosen == [0]
+    assert MpcController().solve(ego, 0.0, [ahead], path).neighbours == ("ahead",)

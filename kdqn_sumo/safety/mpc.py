@@ -695,8 +695,10 @@ def select_neighbours(
     A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor
     (laterally between the ego's current offset and the path, widened by half the two widths
     and a margin), ahead of the least the ego can travel and within the most it can travel plus
-    the comfort distance; and it is not behind the ego in its corridor now, nor on the ring past
-    where the ego's path leaves it (``path.leave_s``).
+    the comfort distance; and it is not behind the ego in its corridor now, nor behind it on the
+    same approach (in either lane: it yields at its own line, and constraining it would push a
+    yielding ego over its line), nor on the ring past where the ego's path leaves it
+    (``path.leave_s``).
     """
     if not neighbours:
         return [], []
@@ -723,8 +725,17 @@ def select_neighbours(
     lo_out, hi_out = lo - 0.5 * ew - margin - SK, hi + 0.5 * ew + margin + SK
     relevant = []  # (distance now, i, nv, track or None)
     candidates = []  # (i, nv, corridor bounds, in it at every k for sure): to predict
+    approach, ego_arm = ego.road is Road.APPROACH, ego.arm
+    c_e, s_e = math.cos(ego.heading), math.sin(ego.heading)
     for i, nv in enumerate(neighbours):
         x, y = nv.x, nv.y
+        if (
+            approach
+            and nv.road is Road.APPROACH
+            and nv.arm == ego_arm
+            and (x - ex) * c_e + (y - ey) * s_e < -SK
+        ):
+            continue  # behind the ego on its approach: it yields at its own line, as the ego
         rho = hypot(x, y)
         on_ring = nv.road is ring
         if ring_path and on_ring and rho > 1.0 + SK:  # on a circle about the path's centre
