@@ -7,7 +7,9 @@ IDM-following command (:mod:`kdqn_sumo.safety.control`) and the min-TTC metric
 
 Every vehicle follows a path of at most four pieces (:func:`path_of`), a straight approach to its
 merge point, an arc of the ring (the radius easing from its current one to its lane's: lane
-changes, entries), a straight exit connection and the outlet lane. Neighbours keep their speed;
+changes, entries), a straight exit connection and the outlet lane (in the exit junction, an arc
+as two chords). Within 10 m of travel these paths stay within 0.6 m of SUMO's lane shapes on
+the exit lanes, and within 2.5 m on the entry lanes (``tests/test_junction_paths.py``). Neighbours keep their speed;
 those accelerating or braking are also predicted with that acceleration, slow ones on the ring
 also speeding up as IDM would (Sec. IV-A) (:func:`hypotheses`). The ego's speed moves towards a
 candidate's target speed with bounded acceleration (:func:`speed_profile`). Vehicles are oriented
@@ -174,7 +176,9 @@ def path_of(
     * ring (the entry and through junction lanes included): from where it is, easing onto its
       lane's radius; with a known exit, until ``exit_split_deg`` before the exit's axis, then a
       straight connection to the start of the outlet lane of the same index, then that lane;
-    * outlet (the exit junction lanes included): straight along its heading.
+    * outlet: in the exit junction, the circular arc that leaves along its heading and meets
+      the start of its outlet lane (as two chords: SUMO's exit lanes curve), then that lane;
+      on the outlet lane, straight along its heading.
     """
     g = ports or port_geometry(
         geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
@@ -185,6 +189,32 @@ def path_of(
     lane = min(max(lane0 + lane_shift, 0), 1)
     side = geometry.lane_width * (lane - lane0)
     x, y = centre(v, cfg)
+    if v.road is Road.OUTLET and v.arm is not None:
+        # In the exit junction (short of its outlet lane's start): an arc to that start, then
+        # the outlet lane. SUMO's exit lanes curve from the ring's tangent to the arm's
+        # axis; straight along the heading strays up to 5.5 m from them within 10 m.
+        px, py = x - sh * side, y + ch * side
+        tx, ty = g.outlet_start[v.arm][lane]
+        ux, uy = g.axis[v.arm]
+        dx, dy = tx - px, ty - py
+        dist = math.hypot(dx, dy)
+        if dist > 0.5 and dx * ux + dy * uy > 0.0:
+            # The circular arc leaving along the heading through that start, as two chords
+            # (from the arc's middle the second): the tangent-chord angle phi splits in halves.
+            phi = math.atan2(ch * dy - sh * dx, ch * dx + sh * dy)
+            if abs(phi) > 0.5 * math.pi:
+                phi = 0.0  # (heading away from it: the one chord)
+            c1 = 0.5 * dist / math.cos(0.5 * phi)
+            h1 = v.heading + 0.5 * phi
+            mx, my = px + c1 * math.cos(h1), py + c1 * math.sin(h1)
+            c2 = math.hypot(tx - mx, ty - my)
+            code = _code_outlet(v.arm, lane)
+            return (
+                px, py, math.cos(h1), math.sin(h1), c1, NO_LANE,
+                *(0.0, 1.0, 1.0, 1.0, 1.0, 0.0, NO_LANE),
+                *(mx, my, (tx - mx) / c2, (ty - my) / c2, c2),
+                *(tx, ty, ux, uy, code),
+            )  # fmt: skip
     if v.road is Road.OUTLET or (v.road is Road.APPROACH and v.arm is None):
         code = _code_outlet(v.arm, lane) if v.road is Road.OUTLET else NO_LANE
         px, py = x - sh * side, y + ch * side
