@@ -21,8 +21,8 @@ IDM up to MOBIL's b_safe), the safety margin (eq. 41) and the walk of P_t.
 
 While following, the environment calls :func:`kdqn_sumo.safety.control.idm_follow_command`
 every ``follow_period`` SUMO steps for the ego's acceleration;
-:func:`kdqn_sumo.safety.ttc.time_to_collision` gives the ``min_ttc_s`` metric without the
-inspector (:func:`inspect` reports the same number).
+:func:`kdqn_sumo.safety.ttc.time_to_collision` gives the ``min_ttc_s`` metric, which
+:func:`inspect` reports with its decision.
 """
 
 from __future__ import annotations
@@ -38,8 +38,6 @@ from kdqn_sumo.safety.prediction import (
     Scene,
     current_lane,
     ego_half,
-    first_contact,
-    head,
     hypotheses,
     near,
     path_of,
@@ -166,9 +164,13 @@ class InspectorConfig:
     follow_desired_speed: float = 20.0
     # [m] neighbours closer than this enter the relative-angle safety margin (eq. 41).
     margin_radius: float = 15.0
-    # [s] horizon of the time-to-collision metric (min_ttc_s), sampled every prediction_dt /
-    # substeps. Fixed, so that the metric does not change with T_n.
+    # [s] horizon of the time-to-collision metric (min_ttc_s). Fixed, so that the metric does
+    # not change with T_n.
     ttc_horizon_s: float = 5.0
+    # [s] its sampling step: SUMO's. At the prediction's 0.25 s a vehicle crossing the ego's path
+    # at 20 m/s moves a car length between two samples, and their bare rectangles (no margin)
+    # may touch between them unseen.
+    ttc_step_s: float = 0.1
     # IDM parameters (eqs. 26-27): the ego's following mode and the HDVs' predicted braking.
     idm: IdmConfig = field(default_factory=IdmConfig)
 
@@ -195,7 +197,7 @@ class InspectorConfig:
             raise ValueError("entry_join_deg and exit_split_deg need one angle per ring lane")
         for name in ("prediction_dt", "d_safe", "port_end_distance", "ego_accel",
                      "ego_decel", "lane_change_duration", "lane_convergence_time",
-                     "follow_desired_speed", "ttc_horizon_s", "ego_brake_max",
+                     "follow_desired_speed", "ttc_horizon_s", "ttc_step_s", "ego_brake_max",
                      "follower_max_decel", "accel_hypothesis_min", "hdv_desired_speed"):  # fmt: skip
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -548,23 +550,21 @@ def inspect(
     hyps = hypotheses(nbs, geometry, cfg)
     scene, min_ttc = None, math.inf
     if hyps:
-        # One prediction for all candidates plus the constant-speed row of time_to_collision().
-        t = sample_times(cfg, with_ttc=True)
+        t = sample_times(cfg)
         by_lane: dict[int, tuple[float, ...]] = {}  # the ego's path by lane after the action
-        for a in (*candidates, IDLE):
+        for a in candidates:
             lane = lane_after(ego, a, geometry)
             if lane not in by_lane:
                 by_lane[lane] = ego_path(ego, a, geometry, cfg)
         scene = predict(
             ego,
-            [*(by_lane[lane_after(ego, a, geometry)] for a in (*candidates, IDLE))],
-            [*(target_speed_after(target_speed, a, cfg) for a in candidates), max(ego.speed, 0.0)],
-            hyps, geometry, cfg, t, ego_half(ego, cfg), core_from=len(candidates),
-            with_tail=False,
+            [by_lane[lane_after(ego, a, geometry)] for a in candidates],
+            [target_speed_after(target_speed, a, cfg) for a in candidates],
+            hyps, geometry, cfg, t, ego_half(ego, cfg),
         )  # fmt: skip
-        min_ttc = first_contact(scene, len(candidates), len(nbs))
-        half_len = np.array([0.5 * (ego.length + n.length) for n, _, _ in hyps])
-        scene = head(scene, len(candidates), cfg.horizon_steps * cfg.substeps + 1, half_len, cfg)
+        from kdqn_sumo.safety.ttc import time_to_collision  # the metric builds on this module
+
+        min_ttc = time_to_collision(ego, nbs, geometry, cfg)
     # P_t: equal scores are ordered by the safety margin of eq. 41, i.e. a later first
     # overlap, then a wider relative angle to the close neighbours.
     row_of = {a: i for i, a in enumerate(candidates)}

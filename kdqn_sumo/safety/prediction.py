@@ -442,38 +442,10 @@ def tail_risk(
     return same & (lon[:, :, -1] < 0.0) & (dv > 0.0) & (need > cfg.follower_max_decel)
 
 
-def sample_times(cfg: InspectorConfig, with_ttc: bool = False) -> np.ndarray:
-    """Prediction instants [s]: every prediction_dt / substeps over T_n steps (and, with
-    ``with_ttc``, at least over the time-to-collision horizon)."""
+def sample_times(cfg: InspectorConfig) -> np.ndarray:
+    """Prediction instants [s]: every prediction_dt / substeps over T_n steps."""
     step = cfg.prediction_dt / cfg.substeps
-    n = cfg.horizon_steps * cfg.substeps
-    if with_ttc:
-        n = max(n, math.ceil(cfg.ttc_horizon_s / step - 1e-9))
-    return np.arange(n + 1, dtype=float) * step
-
-
-def head(scene: Scene, n_ego: int, k: int, half_len: np.ndarray, cfg: InspectorConfig) -> Scene:
-    """The first ``n_ego`` ego rows and ``k`` instants of a scene (views, without ``core``);
-    ``half_len`` (N,) is the ego's plus each neighbour's half length [m]."""
-    e, c, ve, vn = (
-        scene.ego_code[:n_ego, :k],
-        scene.nb_code[:, :k],
-        scene.v_ego[:n_ego, :k],
-        scene.v_nb[:, :k],
-    )
-    lon, dist = scene.lon[:n_ego, :, :k], scene.dist[:n_ego, :, :k]
-    return Scene(
-        scene.t[:k], scene.s_ego[:n_ego, :k], ve, vn, e, c, scene.overlap[:n_ego, :, :k], None, 0,
-        lon, scene.lat[:n_ego, :, :k], dist, tail_risk(e, c, ve, vn, lon, dist, half_len, cfg),
-    )  # fmt: skip
-
-
-def first_contact(scene: Scene, row: int, n_nb: int) -> float:
-    """First instant [s] at which ego row ``row``'s bare rectangle touches one of the first
-    ``n_nb`` neighbour rows (inf if never)."""
-    assert scene.core is not None
-    hit = scene.core[row - scene.core_from, :n_nb].any(axis=0)
-    return float(scene.t[np.argmax(hit)]) if hit.any() else math.inf
+    return np.arange(cfg.horizon_steps * cfg.substeps + 1, dtype=float) * step
 
 
 def hypotheses(

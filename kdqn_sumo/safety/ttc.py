@@ -1,9 +1,9 @@
 """The min-TTC metric (``min_ttc_s`` of the per-episode CSV): the inspector's prediction model
 (:mod:`kdqn_sumo.safety.prediction`) at constant speeds, bare rectangles.
 
-With the inspector on, :func:`kdqn_sumo.safety.inspector.inspect` reports the same number (one
-prediction for its candidates and this constant-speed row); without it the environment calls
-:func:`time_to_collision` itself.
+:func:`kdqn_sumo.safety.inspector.inspect` reports it with its decision; without the inspector
+the environment calls :func:`time_to_collision` itself. It samples every SUMO step, finer than
+the inspector's prediction (whose expanded rectangles cover the gaps between its samples).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from kdqn_sumo.safety.inspector import Action, InspectorConfig, ego_path
-from kdqn_sumo.safety.prediction import Paths, evaluate_paths, near, overlaps, path_of, sample_times
+from kdqn_sumo.safety.prediction import Paths, evaluate_paths, near, overlaps, path_of
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import VehicleState
 
@@ -29,7 +29,7 @@ def time_to_collision(
 
     Every vehicle within ``d_safe`` keeps its current speed along its path (the ego along its
     route to ``exit_arm``, keeping its lane); plain 4.7 m x 2.1 m rectangles (no margin);
-    sampled every ``prediction_dt / substeps`` up to ``ttc_horizon_s``. ``inf`` when no contact
+    sampled every ``ttc_step_s`` up to ``ttc_horizon_s``. ``inf`` when no contact
     within the horizon, 0 when they already touch. It does not depend on T_n, so it is
     comparable across the sweep and with the inspector switched off;
     :func:`kdqn_sumo.safety.inspector.inspect` reports the same number as ``min_ttc_s``.
@@ -39,8 +39,9 @@ def time_to_collision(
     if not nbs:
         return math.inf
     # The constant-speed case of predict, without its speed profiles, tail check and expanded
-    # boundary: s = v t exactly as speed_profile gives it, so the number is the same.
-    t = sample_times(cfg, with_ttc=True)
+    # boundary, every ttc_step_s.
+    n = math.ceil(cfg.ttc_horizon_s / cfg.ttc_step_s - 1e-9)
+    t = np.arange(n + 1, dtype=float) * cfg.ttc_step_s
     paths = Paths.of(
         [
             ego_path(ego, int(Action.IDLE), geometry, cfg),
