@@ -51,3 +51,25 @@ def test_reward_gap_pairs_the_episodes_of_two_run_studies():
 def test_density_table_has_a_row_per_level():
     out = _script("density_table.py", "results/density").splitlines()
     assert [line.split("|")[1].strip() for line in out[2:]] == [f"L{k}" for k in range(9)]
+
+
+def test_table2_pairs_every_ablation_variant_with_the_whole_stack_of_its_seed():
+    out = _script("table2.py").splitlines()
+    rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in out[2:]}
+    assert list(rows) == ["whole stack (T_n = 8)", "without MPC", "without inspector",
+                          "without route planner", "T_n = 0", "T_n = 3", "T_n = 6"]  # fmt: skip
+    assert [c.strip() for c in rows["without MPC"][:2]] == ["9", "22.88"]  # the paper's
+    # seed 0's paired speed difference, from the two cells' held-out episodes
+    cells = ROOT / "results" / "ablation" / "cells"
+    runs = {
+        v: pd.read_csv(cells / f"seed-0__algo-kdqn__mode-hard__{v}" / "eval.csv")
+        for v in ("full", "no-inspector")
+    }
+    m = runs["no-inspector"].merge(runs["full"], on="episode_seed", suffixes=("_v", "_f"))
+    d0 = m.distance_m_v.sum() / m.sim_time_s_v.sum() - m.distance_m_f.sum() / m.sim_time_s_f.sum()
+    seeds = int(rows["without inspector"][-1])
+    if seeds == 1:
+        assert rows["without inspector"][-2].strip() == f"{d0:+.2f} (1 seed)"
+    else:
+        assert rows["without inspector"][-2].strip().startswith("+")  # it drives faster
+        assert d0 > 0.0
