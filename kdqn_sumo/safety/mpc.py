@@ -40,7 +40,8 @@ counter-clockwise on the circle through their current position, others straight 
 heading. Only the neighbours that matter get a constraint (at most ``max_neighbours``, nearest
 first): those predicted inside the ego's corridor, ahead of where the ego can be, and not behind
 it now (a follower is the follower's business; constraining the ego by it would make the problem
-infeasible whenever a follower closes in).
+infeasible whenever a follower closes in), nor behind it on its approach in the other lane (it
+yields at its own line; its constraint pushed a yielding ego over its line, issue 14).
 
 Timing (numbers in :class:`MpcConfig`): N_p = 10 at the SUMO step of 0.1 s looks only 1 s ahead,
 while braking from 20 m/s at 6 m/s^2 takes 3.3 s and 33 m. dt = 0.3 s gives a 3 s look-ahead (a
