@@ -9,9 +9,10 @@ Every vehicle follows a path of at most four pieces (:func:`path_of`), a straigh
 merge point, an arc of the ring (the radius easing from its current one to its lane's: lane
 changes, entries), a straight exit connection and the outlet lane (in the exit junction, an arc
 as two chords). Within 10 m of travel these paths stay within 0.6 m of SUMO's lane shapes on
-the exit lanes, and within 2.5 m on the entry lanes (``tests/test_junction_paths.py``). Neighbours keep their speed;
-those accelerating or braking are also predicted with that acceleration, slow ones on the ring
-also speeding up as IDM would (Sec. IV-A) (:func:`hypotheses`). The ego's speed moves towards a
+the exit lanes, and within 2.5 m on the entry lanes (``tests/test_junction_paths.py``).
+Neighbours keep their speed; those accelerating or braking are also predicted with that
+acceleration, slow ones on the ring also speeding up as IDM would (Sec. IV-A)
+(:func:`hypotheses`). The ego's speed moves towards a
 candidate's target speed with bounded acceleration (:func:`speed_profile`). Vehicles are oriented
 rectangles; :func:`overlaps` is a separating-axis test of the ego's (expanded) rectangle against
 the neighbours' at every sampled instant. :func:`predict` puts these together for a set of ego
@@ -419,9 +420,7 @@ class Scene:
     lon: np.ndarray  # (A, N, K)
     lat: np.ndarray  # (A, N, K)
     dist: np.ndarray  # (A, N, K)
-    tail: (
-        np.ndarray | None
-    )  # (A, N) an HDV still closing on the ego from behind at the horizon's end
+    tail: np.ndarray  # (A, N) an HDV still closing on the ego from behind at the horizon's end
     #                   would have to brake harder than follower_max_decel (see tail_risk)
 
 
@@ -484,7 +483,6 @@ def predict(
     ego_rates: tuple[np.ndarray, np.ndarray] | None = None,
     core_from: int | None = None,
     rows: dict[str, tuple[float, ...]] | None = None,
-    with_tail: bool = True,
 ) -> Scene:
     """Sample every ego candidate (A rows) and every neighbour hypothesis (N rows, see
     :func:`hypotheses`) at times ``t`` and test overlaps.
@@ -492,8 +490,7 @@ def predict(
     ``ego_rates`` are the (acceleration, braking) [m/s^2] of each ego row, > 0; default the
     config's ``ego_accel`` / ``ego_decel``. ``core_from`` also tests the bare ego rectangle, for
     the ego rows from that one on.
-    ``rows`` caches the neighbours' paths by id across calls on one scene. ``with_tail=False``
-    leaves ``Scene.tail`` out (None: a caller that takes the :func:`head` of the scene).
+    ``rows`` caches the neighbours' paths by id across calls on one scene.
     """
     n_a = len(ego_rows)
     nbs = [n for n, _, _ in hyps]
@@ -522,10 +519,8 @@ def predict(
     overlap, core_ov, lon, lat, dist = overlaps(
         z[:n_a], u[:n_a], e_half, z[n_a:], u[n_a:], n_half, e_core, core_from or 0
     )
-    tail = None
-    if with_tail:
-        half_len = 0.5 * (ego.length + n_half[0][:, 0] * 2.0)
-        tail = tail_risk(code[:n_a], code[n_a:], v_e, v_n, lon, dist, half_len, cfg)
+    half_len = 0.5 * (ego.length + n_half[0][:, 0] * 2.0)
+    tail = tail_risk(code[:n_a], code[n_a:], v_e, v_n, lon, dist, half_len, cfg)
     return Scene(
         t, s_e, v_e, v_n, code[:n_a], code[n_a:], overlap, core_ov, core_from or 0, lon, lat, dist,
         tail,
