@@ -383,3 +383,22 @@ def test_observe_lane_adds_the_ego_lane_after_the_ego_features_and_changes_nothi
     assert lane0[8] == 1.0 and lane1[8] == 0.0
     for plain, lane in ((plain0, lane0), (plain1, lane1)):
         assert np.array_equal(np.delete(lane, 8), plain)
+
+
+def test_a_neighbour_knows_its_outlet_once_it_is_less_than_a_lap_away(env):
+    # SUMO's HDVs follow their routes; the circulating ones lap the ring before they leave.
+    env.reset(seed=3)
+    known = unknown = 0
+    for _ in range(8):
+        env.step(IDLE)
+        for n in env.adapter.neighbours():
+            route = libsumo.vehicle.getRoute(n.id)
+            left = len(route) - 1 - libsumo.vehicle.getRouteIndex(n.id)  # edges after this one
+            assert route[-1].startswith("out")
+            if left <= 2 * env.geo.n_arms - 2:  # its arm's next diverge is the one it leaves by
+                assert n.exit_arm == int(route[-1][3:])
+                known += 1
+            else:
+                assert n.exit_arm is None
+                unknown += 1
+    assert known > 0 and unknown > 0

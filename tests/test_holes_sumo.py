@@ -51,24 +51,37 @@ def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
         env.close()
 
 
-# The random policy's episode 457 (hard): its actions are the draws of
-# ``np.random.default_rng(500000)`` after the 13,330 that episodes 0-456 took at commit e6ccf16
-# (results/conflicts). SLOWER to 0 m/s 6.3 m before the yield line at 5 m/s: the MPC kept its
-# distance from a vehicle behind in the other approach lane and accelerated, the ego could no
-# longer stop at the line and entered in front of an HDV circulating on the outer lane (the ego
-# as SUMO's collider). A vehicle behind on the ego's approach is no longer the MPC's neighbour.
-RANDOM_DRAWS_BEFORE_457 = 13330
+# The random policy's collider episodes: their actions are the draws of
+# ``np.random.default_rng(500000)`` after those the episodes before them took (results/conflicts).
+# * hard 457 (at commit e6ccf16: 13,330 draws before it): SLOWER to 0 m/s 6.3 m before the
+#   yield line at 5 m/s; the MPC kept its distance from a vehicle behind in the other approach
+#   lane and accelerated, the ego could no longer stop at the line and entered in front of an
+#   HDV circulating on the outer lane (the ego as SUMO's collider). A vehicle behind on the
+#   ego's approach is no longer the MPC's neighbour.
+# * normal 833 (at commit b906469: 17,041 draws before it): the ego, entering the inner lane
+#   from the left approach lane, followed an HDV on the inner lane whose outlet was the next
+#   one; just past the junction that HDV changed to the outer lane (SUMO's strategic change:
+#   its HDVs leave from the outer lane) across the ego's entry curve, and the ego's front met its
+#   side. The prediction now has such an HDV change lanes as well (``exit_change_reach_deg``).
+RANDOM_COLLIDERS = [("hard", 457, 13330), ("normal", 833, 17041)]
 
 
 @pytest.mark.slow
-def test_the_random_policys_collider_episode_is_gone() -> None:
+@pytest.mark.parametrize(
+    ("mode", "episode", "draws_before"),
+    RANDOM_COLLIDERS,
+    ids=[f"{m}-{e}" for m, e, _ in RANDOM_COLLIDERS],
+)
+def test_the_random_policys_collider_episodes_are_gone(
+    mode: str, episode: int, draws_before: int
+) -> None:
     import numpy as np
 
     rng = np.random.default_rng(RUN_SEED)
-    rng.integers(5, size=RANDOM_DRAWS_BEFORE_457)
-    env = RoundaboutEnv(mode="hard")
+    rng.integers(5, size=draws_before)
+    env = RoundaboutEnv(mode=mode)
     try:
-        env.reset(seed=episode_seed(RUN_SEED, 457, held_out=True))
+        env.reset(seed=episode_seed(RUN_SEED, episode, held_out=True))
         done, info = False, {}
         while not done:
             _, _, terminated, truncated, info = env.step(int(rng.integers(5)))

@@ -32,6 +32,7 @@ from kdqn_sumo.safety.inspector import (
     priority_list,
     target_speed_after,
 )
+from kdqn_sumo.safety.prediction import hypotheses
 from kdqn_sumo.safety.ttc import time_to_collision
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
@@ -169,6 +170,34 @@ def test_entry_conflict_the_ego_yields_at_the_line_instead_of_lowering_its_targe
     # committed (too close to stop at the line): Alg. 2's replacement stands
     close = on_approach("ego", 0, 0, CFG.port_end_distance + 2.0, 12.0, exit_arm=2)
     assert not can_stop_at_line(close, G)
+
+
+def changes(hdv: VehicleState, cfg: InspectorConfig = CFG) -> list:
+    """The hypotheses of ``hdv`` that change its lane."""
+    return [h for h in hypotheses([hdv], G, cfg) if h.lane_shift != 0]
+
+
+def test_an_inner_lane_hdv_whose_exit_is_next_may_change_into_the_entry_lane() -> None:
+    # An HDV on the inner lane at the ego's arm, as fast as the ego: kept in its lane it passes
+    # the ego's entry to the outer lane. But SUMO's HDVs leave from the outer lane: one whose
+    # outlet is the next one changes to it on the way there (results/conflicts, normal 833).
+    ego = on_approach("ego", 0, 0, 34.0, 6.0, exit_arm=2)
+    angle = math.degrees(G.arm_angle(0))
+    for exit_arm in (None, 3):  # unknown, or three quarters of the ring on: keeps its lane
+        hdv = on_ring("h", angle, 1, 12.0, exit_arm=exit_arm)
+        assert changes(hdv) == []
+        assert decide(ego, [hdv], FASTER, 10.0).reason == "pass"
+    hdv = on_ring("h", angle, 1, 12.0, exit_arm=1)
+    assert [(h.accel, h.v_end) for h in changes(hdv)] == [(0.0, 12.0)]  # at constant speed
+    dec = decide(ego, [hdv], FASTER, 10.0)
+    assert dec.follow_idm and dec.assessments[0].conflicts == ("h",)
+    assert dec.assessments[0].kind == "crossing"
+    # on the outer lane already, or with the hypothesis off: nothing more
+    assert changes(on_ring("h", angle, 0, 12.0, exit_arm=1)) == []
+    assert changes(hdv, replace(CFG, exit_change_reach_deg=0.0)) == []
+    assert decide(ego, [hdv], FASTER, 10.0, cfg=replace(CFG, exit_change_reach_deg=0.0)).reason == (
+        "pass"
+    )
 
 
 def test_entry_with_a_far_hdv_is_let_through() -> None:

@@ -73,3 +73,11 @@ def test_table2_pairs_every_ablation_variant_with_the_whole_stack_of_its_seed():
     else:
         assert rows["without inspector"][-2].strip().startswith("+")  # it drives faster
         assert d0 > 0.0
+
+
+def test_hdv_exit_lanes_counts_the_lanes_sumos_hdvs_leave_from():
+    out = _script("hdv_exit_lanes.py", "--episodes", "1", "--seconds", "30").splitlines()
+    outer, inner = (int(w.rstrip(",")) for w in out[1].split() if w.rstrip(",").isdigit())
+    assert outer > inner >= 0  # most leave from the outer lane
+    changes = {line.split(": ")[0]: int(line.split(": ")[1]) for line in out[2:]}
+    assert changes.get("lane changes 1 -> 0 on the other ring edge", 0) == 0

@@ -232,7 +232,7 @@ def idm_follow_command(
     #    entry, counts: IDM from its present distance does not see it crossing.)
     hyps = hypotheses(nbs, geometry, cfg)
     t = sample_times(cfg)
-    rows: dict[str, tuple[float, ...]] = {}
+    rows: dict[tuple[str, int], tuple[float, ...]] = {}
 
     def predicted(profiles: list[float]) -> Scene:
         """The prediction of constant-acceleration profiles (one ego row each)."""
@@ -257,7 +257,7 @@ def idm_follow_command(
         assert scene.core is not None
         first, contact, ahead = math.inf, math.inf, False
         for j in np.flatnonzero(scene.overlap[i].any(axis=1) | scene.tail[i]):
-            nb, a_hyp, _ = hyps[int(j)]
+            nb, a_hyp = hyps[int(j)].vehicle, hyps[int(j)].accel
             if nb.id == leader_id and a <= acc + 1e-9:
                 continue  # followed by IDM (a faster command closes on it: judged)
             if committed and a_hyp != 0.0 and nb.speed < _STANDING:

@@ -151,6 +151,12 @@ class InspectorConfig:
     # [m/s] desired speed of the HDVs in the prediction (IDM, Sec. IV-A): the paper's mean HDV
     # speed.
     hdv_desired_speed: float = 20.0
+    # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
+    # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
+    # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
+    # instantaneous change) on the ring edge before their exit. 90 deg: once the next exit
+    # is theirs (the ring's four arms). 0: no such hypothesis.
+    exit_change_reach_deg: float = 90.0
     # [m] a yielding ego stops with its front at the end of its approach lane (SUMO's stop line,
     # where HDVs wait); up to this far past it, it still counts as waiting there.
     stop_line_tolerance: float = 1.0
@@ -204,7 +210,7 @@ class InspectorConfig:
         for name in ("margin_lateral", "margin_longitudinal",
                      "follower_min_gap", "margin_radius", "alpha_policy", "alpha_lane",
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
-                     "stop_line_tolerance"):  # fmt: skip
+                     "stop_line_tolerance", "exit_change_reach_deg"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 
@@ -603,7 +609,7 @@ def inspect(
             pairs = np.flatnonzero(ov.any(axis=1) | scene.tail[i])
             first_k = np.where(ov[pairs].any(axis=1), np.argmax(ov[pairs], axis=1), ov.shape[1])
             for j in pairs[np.argsort(first_k, kind="stable")]:
-                nb = hyps[int(j)][0]
+                nb = hyps[int(j)].vehicle
                 res = classify_pair(scene, i, int(j), nb, ego, keep, cfg)
                 if res.status is Status.SAFE:
                     continue

@@ -27,7 +27,7 @@ import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -447,27 +447,55 @@ def sample_times(cfg: InspectorConfig) -> np.ndarray:
     return np.arange(cfg.horizon_steps * cfg.substeps + 1, dtype=float) * step
 
 
+class Hypothesis(NamedTuple):
+    """One predicted future of a neighbour (:func:`hypotheses`)."""
+
+    vehicle: VehicleState
+    accel: float  # [m/s^2] held until ``v_end``
+    v_end: float  # [m/s]
+    lane_shift: int = 0  # ring lanes it changes by at once (-1: inner to outer)
+
+
 def hypotheses(
     nbs: Sequence[VehicleState], geometry: RoundaboutGeometry, cfg: InspectorConfig
-) -> list[tuple[VehicleState, float, float]]:
-    """Predicted futures of the neighbours: (vehicle, acceleration [m/s^2], final speed [m/s]).
+) -> list[Hypothesis]:
+    """Predicted futures of the neighbours, each along its path to its outlet (``exit_arm``,
+    when known; round the ring otherwise).
 
-    Every neighbour at constant speed. One that accelerates or brakes noticeably also with its
-    current acceleration, held for ``accel_hold_time``. One on the ring slower than
-    ``hdv_desired_speed`` also speeding up to it as IDM would on a free road (Sec. IV-A): a
-    queue dissolving, an HDV accelerating out of an entry. All of them must be clear.
+    Every neighbour at constant speed in its lane. One that accelerates or brakes noticeably
+    also with its current acceleration, held for ``accel_hold_time``. One on the ring slower
+    than ``hdv_desired_speed`` also speeding up to it as IDM would on a free road (Sec. IV-A): a
+    queue dissolving, an HDV accelerating out of an entry. One on the inner ring lane whose
+    outlet is within ``exit_change_reach_deg`` also changing to the outer lane now, at constant
+    speed (SUMO's HDVs leave from the outer lane). All of them must be clear.
     """
     cap = geometry.speed_limit
-    out = [(n, 0.0, max(n.speed, 0.0)) for n in nbs]
+    out = [Hypothesis(n, 0.0, max(n.speed, 0.0)) for n in nbs]
+    reach = math.radians(cfg.exit_change_reach_deg)
+    split = None
     for n in nbs:
         v = max(n.speed, 0.0)
         if abs(n.accel) >= cfg.accel_hypothesis_min:
-            out.append((n, n.accel, min(max(v + n.accel * cfg.accel_hold_time, 0.0), max(cap, v))))
+            out.append(
+                Hypothesis(
+                    n, n.accel, min(max(v + n.accel * cfg.accel_hold_time, 0.0), max(cap, v))
+                )
+            )
         v_d = min(cfg.hdv_desired_speed, cap)
         if n.road is Road.RING and v < v_d - 1.0:
             a_up = idm_acceleration(v, v_d, None, None, cfg.idm)
             if a_up >= cfg.accel_hypothesis_min and n.accel < a_up - cfg.accel_hypothesis_min:
-                out.append((n, a_up, v_d))
+                out.append(Hypothesis(n, a_up, v_d))
+        if reach > 0.0 and n.road is Road.RING and n.exit_arm is not None:
+            if current_lane(n, geometry) == 1:
+                split = (
+                    split
+                    or port_geometry(
+                        geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
+                    ).split
+                )
+                if (split[n.exit_arm][0] - math.atan2(n.y, n.x)) % TWO_PI <= reach:
+                    out.append(Hypothesis(n, 0.0, v, -1))
     return out
 
 
@@ -475,7 +503,7 @@ def predict(
     ego: VehicleState,
     ego_rows: Sequence[tuple[float, ...]],
     ego_targets: Sequence[float],
-    hyps: Sequence[tuple[VehicleState, float, float]],
+    hyps: Sequence[Hypothesis],
     geometry: RoundaboutGeometry,
     cfg: InspectorConfig,
     t: np.ndarray,
@@ -490,24 +518,28 @@ def predict(
     ``ego_rates`` are the (acceleration, braking) [m/s^2] of each ego row, > 0; default the
     config's ``ego_accel`` / ``ego_decel``. ``core_from`` also tests the bare ego rectangle, for
     the ego rows from that one on.
-    ``rows`` caches the neighbours' paths by id across calls on one scene.
+    ``rows`` caches the neighbours' paths by (id, lane shift) across calls on one scene.
     """
     n_a = len(ego_rows)
-    nbs = [n for n, _, _ in hyps]
+    nbs = [h.vehicle for h in hyps]
     rows = {} if rows is None else rows
     ports = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
-    for n in nbs:
-        if n.id not in rows:
-            rows[n.id] = path_of(n, geometry, cfg, exit_arm=n.exit_arm, ports=ports)
-    paths = Paths.of([*ego_rows, *(rows[n.id] for n in nbs)])
+    keys = [(h.vehicle.id, h.lane_shift) for h in hyps]
+    for h, key in zip(hyps, keys, strict=True):
+        if key not in rows:
+            rows[key] = path_of(
+                h.vehicle, geometry, cfg, lane_shift=h.lane_shift, exit_arm=h.vehicle.exit_arm,
+                ports=ports,
+            )  # fmt: skip
+    paths = Paths.of([*ego_rows, *(rows[key] for key in keys)])
     if ego_rates is None:
         ego_rates = (np.full(n_a, cfg.ego_accel), np.full(n_a, cfg.ego_decel))
     s_e, v_e = speed_profile(
         max(ego.speed, 0.0), np.asarray(ego_targets, dtype=float), *ego_rates, t
     )
     v0 = np.array([max(n.speed, 0.0) for n in nbs], dtype=float)
-    acc = np.array([a for _, a, _ in hyps], dtype=float)
-    v_end = np.array([v for _, _, v in hyps], dtype=float)
+    acc = np.array([h.accel for h in hyps], dtype=float)
+    v_end = np.array([h.v_end for h in hyps], dtype=float)
     rate = np.maximum(np.abs(acc), 1e-6)
     s_n, v_n = speed_profile(v0, v_end, rate, rate, t)
     z, u, code = evaluate_paths(paths, np.concatenate([s_e, s_n], axis=0))

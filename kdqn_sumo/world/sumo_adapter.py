@@ -65,6 +65,7 @@ _CTX_VARS = (
     libsumo.VAR_LANE_ID,
     libsumo.VAR_LANE_INDEX,
     libsumo.VAR_ACCELERATION,
+    libsumo.VAR_ROUTE_INDEX,
 )
 
 # Keys of the ego's subscription results (:meth:`SumoAdapter.ego_raw`) and libsumo's error for a
@@ -212,6 +213,7 @@ class SumoAdapter:
             raise UserError(
                 f"{self.net_file} is not a kdqn_sumo roundabout network (no known edges)"
             )
+        self._n_arms = len({i.arm for i in self.lanes.values() if i.road is Road.APPROACH})
         if gui_delay_ms < 0:
             raise UserError(f"the GUI delay must be >= 0 ms, got {gui_delay_ms}")
         if gui:
@@ -231,6 +233,8 @@ class SumoAdapter:
         self.time = 0.0
         self._steps = 0  # SUMO steps since the last load: subscription results change with it
         self._neigh_cache: tuple[int, list[VehicleState]] | None = None
+        # each vehicle's (outlet arm, number of route edges), read once from its route
+        self._routes: dict[str, tuple[int | None, int]] = {}
 
     # --- life cycle ------------------------------------------------------------------------
 
@@ -303,6 +307,7 @@ class SumoAdapter:
         self._ego_subscribed = False
         self.time = 0.0
         self._neigh_cache = None
+        self._routes = {}  # (ids are used again in the next episode, with other routes)
 
     def _load_libsumo(self, args: list[str], route_file: Path) -> None:
         global _ACTIVE
@@ -555,9 +560,30 @@ class SumoAdapter:
         if cache is not None and cache[0] == self._steps:
             return cache[1]
         ctx = self._sim.vehicle.getContextSubscriptionResults(EGO_ID)
-        out = [self._state(vid, raw) for vid, raw in ctx.items() if vid != EGO_ID]
+        out = [
+            self._state(vid, raw, exit_arm=self._exit_of(vid, raw[libsumo.VAR_ROUTE_INDEX]))
+            for vid, raw in ctx.items()
+            if vid != EGO_ID
+        ]
         self._neigh_cache = (self._steps, out)
         return out
+
+    def _exit_of(self, vid: str, route_index: int) -> int | None:
+        """The arm by which vehicle ``vid`` leaves, once that is less than a lap away: the
+        outlet that ends its SUMO route (HDV routes do not change) when at most
+        ``2 n_arms - 2`` edges of the route are left after its current one (``route_index``);
+        None before that (a circulating HDV laps the ring several times, passing its outlet) or
+        for a route that ends elsewhere. (From the ring edge after its outlet's merge on: the
+        next diverge of that arm is the one it leaves by.)"""
+        route = self._routes.get(vid)
+        if route is None:
+            edges = self._sim.vehicle.getRoute(vid)
+            arm = int(edges[-1][3:]) if edges[-1].startswith("out") else None
+            self._routes[vid] = route = (arm, len(edges))
+        arm, n_edges = route
+        if arm is None or n_edges - 1 - route_index > 2 * self._n_arms - 2:
+            return None
+        return arm
 
     def set_ego_speed(self, speed: float, lane_id: str = "") -> None:
         """Command the ego's ground speed for the next step [m/s] (converted to SUMO's speed on
