@@ -51,6 +51,26 @@ def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
         env.close()
 
 
+# The floors' always-FASTER, normal mode, run seed 0, held-out episode 82 (at a623a06 and before,
+# the ego as SUMO's collider): from its right approach lane at 18 m/s, the ego merged into the
+# outer lane just behind an HDV at 24 m/s, which slowed to 20 m/s; the ego's front met its rear in
+# the entry's curve. The prediction now also has a ring HDV faster than the HDVs' desired speed
+# slowing to it.
+@pytest.mark.slow
+def test_merging_behind_a_slowing_hdv_no_longer_collides() -> None:
+    env = RoundaboutEnv(mode="normal")
+    try:
+        env.reset(seed=episode_seed(0, 82, held_out=True))
+        done, info = False, {}
+        while not done:
+            _, _, terminated, truncated, info = env.step(FASTER)
+            done = terminated or truncated
+        assert not info["collision"], (info["collision_role"], info["collision_lane"])
+        assert info["end_reason"] == "arrived", info["end_reason"]
+    finally:
+        env.close()
+
+
 # The random policy's collider episodes: their actions are the draws of
 # ``np.random.default_rng(500000)`` after those the episodes before them took (results/conflicts).
 # * hard 457 (at commit e6ccf16: 13,330 draws before it): SLOWER to 0 m/s 6.3 m before the

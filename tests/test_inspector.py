@@ -200,6 +200,26 @@ def test_an_inner_lane_hdv_whose_exit_is_next_may_change_into_the_entry_lane() -
     )
 
 
+def test_merging_behind_a_fast_hdv_counts_on_it_slowing_to_its_desired_speed() -> None:
+    # The ego, 18 m/s on its approach, merges into the outer lane just behind an HDV at 24 m/s.
+    # At constant speed the HDV pulls away; but SUMO's HDVs slow to their desired speed (IDM,
+    # Sec. IV-A), and the ego would close on it in the entry's curve (the floors' always-FASTER,
+    # normal mode, seed 0, episode 82: the ego as SUMO's collider).
+    ego = on_approach("ego", 0, 0, 45.0, 18.0, exit_arm=2)
+    hdv = on_ring("h", math.degrees(G.arm_angle(0)), 0, 24.0)
+    slowing = [h for h in hypotheses([hdv], G, CFG) if h.accel < 0.0]
+    assert [(h.v_end, h.lane_shift) for h in slowing] == [(CFG.hdv_desired_speed, 0)]
+    assert slowing[0].accel == pytest.approx(idm_acceleration(24.0, 20.0, None, None, CFG.idm))
+    dec = decide(ego, [hdv], FASTER, 20.0)
+    assert dec.follow_idm and dec.reason == "follow leader (FASTER leader h)"
+    # an HDV that is not faster than the HDVs' desired speed keeps pulling away
+    assert decide(ego, [hdv], FASTER, 20.0, cfg=replace(CFG, hdv_desired_speed=25.0)).reason == (
+        "pass"
+    )
+    # one already braking that hard is predicted with its own braking instead
+    assert not [h for h in hypotheses([replace(hdv, accel=-3.5)], G, CFG) if h.v_end == 20.0]
+
+
 def test_entry_with_a_far_hdv_is_let_through() -> None:
     for hdv in (on_ring("h", 90.0, 0, 20.0), on_ring("h", -120.0, 0, 20.0)):  # far, or past
         dec = decide(entering_ego(), [hdv], FASTER, 10.0)

@@ -465,7 +465,8 @@ def hypotheses(
     Every neighbour at constant speed in its lane. One that accelerates or brakes noticeably
     also with its current acceleration, held for ``accel_hold_time``. One on the ring slower
     than ``hdv_desired_speed`` also speeding up to it as IDM would on a free road (Sec. IV-A): a
-    queue dissolving, an HDV accelerating out of an entry. One on the inner ring lane whose
+    queue dissolving, an HDV accelerating out of an entry; one faster than it also slowing down
+    to it as IDM would (an HDV ahead of a merging ego closes the gap). One on the inner ring lane whose
     outlet is within ``exit_change_reach_deg`` also changing to the outer lane now, at constant
     speed (SUMO's HDVs leave from the outer lane). All of them must be clear.
     """
@@ -486,6 +487,10 @@ def hypotheses(
             a_up = idm_acceleration(v, v_d, None, None, cfg.idm)
             if a_up >= cfg.accel_hypothesis_min and n.accel < a_up - cfg.accel_hypothesis_min:
                 out.append(Hypothesis(n, a_up, v_d))
+        elif n.road is Road.RING and v > v_d + 1.0:
+            a_dn = idm_acceleration(v, v_d, None, None, cfg.idm)
+            if a_dn <= -cfg.accel_hypothesis_min and n.accel > a_dn + cfg.accel_hypothesis_min:
+                out.append(Hypothesis(n, a_dn, v_d))
         if reach > 0.0 and n.road is Road.RING and n.exit_arm is not None:
             if current_lane(n, geometry) == 1:
                 split = (
