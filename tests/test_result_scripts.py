@@ -21,11 +21,14 @@ def _script(name: str, *args: str) -> str:
 
 
 def test_table3_sets_the_papers_figures_beside_the_comparisons():
-    out = _script("table3.py").splitlines()
+    # (the README's table: the comparison of the layer of e6ccf16 with its floors, while
+    # results/comparison is being re-made)
+    out = _script("table3.py", "--comparison", "results/comparison/e6ccf16",
+                  "--floors", "results/floors/e6ccf16").splitlines()  # fmt: skip
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in out[2:]}
     assert "| 1 | 21.59 |" in rows[("normal", "kdqn")]  # the paper's K-DQN, normal mode
     assert "| 52 | 17.7 |" in rows[("hard", "dqn")]
-    floors = pd.read_csv(ROOT / "results" / "floors" / "summary.csv")
+    floors = pd.read_csv(ROOT / "results" / "floors" / "e6ccf16" / "summary.csv")
     faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
                     & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
     assert f"{faster['mean'].iloc[0]:.2f} [" in rows[("hard", "faster (floor)")]
@@ -81,3 +84,14 @@ def test_hdv_exit_lanes_counts_the_lanes_sumos_hdvs_leave_from():
     assert outer > inner >= 0  # most leave from the outer lane
     changes = {line.split(": ")[0]: int(line.split(": ")[1]) for line in out[2:]}
     assert changes.get("lane changes 1 -> 0 on the other ring edge", 0) == 0
+
+
+def test_floors_table_has_every_floor_and_the_ceiling():
+    out = _script("floors_table.py").splitlines()
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in out[2:]]
+    assert len(rows) == 2 * 4 * 2 + 2  # modes x policies x variants, the ceiling's two
+    floors = pd.read_csv(ROOT / "results" / "floors" / "summary.csv")
+    faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
+                    & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
+    row = next(r for r in rows if r[:3] == ["hard", "faster", "layer"])
+    assert row[5].startswith(f"{faster['mean'].iloc[0]:.1f} [")
