@@ -65,7 +65,7 @@ from kdqn_sumo.safety.planner import PlannerConfig
 from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
 from kdqn_sumo.world.idm import IdmConfig
-from kdqn_sumo.world.records import Road, VehicleState
+from kdqn_sumo.world.records import Action, Road, VehicleState
 from kdqn_sumo.world.scenario import (
     EGO_TYPE,
     HDV_TYPE,
@@ -86,9 +86,9 @@ from kdqn_sumo.world.sumo_adapter import VAR_SPEED as _SPEED
 if TYPE_CHECKING:
     from kdqn_sumo.world.drawing import Scene
 
-LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(5)
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (int(a) for a in Action)
 EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
-ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+ACTION_NAMES = tuple(a.name for a in Action)
 
 _PKG_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from enum import IntEnum, StrEnum
+from enum import StrEnum
 
 import numpy as np
 
@@ -47,19 +47,9 @@ from kdqn_sumo.safety.prediction import (
 )
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import IdmConfig, idm_acceleration
-from kdqn_sumo.world.records import VehicleState
+from kdqn_sumo.world.records import Action, VehicleState
 
 HALF_PI = 0.5 * math.pi
-
-
-class Action(IntEnum):
-    """The five discrete actions, in highway-env's order."""
-
-    LANE_LEFT = 0  # towards the inner ring lane / the left lane of an arm
-    IDLE = 1
-    LANE_RIGHT = 2  # towards the outer ring lane / the right lane of an arm
-    FASTER = 3
-    SLOWER = 4
 
 
 N_ACTIONS = len(Action)

@@ -14,10 +14,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
+from enum import IntEnum, StrEnum
 
 VEHICLE_LENGTH = 4.7  # [m] passenger car (paper, Sec. VI)
 VEHICLE_WIDTH = 2.1  # [m]
+
+
+class Action(IntEnum):
+    """The five discrete actions of the environment, in highway-env's order."""
+
+    LANE_LEFT = 0  # towards the inner ring lane / the left lane of an arm
+    IDLE = 1
+    LANE_RIGHT = 2  # towards the outer ring lane / the right lane of an arm
+    FASTER = 3
+    SLOWER = 4
 
 
 class Road(StrEnum):
