@@ -529,6 +529,15 @@ def test_time_to_collision() -> None:
     assert time_to_collision(ego, [], G) == math.inf
     assert time_to_collision(ego, [on_ring("x", 1.0, 0, 15.0)], G) == 0.0
     assert time_to_collision(ego, [on_ring("s", 40.0, 0, 15.0)], G) == math.inf  # same speed
+    # the inspector's min TTC reuses its prediction's paths (an exit-bound HDV's lane change
+    # among them, which the metric leaves out): the same number as the metric on its own
+    ego = on_approach("ego", 0, 1, 40.0, 10.0, exit_arm=2)
+    hdvs = [on_ring("a", -140.0, 0, 15.0), on_ring("b", -150.0, 1, 12.0, exit_arm=1),
+            on_ring("c", -60.0, 0, 9.0, accel=-2.0)]  # fmt: skip
+    ttc = time_to_collision(ego, hdvs, G)
+    assert 1.0 < ttc < 2.0  # "a" crosses the ego's entry
+    for action in (LL, IDLE, LR, FASTER, SLOWER):
+        assert decide(ego, hdvs, action, 10.0).min_ttc_s == ttc
 
 
 def test_stop_line_gap() -> None:

@@ -552,15 +552,18 @@ def inspect(
             lane = lane_after(ego, a, geometry)
             if lane not in by_lane:
                 by_lane[lane] = ego_path(ego, a, geometry, cfg)
+        rows: dict[tuple[str, int], tuple[float, ...]] = {}  # the neighbours' paths
         scene = predict(
             ego,
             [by_lane[lane_after(ego, a, geometry)] for a in candidates],
             [target_speed_after(target_speed, a, cfg) for a in candidates],
-            hyps, geometry, cfg, t, ego_half(ego, cfg),
+            hyps, geometry, cfg, t, ego_half(ego, cfg), rows=rows,
         )  # fmt: skip
         from kdqn_sumo.safety.ttc import time_to_collision  # the metric builds on this module
 
-        min_ttc = time_to_collision(ego, nbs, geometry, cfg)
+        # (the same paths: the ego's keeping its lane, the neighbours' in theirs)
+        keep = by_lane.get(lane_after(ego, IDLE, geometry))
+        min_ttc = time_to_collision(ego, nbs, geometry, cfg, ego_row=keep, rows=rows)
     # P_t: equal scores are ordered by the safety margin of eq. 41, i.e. a later first
     # overlap, then a wider relative angle to the close neighbours.
     row_of = {a: i for i, a in enumerate(candidates)}

@@ -24,6 +24,9 @@ def time_to_collision(
     neighbours: Iterable[VehicleState],
     geometry: RoundaboutGeometry,
     cfg: InspectorConfig | None = None,
+    *,
+    ego_row: tuple[float, ...] | None = None,
+    rows: dict[tuple[str, int], tuple[float, ...]] | None = None,
 ) -> float:
     """The scene's time to collision [s]: when the ego and a neighbour would first touch.
 
@@ -32,7 +35,10 @@ def time_to_collision(
     sampled every ``ttc_step_s`` up to ``ttc_horizon_s``. ``inf`` when no contact
     within the horizon, 0 when they already touch. It does not depend on T_n, so it is
     comparable across the sweep and with the inspector switched off;
-    :func:`kdqn_sumo.safety.inspector.inspect` reports the same number as ``min_ttc_s``.
+    :func:`kdqn_sumo.safety.inspector.inspect` reports the same number as ``min_ttc_s``, and
+    passes the paths its prediction has built for this scene: ``ego_row`` (the ego's path
+    keeping its lane) and ``rows`` (the neighbours' by (id, lane shift), as
+    :func:`kdqn_sumo.safety.prediction.predict` caches them); those missing are built here.
     """
     cfg = cfg or InspectorConfig()
     nbs = near(ego, neighbours, cfg.d_safe)
@@ -42,12 +48,13 @@ def time_to_collision(
     # boundary, every ttc_step_s.
     n = math.ceil(cfg.ttc_horizon_s / cfg.ttc_step_s - 1e-9)
     t = np.arange(n + 1, dtype=float) * cfg.ttc_step_s
-    paths = Paths.of(
-        [
-            ego_path(ego, int(Action.IDLE), geometry, cfg),
-            *(path_of(n, geometry, cfg, exit_arm=n.exit_arm) for n in nbs),
-        ]
-    )
+    rows = {} if rows is None else rows
+    for n in nbs:
+        if (n.id, 0) not in rows:
+            rows[(n.id, 0)] = path_of(n, geometry, cfg, exit_arm=n.exit_arm)
+    if ego_row is None:
+        ego_row = ego_path(ego, int(Action.IDLE), geometry, cfg)
+    paths = Paths.of([ego_row, *(rows[(n.id, 0)] for n in nbs)])
     v = np.array([max(ego.speed, 0.0), *(max(n.speed, 0.0) for n in nbs)], dtype=float)
     z, u, _ = evaluate_paths(paths, v[:, None] * t[None, :])
     n_half = (
