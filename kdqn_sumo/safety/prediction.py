@@ -466,14 +466,16 @@ def hypotheses(
     also with its current acceleration, held for ``accel_hold_time``. One on the ring slower
     than ``hdv_desired_speed`` also speeding up to it as IDM would on a free road (Sec. IV-A): a
     queue dissolving, an HDV accelerating out of an entry; one faster than it also slowing down
-    to it as IDM would (an HDV ahead of a merging ego closes the gap). One on the inner ring lane whose
-    outlet is within ``exit_change_reach_deg`` also changing to the outer lane now, at constant
-    speed (SUMO's HDVs leave from the outer lane). All of them must be clear.
+    to it as IDM would (an HDV ahead of a merging ego closes the gap). One on the inner ring
+    lane whose outlet is within ``exit_change_reach_deg`` also changing to the outer lane now,
+    at constant speed (SUMO's HDVs leave from the outer lane). All of them must be clear.
     """
     cap = geometry.speed_limit
     out = [Hypothesis(n, 0.0, max(n.speed, 0.0)) for n in nbs]
     reach = math.radians(cfg.exit_change_reach_deg)
-    split = None
+    split = port_geometry(
+        geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
+    ).split  # [rad] where each exit leaves each ring lane
     for n in nbs:
         v = max(n.speed, 0.0)
         if abs(n.accel) >= cfg.accel_hypothesis_min:
@@ -491,16 +493,14 @@ def hypotheses(
             a_dn = idm_acceleration(v, v_d, None, None, cfg.idm)
             if a_dn <= -cfg.accel_hypothesis_min and n.accel > a_dn + cfg.accel_hypothesis_min:
                 out.append(Hypothesis(n, a_dn, v_d))
-        if reach > 0.0 and n.road is Road.RING and n.exit_arm is not None:
-            if current_lane(n, geometry) == 1:
-                split = (
-                    split
-                    or port_geometry(
-                        geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
-                    ).split
-                )
-                if (split[n.exit_arm][0] - math.atan2(n.y, n.x)) % TWO_PI <= reach:
-                    out.append(Hypothesis(n, 0.0, v, -1))
+        if (
+            reach > 0.0
+            and n.road is Road.RING
+            and n.exit_arm is not None
+            and current_lane(n, geometry) == 1
+            and (split[n.exit_arm][0] - math.atan2(n.y, n.x)) % TWO_PI <= reach
+        ):
+            out.append(Hypothesis(n, 0.0, v, -1))  # to the outer lane, then out
     return out
 
 
