@@ -23,6 +23,8 @@ Every episode here ended in a collision with the layer of commit edc8b66 (the cl
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from kdqn_sumo.env import FASTER, RoundaboutEnv
@@ -35,20 +37,28 @@ EPISODES = [
 ]  # fmt: skip
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("mode", "episode"), EPISODES, ids=[f"{m}-{e}" for m, e in EPISODES])
-def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
+def _arrives_without_collision(
+    mode: str, run_seed: int, episode: int, act: Callable[[], int] = lambda: FASTER
+) -> None:
+    """Held-out ``episode`` of ``run_seed`` with the whole layer, the actions from ``act``:
+    no collision, and the ego at its outlet."""
     env = RoundaboutEnv(mode=mode)
     try:
-        env.reset(seed=episode_seed(RUN_SEED, episode, held_out=True))
+        env.reset(seed=episode_seed(run_seed, episode, held_out=True))
         done, info = False, {}
         while not done:
-            _, _, terminated, truncated, info = env.step(FASTER)
+            _, _, terminated, truncated, info = env.step(act())
             done = terminated or truncated
         assert not info["collision"], (info["collision_role"], info["collision_lane"])
         assert info["end_reason"] == "arrived", info["end_reason"]
     finally:
         env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("mode", "episode"), EPISODES, ids=[f"{m}-{e}" for m, e in EPISODES])
+def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
+    _arrives_without_collision(mode, RUN_SEED, episode)
 
 
 # The floors' always-FASTER, normal mode, run seed 0, held-out episode 82 (at a623a06 and before,
@@ -58,17 +68,7 @@ def test_the_held_out_collision_is_gone(mode: str, episode: int) -> None:
 # slowing to it.
 @pytest.mark.slow
 def test_merging_behind_a_slowing_hdv_no_longer_collides() -> None:
-    env = RoundaboutEnv(mode="normal")
-    try:
-        env.reset(seed=episode_seed(0, 82, held_out=True))
-        done, info = False, {}
-        while not done:
-            _, _, terminated, truncated, info = env.step(FASTER)
-            done = terminated or truncated
-        assert not info["collision"], (info["collision_role"], info["collision_lane"])
-        assert info["end_reason"] == "arrived", info["end_reason"]
-    finally:
-        env.close()
+    _arrives_without_collision("normal", 0, 82)
 
 
 # The random policy's collider episodes: their actions are the draws of
@@ -99,14 +99,4 @@ def test_the_random_policys_collider_episodes_are_gone(
 
     rng = np.random.default_rng(RUN_SEED)
     rng.integers(5, size=draws_before)
-    env = RoundaboutEnv(mode=mode)
-    try:
-        env.reset(seed=episode_seed(RUN_SEED, episode, held_out=True))
-        done, info = False, {}
-        while not done:
-            _, _, terminated, truncated, info = env.step(int(rng.integers(5)))
-            done = terminated or truncated
-        assert not info["collision"], (info["collision_role"], info["collision_lane"])
-        assert info["end_reason"] == "arrived", info["end_reason"]
-    finally:
-        env.close()
+    _arrives_without_collision(mode, RUN_SEED, episode, lambda: int(rng.integers(5)))
