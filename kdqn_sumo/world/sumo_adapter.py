@@ -578,7 +578,8 @@ class SumoAdapter:
         route = self._routes.get(vid)
         if route is None:
             edges = self._sim.vehicle.getRoute(vid)
-            arm = int(edges[-1][3:]) if edges[-1].startswith("out") else None
+            last = self.lanes.get(f"{edges[-1]}_0")  # (the lane table names every arm)
+            arm = last.arm if last is not None and last.road is Road.OUTLET else None
             self._routes[vid] = route = (arm, len(edges))
         arm, n_edges = route
         if arm is None or n_edges - 1 - route_index > 2 * self._n_arms - 2:
