@@ -18,7 +18,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from kdqn_sumo.cli.aggregate import aggregate_study, mean_ci95, stale_warnings
-from kdqn_sumo.cli.study import code_version, load_spec, spec_from_dict
+from kdqn_sumo.cli.study import REPO_ROOT, child_env, code_version, load_spec, spec_from_dict
 from kdqn_sumo.errors import UserError
 
 # Two fixed-policy cells of two short episodes each, without the safety layer (fast).
@@ -644,3 +644,18 @@ def test_the_density_plot_draws_no_line_for_a_group_no_study_has(tmp_path, cli, 
     assert code == 0, stdout
     assert {x for x in labels if not str(x).startswith("_")} == {"faster world=paper", "faster world=physical",
                            "mode-normal__algo-kdqn__layer world=paper"}  # fmt: skip
+
+
+def test_a_cells_commands_import_the_package_whose_commit_the_study_records(tmp_path, monkeypatch):
+    # Another kdqn_sumo earlier on the path (as an editable install of the main checkout is
+    # for a study run from a worktree) is not what the cell runs: this process's package is.
+    other = tmp_path / "elsewhere" / "kdqn_sumo"
+    other.mkdir(parents=True)
+    (other / "__init__.py").write_text("")
+    monkeypatch.setenv("PYTHONPATH", str(other.parent))
+    out = subprocess.run(
+        [sys.executable, "-c", "import kdqn_sumo; print(kdqn_sumo.__file__)"],
+        cwd=tmp_path, env=child_env(), capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    assert Path(out) == REPO_ROOT / "kdqn_sumo" / "__init__.py"
+    assert child_env()["PYTHONPATH"].split(os.pathsep) == [str(REPO_ROOT), str(other.parent)]

@@ -433,6 +433,15 @@ def code_version() -> str:
     return head + ("+dirty" if dirty else "")
 
 
+def child_env() -> dict[str, str]:
+    """The environment of a cell's commands: this process's, one thread per library, and the
+    package of this process first on ``PYTHONPATH``, so that a cell runs the code whose commit
+    :func:`code_version` records (an editable install elsewhere, e.g. the main checkout while
+    the study runs from a worktree, would otherwise be imported instead)."""
+    paths = [str(REPO_ROOT), *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
+    return {**os.environ, **CHILD_ENV, "PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
+
+
 def execute_cell(
     cell: Cell,
     folder: Path,
@@ -451,7 +460,7 @@ def execute_cell(
         for name in ("episodes.csv", "config.json"):
             with contextlib.suppress(FileNotFoundError):
                 (folder / name).unlink()
-    env = {**os.environ, **CHILD_ENV}
+    env = child_env()
     with open(folder / LOG_NAME, "ab") as log:
         for argv in cell.commands(resume=resume):
             if stop():
