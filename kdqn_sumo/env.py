@@ -425,9 +425,9 @@ class RoundaboutEnv(gym.Env):
                 v_max=min(cfg.mpc_config.v_max, cfg.v_max),
                 a_min=-cfg.ego_decel_max,
                 a_max=cfg.ego_accel_max,
-                ring_entry_radius=self.geo.lane_radius(0),
             )
-            self._mpc = MpcController(self.mpc_config)
+            # (its neighbour prediction is the inspector's path model, on this roundabout)
+            self._mpc = MpcController(self.mpc_config, self.geo, self.inspector_config)
 
     @property
     def ego_state(self) -> VehicleState | None:

@@ -5,16 +5,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
-from mpc_reference import predict_neighbours, select_neighbours
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.safety.control import PidSpeedController
-from kdqn_sumo.safety.mpc import MpcConfig, MpcController, PathSpec, constant_profiles
+from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.mpc import (
+    MpcConfig,
+    MpcController,
+    PathSpec,
+    constant_profiles,
+    select_neighbours,
+)
 from kdqn_sumo.safety.mpc_scenes import (
     MpcScene,
     bench_mpc,
@@ -22,6 +27,8 @@ from kdqn_sumo.safety.mpc_scenes import (
     save_scenes,
     synthetic_scenes,
 )
+from kdqn_sumo.safety.prediction import port_geometry
+from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import Road, VehicleState
 
 CFG = MpcConfig()
@@ -39,6 +46,19 @@ def ring(
     lane = 1 if radius == R_IN else 0
     x, y = radius * math.cos(ang), radius * math.sin(ang)
     return VehicleState(vid, x, y, speed, ang + math.pi / 2, Road.RING, lane, accel=accel)
+
+
+_PREDICTOR = MpcController()
+
+
+def predict(neighbours, cfg: MpcConfig = CFG) -> np.ndarray:
+    """The controller's neighbour prediction (N, n_p + 1) [m], complex."""
+    return MpcController(cfg).predict(neighbours) if cfg != CFG else _PREDICTOR.predict(neighbours)
+
+
+def choose(ego, path, neighbours, cfg: MpcConfig = CFG) -> list[int]:
+    """The neighbours the controller constrains, as :meth:`MpcController.solve` picks them."""
+    return select_neighbours(ego, path, neighbours, predict(neighbours, cfg), cfg)
 
 
 def chord(s_gap: float, radius: float = R_IN) -> float:
@@ -193,17 +213,15 @@ def test_neighbours_that_do_not_matter_leave_the_solution_unchanged() -> None:
 def test_a_ring_vehicle_past_the_egos_exit_is_not_on_its_path() -> None:
     # ego on the inner lane 10 m before its exit leaves the ring; a slow vehicle 20 m ahead on
     # that lane is past the exit (the ego never reaches it), one 12 m ahead is before it:
-    # only that one brakes the MPC, and in the fast selector as in the reference
+    # only that one brakes the MPC
     ego = ring("ego", 0.0, 15.0)
     lead = ring("lead", 20.0, 5.0)
     for leave_s, expected in ((math.inf, ["lead"]), (30.0, ["lead"]), (10.0, [])):
         path = PathSpec.ring(R_IN, leave_s=leave_s)
-        chosen, _ = select_neighbours(ego, path, [lead], CFG)
-        assert [("lead",)[i] for i in chosen] == expected, leave_s
+        assert [("lead",)[i] for i in choose(ego, path, [lead])] == expected, leave_s
         assert list(MpcController().solve(ego, 20.0, [lead], path).neighbours) == expected
     near = ring("near", 12.0, 5.0)
-    chosen, _ = select_neighbours(ego, PathSpec.ring(R_IN, leave_s=10.0), [lead, near], CFG)
-    assert chosen == [1]
+    assert choose(ego, PathSpec.ring(R_IN, leave_s=10.0), [lead, near]) == [1]
     with pytest.raises(ValueError, match="leave_s"):
         PathSpec.ring(R_IN, leave_s=-1.0)
 
@@ -212,10 +230,8 @@ def test_lane_change_target_lane_and_current_lane_both_matter() -> None:
     # ego on the outer lane, planned path the inner lane: vehicles ahead on both lanes count
     ego = ring("ego", 0.0, 15.0, radius=R_OUT)
     nbs = [ring("inner", 20.0, 10.0, radius=R_IN), ring("outer", 22.0, 10.0, radius=R_OUT)]
-    chosen, _ = select_neighbours(ego, PathSpec.ring(R_IN), nbs, CFG)
-    assert sorted(nbs[i].id for i in chosen) == ["inner", "outer"]
-    chosen, _ = select_neighbours(ego, PathSpec.ring(R_OUT), nbs, CFG)
-    assert [nbs[i].id for i in chosen] == ["outer"]
+    assert sorted(nbs[i].id for i in choose(ego, PathSpec.ring(R_IN), nbs)) == ["inner", "outer"]
+    assert [nbs[i].id for i in choose(ego, PathSpec.ring(R_OUT), nbs)] == ["outer"]
 
 
 def test_reset_clears_warm_start_hold_and_pid() -> None:
@@ -273,28 +289,51 @@ def test_prediction_follows_the_lanes() -> None:
     np.testing.assert_allclose(r.delta, 0.0, atol=1e-12)
 
 
-def test_neighbour_prediction_along_lanes() -> None:
+def test_neighbour_prediction_follows_the_inspectors_paths() -> None:
+    # one prediction model: the neighbours' reference points (their front bumpers) along the
+    # inspector's paths, at constant acceleration (a braking one stops and stays stopped)
     t = np.arange(CFG.n_p + 1) * CFG.dt
     cruising, braking = ring("c", 0.0, 20.0, R_OUT), ring("b", 0.0, 10.0, R_OUT, accel=-5.0)
-    approaching = VehicleState("a", 0.0, -40.0, 10.0, math.pi / 2, Road.APPROACH)
-    pred = predict_neighbours([cruising, braking, approaching], CFG)
-    assert pred.shape == (3, CFG.n_p + 1, 2)
-    ang = np.unwrap(np.arctan2(pred[:2, :, 1], pred[:2, :, 0]), axis=1) * R_OUT  # arc [m]
-    np.testing.assert_allclose(np.hypot(pred[:2, :, 0], pred[:2, :, 1]), R_OUT, atol=1e-9)
-    np.testing.assert_allclose(ang[0], 20.0 * t, atol=1e-9)  # counter-clockwise, constant speed
-    assert ang[1, -1] == pytest.approx(10.0**2 / (2 * 5.0))  # stops after 10 m and stays
-    assert np.all(np.diff(ang[1]) >= 0.0)
-    # the approaching vehicle drives 14 m straight to the ring (r = 26 m), then along it
-    r_a = np.hypot(pred[2, :, 0], pred[2, :, 1])
-    assert np.all(r_a >= R_OUT - 1e-9)
-    assert r_a[-1] == pytest.approx(R_OUT) and pred[2, -1, 0] > 0.0  # turned right: CCW
-    constant = predict_neighbours(
-        [braking], dataclasses.replace(CFG, neighbour_model="constant_speed")
+    z = predict([cruising, braking])
+    assert z.shape == (2, CFG.n_p + 1) and z.dtype == complex
+    # (the path of a centre on the chord eases onto the lane's radius: 0.1 m off at first)
+    assert z[0, 0] == pytest.approx(complex(cruising.x, cruising.y), abs=0.15)
+    # on its lane, counter-clockwise
+    np.testing.assert_allclose(np.abs(z[0]), R_OUT, atol=0.1)
+    arc = np.unwrap(np.angle(z), axis=1) * R_OUT  # [m]
+    np.testing.assert_allclose(arc[0] - arc[0, 0], 20.0 * t, rtol=0.01)
+    assert arc[1, -1] - arc[1, 0] == pytest.approx(10.0**2 / (2 * 5.0), rel=0.01)  # 10 m
+    assert np.all(np.diff(arc[1]) >= 0.0)
+    constant = predict([braking], dataclasses.replace(CFG, neighbour_model="constant_speed"))
+    assert (np.unwrap(np.angle(constant[0])) * R_OUT)[-1] - arc[1, 0] == pytest.approx(
+        10.0 * t[-1], rel=0.01
     )
-    np.testing.assert_allclose(np.hypot(*constant[0, -1]), R_OUT)
-    assert np.unwrap(np.arctan2(constant[0, :, 1], constant[0, :, 0]))[-1] * R_OUT == pytest.approx(
-        10.0 * t[-1]
-    )
+    # the same paths as the inspector's: equal with its path model called directly
+    from kdqn_sumo.safety.prediction import positions
+
+    geo, icfg = RoundaboutGeometry(), InspectorConfig()
+    direct = positions([cruising], geo, icfg, t, np.array([20.0]), np.zeros(1), np.array([20.0]))
+    np.testing.assert_array_equal(direct, z[:1])
+
+
+def test_a_neighbour_that_leaves_at_its_outlet_is_predicted_leaving() -> None:
+    # an HDV on the outer lane with arm 2 as its outlet leaves the ring there (the MPC's own
+    # circle model drove it on round the ring); 3 m past where its exit leaves the lane it is
+    # on its way out, and the ego 18 m behind, going on, need not brake for it
+    geo, icfg = RoundaboutGeometry(), InspectorConfig()
+    split = port_geometry(geo, icfg.port_end_distance, icfg.entry_join_deg, icfg.exit_split_deg)
+    s_exit = split.split[2][0] * R_OUT  # [m] of arc where arm 2's exit leaves the outer lane
+    before = ring("hdv", s_exit - 4.0, 6.0, R_OUT)
+    z = predict([before, dataclasses.replace(before, exit_arm=2)])
+    assert np.abs(z[0, -1]) == pytest.approx(R_OUT, abs=0.05)  # on round the ring
+    assert np.abs(z[1, -1]) > geo.outer_radius + 2.0  # out on the outlet
+    circling = ring("hdv", s_exit + 3.0, 6.0, R_OUT)
+    leaving = dataclasses.replace(circling, exit_arm=2)
+    ego, path = ring("ego", s_exit - 15.0, 12.0, R_OUT), PathSpec.ring(R_OUT)
+    r_circling = MpcController().solve(ego, 12.0, [circling], path)
+    r_leaving = MpcController().solve(ego, 12.0, [leaving], path)
+    assert r_circling.neighbours == ("hdv",) and r_circling.u < -3.0
+    assert r_leaving.neighbours == () and r_leaving.u == pytest.approx(0.0, abs=1e-3)
 
 
 def test_one_sided_distance_cost_does_not_pull_towards_a_leader() -> None:
@@ -379,7 +418,7 @@ def test_bench_reports_the_interface_figures() -> None:
         bench_mpc([])
 
 
-# -- the fast paths of MpcController.solve against the plain computations --------------------------
+# -- the solver's inputs and its fast paths against the plain computations ----------------------------
 
 
 def random_scene(rng: np.random.Generator) -> tuple[VehicleState, PathSpec, list[VehicleState]]:
@@ -428,36 +467,28 @@ def random_scene(rng: np.random.Generator) -> tuple[VehicleState, PathSpec, list
     return ego, path, nbs
 
 
-CONFIGS = [
-    CFG,
-    MpcConfig(neighbour_model="constant_speed"),
-    MpcConfig(max_neighbours=1),
-    MpcConfig(max_neighbours=2, corridor_margin=1.5, d_safe=10.0),
-]
-
-
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "constant_speed", "m1", "m2"])
-def test_fast_selection_matches_the_full_one(cfg: MpcConfig) -> None:
-    # solve() chooses the neighbours without predicting them all (pre-filter, plain floats)
-    # and predicts the ring vehicles in CasADi: the same neighbours, in the same order, and
-    # the same predictions in the solver's input as select_neighbours / predict_neighbours
+def test_the_solver_gets_the_chosen_neighbours_predictions_and_empty_slots_far_away() -> None:
     rng = np.random.default_rng(11)
-    ctrl = MpcController(cfg)
     n_chosen = 0
-    for _ in range(800):
-        ego, path, nbs = random_scene(rng)
-        chosen_ref, pred = select_neighbours(ego, path, nbs, cfg)
-        chosen = ctrl._set_inputs(ego, 15.0, nbs, path)
-        assert chosen == chosen_ref
-        n_chosen += len(chosen)
-        for slot, i in enumerate(chosen):
-            np.testing.assert_allclose(ctrl._nb_x[slot], pred[i, 1:, 0], rtol=0.0, atol=1e-9)
-            np.testing.assert_allclose(ctrl._nb_y[slot], pred[i, 1:, 1], rtol=0.0, atol=1e-9)
-        w = ctrl._solver.args[5]
-        assert np.all(w[: len(chosen)] == 1.0) and np.all(w[len(chosen) :] == 0.0)
-        assert np.all(ctrl._nb_x[len(chosen) :] == ego.x + 1e4)  # empty slots: far away
-        assert np.all(ctrl._nb_y[len(chosen) :] == ego.y + 1e4)
-    assert n_chosen > 300  # (the scenes do choose neighbours)
+    for cfg in (CFG, MpcConfig(max_neighbours=1)):
+        ctrl = MpcController(cfg)
+        for _ in range(200):
+            ego, path, nbs = random_scene(rng)
+            chosen = ctrl._set_inputs(ego, 15.0, nbs, path)
+            assert chosen == choose(ego, path, nbs, cfg) and len(chosen) <= cfg.max_neighbours
+            n_chosen += len(chosen)
+            z = predict(nbs, cfg) if nbs else None
+            for slot, i in enumerate(chosen):  # k = 1 .. n_p
+                np.testing.assert_array_equal(ctrl._nb_x[slot], z[i, 1:].real)
+                np.testing.assert_array_equal(ctrl._nb_y[slot], z[i, 1:].imag)
+            if len(chosen) > 1:  # nearest first
+                d0 = np.abs(z[chosen, 0] - complex(ego.x, ego.y))
+                assert np.all(np.diff(d0) >= 0.0)
+            w = ctrl._solver.args[5]
+            assert np.all(w[: len(chosen)] == 1.0) and np.all(w[len(chosen) :] == 0.0)
+            assert np.all(ctrl._nb_x[len(chosen) :] == ego.x + 1e4)  # empty slots: far away
+            assert np.all(ctrl._nb_y[len(chosen) :] == ego.y + 1e4)
+    assert n_chosen > 100  # (the scenes do choose neighbours)
 
 
 def test_margins_checks_and_initial_guess_match_numpy() -> None:
@@ -505,21 +536,6 @@ def test_margins_checks_and_initial_guess_match_numpy() -> None:
     assert min(kinds.values()) >= 10  # (each way is tested)
 
 
-def test_prediction_along_x_warns_nothing() -> None:
-    # an approaching vehicle heading exactly along +x never reaching the ring (sin h = 0, the
-    # distance to the ring inf): inf * 0 is no longer computed
-    away = VehicleState("away", 40.0, 0.0, 10.0, 0.0, Road.APPROACH)  # heading away from it
-    entering = VehicleState("in", -40.0, 0.0, 10.0, 0.0, Road.APPROACH)  # entering at (-26, 0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        pred = predict_neighbours([away, entering], CFG)
-    t = np.arange(CFG.n_p + 1) * CFG.dt
-    np.testing.assert_allclose(pred[0, :, 0], 40.0 + 10.0 * t)
-    np.testing.assert_allclose(pred[0, :, 1], 0.0)
-    np.testing.assert_allclose(np.hypot(*pred[1, -1]), R_OUT)  # on the ring ...
-    assert pred[1, -1, 1] < 0.0  # ... counter-clockwise from (-26, 0)
-
-
 def test_the_compiled_solver_gives_the_virtual_machines_solutions_bit_for_bit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -561,13 +577,11 @@ def test_a_vehicle_behind_on_the_same_approach_does_not_push_the_ego_over_its_li
     ]
     path = PathSpec.ring(R_IN)
     for nbs in ([behind, *ring_nbs], [*ring_nbs, behind]):
-        chosen, _ = select_neighbours(ego, path, nbs, CFG)
-        assert "behind" not in [nbs[i].id for i in chosen]
+        assert "behind" not in [nbs[i].id for i in choose(ego, path, nbs)]
         r = MpcController().solve(ego, 0.0, nbs, path)
         assert "behind" not in r.neighbours
         assert r.u < -0.5, r.u
     # the same vehicle ahead of the ego in the other lane is still one
     ahead = _approach("ahead", 30.0, 6.25, 4.0, 0)
-    chosen, _ = select_neighbours(ego, path, [ahead], CFG)
-    assert chosen == [0]
+    assert choose(ego, path, [ahead]) == [0]
     assert MpcController().solve(ego, 0.0, [ahead], path).neighbours == ("ahead",)

@@ -33,13 +33,15 @@ after (:meth:`MpcController._build`):
   phi(d) = min(d - D_comf(k), 0)^2 with D_comf(k) = D_safe + t_gap v(k): a penalty that only acts
   inside a speed-dependent comfort distance; ``distance_cost="paper"`` gives the literal term.
 
-Neighbour motion is predicted along their lanes at constant acceleration (their last measured
-acceleration, speed clipped to [0, v_max]; a braking leader is predicted to stop and stay
-stopped), ``neighbour_model="constant_speed"`` ignores the acceleration. Ring vehicles move
-counter-clockwise on the circle through their current position, others straight along their
-heading. Only the neighbours that matter get a constraint (at most ``max_neighbours``, nearest
-first): those predicted inside the ego's corridor, ahead of where the ego can be, and not behind
-it now (a follower is the follower's business; constraining the ego by it would make the problem
+Neighbour motion is the inspector's prediction (:func:`kdqn_sumo.safety.prediction.positions`,
+one path model for the inspector, the IDM following, the min-TTC metric and this controller):
+each neighbour's front along its lane, through the entry onto the ring, and out at its outlet
+where it is known (SUMO's route), at constant acceleration (its last measured one, speed
+within [0, v_max]: a braking leader is predicted to stop and stay stopped);
+``neighbour_model="constant_speed"`` ignores the acceleration. Only the neighbours that
+matter get a constraint (at most ``max_neighbours``, nearest first, :func:`select_neighbours`):
+those predicted inside the ego's corridor, ahead of where the ego can be, and not behind it now
+(a follower is the follower's business; constraining the ego by it would make the problem
 infeasible whenever a follower closes in), nor behind it on its approach in the other lane (it
 yields at its own line; its constraint pushed a yielding ego over its line, issue 14).
 
@@ -62,12 +64,9 @@ with its warm-start options on the same problem: median 1.9 ms, p99 6.9 ms, succ
 2000 other scenes the two agree on all but 3 (two other local optima; one solved by IPOPT only).
 qpOASES is as good as DAQP but prints a licence banner that cannot be switched off; qrqp has
 50-400 ms outliers; OSQP is inexact (more SQP iterations, 93 %). The failures are infeasible
-scenes, IPOPT agreeing. The rest of ``solve()`` (neighbour selection and prediction, initial
-guess, check: median 0.05 ms, a third of what numpy took) runs in plain floats and
-small CasADi functions (:func:`select_neighbours`, :func:`_slots_function`,
-:func:`_distance_functions`, :func:`_candidates_function`); it gives the plain numpy
-reference's (tests/mpc_reference.py) neighbours, predictions and solutions bit for bit (on 46 000 random scenes and 10 000 solves;
-the tests pin it).
+scenes, IPOPT agreeing. The rest of ``solve()`` (neighbour prediction and selection in numpy, initial guess,
+check) uses small CasADi functions (:func:`_distance_functions`, :func:`_candidates_function`)
+on the solver's buffers; tests pin them to the plain numpy computations.
 
 The function from ``to_function`` never raises on failure: the solver status is read on every
 solve *and* the rollout of the returned plan is checked against eq. 43; a failure, an
@@ -78,7 +77,6 @@ puts it in ``info["mpc_fallback"]``).
 
 from __future__ import annotations
 
-import bisect
 import functools
 import math
 import os
@@ -97,6 +95,9 @@ import casadi as ca
 import numpy as np
 
 from kdqn_sumo.safety.control import PidSpeedController, target_speed_acceleration
+from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.prediction import positions, speed_profile
+from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
@@ -134,8 +135,6 @@ class MpcConfig:
     lookahead_time: float = 0.8  # [s] pure-pursuit look-ahead distance l_d = max(min, time * v)
     lookahead_min: float = 8.0  # [m]
     neighbour_model: Literal["constant_accel", "constant_speed"] = "constant_accel"
-    ring_entry_radius: float = 26.0  # [m] approaching vehicles join the ring on this circle
-    #   (the outer lane's centre line, RoundaboutGeometry().lane_radius(0))
     solver: SolverName = "sqp_daqp"
     max_iter: int = 15  # [-] SQP iterations per solve (successes take <= 5; measured)
     tol: float = 1e-6  # [-] solver tolerance (primal and dual)
@@ -403,52 +402,6 @@ def _candidates_function(rollout: ca.Function, cfg: MpcConfig) -> ca.Function:
     )
 
 
-_SLOT = 7  # [-] parameters of a slot in _slots_function
-
-
-def _slots_function(cfg: MpcConfig, ring: int) -> ca.Function:
-    """``slots(q[7 M + 2]) -> (nb[2M, n_p], w[M])``, the solver's neighbour inputs.
-
-    Slot j, when bit j of ``ring`` is set, holds the ring vehicle of q[7 j : 7 j + 7] =
-    (-, th, r, v0, ha, v_end, t_clip): its positions at k = 1..n_p as
-    the numpy reference computes them (the same operations; polar angle th and radius
-    r, and as :func:`_travel_at`: speed v0 clipped, half acceleration ha, v_end reached at
-    t_clip), weight 1; else it is empty: far away (the ego's x, y in q[7 M:] + _FAR), weight 0.
-    """
-    M, n_p = cfg.max_neighbours, cfg.n_p
-    q = ca.SX.sym("q", _SLOT * M + 2)
-    far_x, far_y = q[_SLOT * M] + _FAR, q[_SLOT * M + 1] + _FAR
-    rows, w = [], []
-    for j in range(M):
-        _, th, r, v0, ha, v_end, t_clip = ca.vertsplit(q[_SLOT * j : _SLOT * (j + 1)])
-        if not ring >> j & 1:
-            rows += [ca.repmat(far_x, 1, n_p), ca.repmat(far_y, 1, n_p)]
-            w.append(0.0)
-            continue
-        xs, ys = [], []
-        for t in _times(cfg.dt, n_p)[1:].tolist():
-            tc = ca.fmin(t, t_clip)
-            ang = th + (v0 * tc + ha * (tc * tc) + v_end * (t - tc)) / r
-            xs.append(r * ca.cos(ang))
-            ys.append(r * ca.sin(ang))
-        rows += [ca.horzcat(*xs), ca.horzcat(*ys)]
-        w.append(1.0)
-    return ca.Function("slots", [q], [ca.vertcat(*rows), ca.vertcat(*w)])
-
-
-def _slot_parameters(nv: VehicleState, th: float, cfg: MpcConfig) -> tuple[float, ...]:
-    """A used slot's parameters in :func:`_slots_function` for ring vehicle ``nv`` at polar
-    angle ``th`` (numpy's atan2): as in :func:`_tracks` and :func:`_travel_at`."""
-    a = nv.accel if cfg.neighbour_model == "constant_accel" else 0.0
-    v0 = min(max(nv.speed, 0.0), cfg.v_max)
-    v_end = 0.0 if a < 0.0 else cfg.v_max
-    t_clip = (v_end - v0) / a if a != 0.0 else math.inf
-    return (1.0, th, max(abs(complex(nv.x, nv.y)), 1.0), v0, 0.5 * a, v_end, t_clip)
-
-
-_UNUSED_SLOT = (0.0,) * _SLOT
-
-
 # The solver's functions (the NLP's and its derivatives', evaluated at every SQP iteration) are
 # compiled to C by CasADi's JIT (gcc -O1) when a C compiler is found; the object file is cached
 # (_jit_cc.py: the first build compiles for 5-10 s here, later ones load it in ~0.5 s) and each
@@ -542,331 +495,61 @@ def _times(dt: float, n_p: int) -> np.ndarray:
     return np.arange(n_p + 1) * dt
 
 
-@functools.lru_cache(maxsize=8)
-def _times_list(dt: float, n_p: int) -> tuple[float, ...]:
-    """:func:`_times` as floats."""
-    return tuple(_times(dt, n_p).tolist())
-
-
-# The one neighbour selector (select_neighbours), in plain floats: numpy's per-call overhead
-# dominates at n <= ~15. It gives the choice and the predictions of the plain numpy version
-# (tests/mpc_reference.py: predict every neighbour, then select) without predicting every
-# neighbour: a pre-filter drops the neighbours that cannot matter, from bounds on where each can
-# be over the horizon (within its maximal travel of where it is; a ring vehicle on a ring path at
-# a constant offset and an angle that only grows, tested at each k without its track). The
-# bounds only decide with a margin (_SKIP_M, _SKIP_RAD) far above the rounding of either
-# computation; the other neighbours are predicted (_tracks: the reference's operations in the
-# same order, bit for bit) and tested as the reference does, but with math's atan2, which may
-# differ from numpy's in the last bit (only a tie to ~1e-14 m would tell). Pinned by
-# tests/test_mpc.py::test_fast_selection_matches_the_full_one.
-_SKIP_M = 1e-6  # [m]
-_SKIP_RAD = 1e-9  # [rad]
-_TIE_M = 1e-9  # [m] nearer than this, two distances are compared as the numpy reference does
-_HALF_PI = 0.5 * math.pi
-_TWO_PI = 2.0 * math.pi
-
-
-def _travel_at(v0: float, a: float, ts: Sequence[float], v_cap: float) -> list[float]:
-    """Distance [m] covered at the (increasing) times ``ts`` from speed ``v0`` with constant
-    acceleration ``a``, the speed clipped to [0, v_cap], in plain floats: the reference
-    ``_travel``'s operations (``v_end (t - tc)`` is 0 while ``tc = t``)."""
-    v0 = min(max(v0, 0.0), v_cap)
-    ha = 0.5 * a
-    if a == 0.0:
-        return [v0 * t + ha * (t * t) for t in ts]
-    v_end = 0.0 if a < 0.0 else v_cap
-    t_clip = (v_end - v0) / a
-    n = bisect.bisect_left(ts, t_clip)  # ts[:n] < t_clip <= ts[n:]
-    s_clip = v0 * t_clip + ha * (t_clip * t_clip)
-    return [v0 * t + ha * (t * t) for t in ts[:n]] + [s_clip + v_end * (t - t_clip) for t in ts[n:]]
-
-
-def _entry_distance_at(x: float, y: float, c: float, sn: float, radius: float) -> float:
-    """Distance [m] along the unit direction (c, sn) from (x, y) to the circle of ``radius``
-    about (0, 0), entering it from outside; ``inf`` when the line does not enter it."""
-    pd = x * c + y * sn  # [m] p . d, negative when heading inwards
-    disc = pd * pd - (x * x + y * y - radius * radius)
-    if x * x + y * y > radius * radius and pd < 0.0 and disc >= 0.0:
-        return -pd - math.sqrt(max(disc, 0.0))
-    return math.inf
-
-
-def _tracks(
-    vehicles: Sequence[VehicleState], cfg: MpcConfig, ts: Sequence[float]
-) -> list[tuple[list[float], list[float]]]:
-    """Positions of ``vehicles`` along their lanes at the times ``ts``, as (xs, ys) per vehicle:
-    ring vehicles counter-clockwise on the circle through their position; approaching ones
-    straight along their heading until they reach the ring (``ring_entry_radius``), then on it;
-    outlet ones straight. Plain floats, the reference ``predict_neighbours``'s operations in
-    the same order. numpy's hypot is the C library's, as the modulus
-    of a complex number (math.hypot is not), and numpy's atan2 is its own (SIMD; math's is
-    the C library's): the polar angles come from one numpy call."""
-    cos, sin, inf = math.cos, math.sin, math.inf
-    re = cfg.ring_entry_radius
-    const_accel = cfg.neighbour_model == "constant_accel"
-    if all(nv.road is Road.RING for nv in vehicles):  # the usual case, shorter
-        angles = np.arctan2([nv.y for nv in vehicles], [nv.x for nv in vehicles]).tolist()
-        out = []
-        for nv, th in zip(vehicles, angles, strict=True):
-            r = max(abs(complex(nv.x, nv.y)), 1.0)
-            s = _travel_at(nv.speed, nv.accel if const_accel else 0.0, ts, cfg.v_max)
-            xs, ys = [], []
-            for sk in s:
-                ang = th + sk / r
-                xs.append(r * cos(ang))
-                ys.append(r * sin(ang))
-            out.append((xs, ys))
-        return out
-    travel, geo = [], []  # per vehicle: s(t) and (c, sn, s_in) (None on the ring)
-    ay, ax = [], []  # atan2 arguments: ring vehicles' positions, then ring entry points
-    for nv in vehicles:
-        s = _travel_at(nv.speed, nv.accel if const_accel else 0.0, ts, cfg.v_max)
-        travel.append(s)
-        if nv.road is Road.RING:
-            geo.append(None)
-            ay.append(nv.y)
-            ax.append(nv.x)
-            continue
-        x, y, c, sn = nv.x, nv.y, cos(nv.heading), sin(nv.heading)
-        s_in = _entry_distance_at(x, y, c, sn, re) if nv.road is Road.APPROACH else inf
-        geo.append((c, sn, s_in))
-    n_ring = len(ay)
-    for nv, s, g in zip(vehicles, travel, geo, strict=True):
-        if g is not None and max(s) > g[2]:  # reaches the ring
-            ay.append(nv.y + g[2] * g[1])
-            ax.append(nv.x + g[2] * g[0])
-    angles = np.arctan2(ay, ax).tolist() if ay else []
-    out = []
-    i_ring, i_entry = 0, n_ring
-    for nv, s, g in zip(vehicles, travel, geo, strict=True):
-        if g is None:  # counter-clockwise on the circle through its position
-            r, th = max(abs(complex(nv.x, nv.y)), 1.0), angles[i_ring]
-            i_ring += 1
-            angs = [th + sk / r for sk in s]
-            out.append(([r * cos(a) for a in angs], [r * sin(a) for a in angs]))
-            continue
-        x, y, (c, sn, s_in) = nv.x, nv.y, g
-        if not max(s) > s_in:  # straight along its heading
-            out.append(([x + sk * c for sk in s], [y + sk * sn for sk in s]))
-            continue
-        ang_in = angles[i_entry]  # ... and, having reached the ring, along it
-        i_entry += 1
-        xs, ys = [], []
-        for sk in s:
-            if sk > s_in:
-                ang = ang_in + (sk - s_in) / re
-                xs.append(re * cos(ang))
-                ys.append(re * sin(ang))
-            else:
-                xs.append(x + sk * c)
-                ys.append(y + sk * sn)
-        out.append((xs, ys))
-    return out
-
-
-def _ego_reach_at(speed: float, cfg: MpcConfig, ts: Sequence[float]) -> tuple[list, list]:
-    """(s_min, reach) at the (increasing) times ``ts`` as in :func:`select_neighbours`, in
-    plain floats (as :func:`_travel_at`): the least the ego can travel, and the most plus
-    D_safe and the comfort distance."""
-    cap = cfg.v_max
-    v0 = min(max(speed, 0.0), cap)
-    h_lo, h_hi = 0.5 * cfg.a_min, 0.5 * cfg.a_max
-    t_lo, t_hi = (0.0 - v0) / cfg.a_min, (cap - v0) / cfg.a_max  # (a_min < 0 < a_max)
-    n_lo, n_hi = bisect.bisect_left(ts, t_lo), bisect.bisect_left(ts, t_hi)
-    s_lo = v0 * t_lo + h_lo * (t_lo * t_lo) + 0.0  # + 0 (t - t_lo): stopped
-    s_hi = v0 * t_hi + h_hi * (t_hi * t_hi)
-    d_safe, d_gap = cfg.d_safe, cfg.time_gap * cfg.v_max
-    return [v0 * t + h_lo * (t * t) for t in ts[:n_lo]] + [s_lo] * (len(ts) - n_lo), [
-        v0 * t + h_hi * (t * t) + d_safe + d_gap for t in ts[:n_hi]
-    ] + [s_hi + cap * (t - t_hi) + d_safe + d_gap for t in ts[n_hi:]]
+def _ego_reach(speed: float, cfg: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(s_min, reach) (n_p + 1,) [m] at k dt: the least the ego can travel (braking at a_min to
+    a stop), and the most (a_max up to v_max) plus D_safe and the comfort distance."""
+    t = _times(cfg.dt, cfg.n_p)
+    v0 = np.full(2, min(max(speed, 0.0), cfg.v_max))
+    s, _ = speed_profile(v0, np.array([0.0, cfg.v_max]), np.full(2, cfg.a_max),
+                         np.full(2, -cfg.a_min), t)  # fmt: skip
+    return s[0], s[1] + cfg.d_safe + cfg.time_gap * cfg.v_max
 
 
 def select_neighbours(
     ego: VehicleState,
     path: PathSpec,
     neighbours: Sequence[VehicleState],
+    tracks: np.ndarray,
     cfg: MpcConfig,
-    ts: Sequence[float],
-) -> tuple[list[int], list[tuple[list[float], list[float]] | None]]:
-    """Indices of the neighbours that matter (nearest first, at most ``max_neighbours``) and
-    the chosen ones' predicted positions (xs, ys) at k = 1 .. n_p (``ts`` the prediction
-    instants k dt, k = 0 .. n_p) where they have been predicted, else None (ring vehicles: their
-    tracks come from :func:`_slots_function`).
+) -> list[int]:
+    """Indices of the neighbours that matter, nearest first, at most ``max_neighbours``.
 
-    A neighbour matters when, at some k >= 1, it is predicted inside the ego's corridor
-    (laterally between the ego's current offset and the path, widened by half the two widths
-    and a margin), ahead of the least the ego can travel and within the most it can travel plus
-    the comfort distance; and it is not behind the ego in its corridor now, nor behind it on the
-    same approach (in either lane: it yields at its own line, and constraining it would push a
-    yielding ego over its line), nor on the ring past where the ego's path leaves it
-    (``path.leave_s``).
+    ``tracks`` (N, n_p + 1) are their predicted positions ``x + i y`` [m] at k dt
+    (:meth:`MpcController.predict`). A neighbour matters when, at some k >= 1, it is predicted
+    inside the ego's corridor (laterally between the ego's current offset and the path, widened
+    by half the two widths and a margin), ahead of the least the ego can travel and within the
+    most it can travel plus the comfort distance; and it is not behind the ego in its corridor
+    now (a follower is the follower's business), nor behind it on the same approach (in either
+    lane: it yields at its own line, and constraining it would push a yielding ego over its
+    line), nor on the ring past where the ego's path leaves it (``path.leave_s``).
     """
     if not neighbours:
-        return [], []
-    atan2, hypot = math.atan2, math.hypot
-    SK, SR, HP, TP = _SKIP_M, _SKIP_RAD, _HALF_PI, _TWO_PI
-    ex, ey = ego.x, ego.y
-    ring_path = path.kind is PathKind.RING
-    leave_s = path.leave_s
-    if ring_path:
-        R = path.radius
-        th_e = atan2(ey, ex)
-        ego_lat = R - abs(complex(ex, ey))  # (numpy's hypot, see _tracks)
-    else:
-        c_p, s_p = math.cos(path.heading), math.sin(path.heading)
-        x_p, y_p = path.x0, path.y0
-        ego_lat = -(ex - x_p) * s_p + (ey - y_p) * c_p
-    lo, hi = min(0.0, ego_lat), max(0.0, ego_lat)
-    s_min, reach = _ego_reach_at(ego.speed, cfg, ts)
-    n_p, cap, t_end = len(ts) - 1, cfg.v_max, ts[-1]
-    s_lo_any, s_hi_any = s_min[1] - SK, reach[-1] + SK  # ahead: s(k) in between
-    const_accel = cfg.neighbour_model == "constant_accel"
-    ring, ew, margin = Road.RING, ego.width, cfg.corridor_margin
-    # the corridor is [lo - half, hi + half], half = (ego.width + width) / 2 + margin
-    lo_out, hi_out = lo - 0.5 * ew - margin - SK, hi + 0.5 * ew + margin + SK
-    relevant = []  # (distance now, i, nv, track or None)
-    candidates = []  # (i, nv, corridor bounds, in it at every k for sure): to predict
-    approach, ego_arm = ego.road is Road.APPROACH, ego.arm
-    c_e, s_e = math.cos(ego.heading), math.sin(ego.heading)
-    for i, nv in enumerate(neighbours):
-        x, y = nv.x, nv.y
-        if (
-            approach
-            and nv.road is Road.APPROACH
-            and nv.arm == ego_arm
-            and (x - ex) * c_e + (y - ey) * s_e < -SK
-        ):
-            continue  # behind the ego on its approach: it yields at its own line, as the ego
-        rho = hypot(x, y)
-        on_ring = nv.road is ring
-        if ring_path and on_ring and rho > 1.0 + SK:  # on a circle about the path's centre
-            lat = R - rho  # (constant)
-            w2 = 0.5 * nv.width
-            if lat < lo_out - w2 or lat > hi_out + w2:
-                continue  # never in the corridor
-            half = 0.5 * (ew + nv.width) + margin
-            lo_c, hi_c = lo - half, hi + half
-            inside = lo_c + SK < lat < hi_c - SK
-            d0 = (atan2(y, x) - th_e + HP) % TP  # s = (d - pi/2) R, d grows by s_nb / rho
-            if not SR < d0 < TP - SR:  # s0 on its wrap
-                candidates.append((i, nv, lo_c, hi_c, inside))
-                continue
-            s0 = (d0 - HP) * R
-            if inside and s0 < -SK:
-                continue  # behind the ego in its corridor now
-            if s0 > leave_s + nv.length + SK:
-                continue  # on the ring past where the ego leaves it: not on its path
-            a = nv.accel if const_accel else 0.0  # its travel, as _travel
-            v0 = min(max(nv.speed, 0.0), cap)
-            v_end = 0.0 if a < 0.0 else cap
-            t_clip = (v_end - v0) / a if a != 0.0 else math.inf
-            ha = 0.5 * a
-            tc = t_end if t_end < t_clip else t_clip
-            d_end = d0 + (v0 * tc + ha * (tc * tc) + v_end * (t_end - tc) + SK) / rho
-            if d_end >= TP + TP - SR:  # (a small circle: more than a turn)
-                candidates.append((i, nv, lo_c, hi_c, inside))
-                continue
-            no_wrap = d_end < TP - SR  # then s only grows
-            if s0 > s_hi_any and (no_wrap or (d_end - TP - HP) * R < s_lo_any):
-                continue  # beyond the ego's reach, or (wrapped) behind where it can be
-            ahead = 0  # at k >= 1: 0 at none, 1 maybe, 2 at some k for sure
-            k = 1
-            while k <= n_p:
-                t = ts[k]
-                tc = t if t < t_clip else t_clip
-                d = d0 + (v0 * tc + ha * (tc * tc) + v_end * (t - tc)) / rho
-                if d >= TP:
-                    d -= TP  # (the mod of the exact computation)
-                if not SR < d < TP - SR:
-                    ahead = 1  # s on its wrap
-                elif (s := (d - HP) * R) > reach[k] + SK:
-                    if no_wrap:  # beyond the reach until it has grown to s
-                        k = bisect.bisect_left(reach, s - SK, k + 1, n_p + 1)
-                        continue
-                elif s_min[k] + SK < s < reach[k] - SK:
-                    ahead = 2
-                    break
-                elif s >= s_min[k] - SK:
-                    ahead = 1
-                k += 1
-            if ahead == 0:
-                continue
-            if ahead == 2 and inside and s0 > SK:
-                relevant.append((hypot(x - ex, y - ey), i, nv, None))
-            else:
-                candidates.append((i, nv, lo_c, hi_c, inside))
-            continue
-        half = 0.5 * (ew + nv.width) + margin
-        lo_c, hi_c = lo - half, hi + half
-        if on_ring and rho <= 1.0 + SK:  # predicted on the unit circle, not through (x, y)
-            candidates.append((i, nv, lo_c, hi_c, False))
-            continue
-        a = nv.accel if const_accel else 0.0
-        # elsewhere: the track stays within ``move`` (its most travel, + margin) of (x, y)
-        v0 = min(max(nv.speed, 0.0), cap)
-        v_end = 0.0 if a < 0.0 else cap
-        t_clip = (v_end - v0) / a if a != 0.0 else math.inf
-        tc = t_end if t_end < t_clip else t_clip
-        move = v0 * tc + 0.5 * a * (tc * tc) + v_end * (t_end - tc) + SK
-        if ring_path:
-            lat0 = R - rho
-            d0 = (atan2(y, x) - th_e + HP) % TP
-            s0 = (d0 - HP) * R
-            sure0 = SR < d0 < TP - SR  # s0 away from its wrap
-        else:
-            lat0 = -(x - x_p) * s_p + (y - y_p) * c_p
-            s0 = (x - ex) * c_p + (y - ey) * s_p
-            sure0 = True
-        if sure0 and lo_c + SK < lat0 < hi_c - SK and s0 < -SK:
-            continue  # behind the ego in its corridor now
-        if lat0 + move < lo_c - SK or lat0 - move > hi_c + SK:
-            continue  # never in the corridor
-        inside = lo_c + SK < lat0 - move and lat0 + move < hi_c - SK
-        if not ring_path:
-            if s0 - move > s_hi_any or s0 + move < s_lo_any:
-                continue  # never ahead
-        elif rho > move + SK:  # its polar angle stays within asin(move / rho) of now
-            da = math.asin(move / rho) + SR
-            if SR < d0 - da and d0 + da < TP - SR:
-                if (d0 - da - HP) * R > s_hi_any or (d0 + da - HP) * R < s_lo_any:
-                    continue
-        candidates.append((i, nv, lo_c, hi_c, inside))
-    # the others as select_neighbours, on their predicted tracks
-    tracks = _tracks([c[1] for c in candidates], cfg, ts) if candidates else []
-    for (i, nv, lo_c, hi_c, inside), (xs, ys) in zip(candidates, tracks, strict=True):
-        for k in range(n_p + 1):
-            qx, qy = xs[k], ys[k]
-            if ring_path:
-                s = ((atan2(qy, qx) - th_e + HP) % TP - HP) * R
-                in_k = inside or lo_c <= R - abs(complex(qx, qy)) <= hi_c
-            else:
-                s = (qx - ex) * c_p + (qy - ey) * s_p
-                in_k = inside or lo_c <= -(qx - x_p) * s_p + (qy - y_p) * c_p <= hi_c
-            if k == 0:
-                if in_k and s <= 0.0:
-                    break  # behind now
-            elif in_k and s_min[k] < s <= reach[k]:
-                relevant.append((abs(complex(xs[0] - ex, ys[0] - ey)), i, nv, (xs, ys)))
-                break
-    if not relevant:
-        return [], []
-    relevant.sort()  # nearest first (i breaks ties, as the stable argsort)
-    m = cfg.max_neighbours
-    head = relevant[: m + 1]
-    if any(b[0] - a[0] < _TIE_M for a, b in zip(head, head[1:], strict=False)):
-        # the order rests on rounding: the distances exactly as the numpy reference's
-        todo = [r[2] for r in relevant if r[3] is None]
-        new = iter(_tracks(todo, cfg, ts) if todo else [])
-        relevant = [r if r[3] is not None else (*r[:3], next(new)) for r in relevant]
-        dist = np.hypot([r[3][0][0] - ex for r in relevant], [r[3][1][0] - ey for r in relevant])
-        relevant = sorted(
-            [(d, *r[1:]) for d, r in zip(dist.tolist(), relevant, strict=True)],
-            key=lambda r: (r[0], r[1]),
-        )
-    chosen = relevant[:m]
-    return [r[1] for r in chosen], [
-        (r[3][0][1:], r[3][1][1:]) if r[3] is not None else None for r in chosen
-    ]
+        return []
+    origin = (ego.x, ego.y)
+    s, lat = path.frenet(np.stack([tracks.real, tracks.imag], axis=-1), origin)  # (N, K) each
+    _, ego_lat = path.frenet(np.array([ego.x, ego.y]), origin)
+    lo, hi = min(0.0, float(ego_lat)), max(0.0, float(ego_lat))
+    widths = np.array([nv.width for nv in neighbours], dtype=float)[:, None]
+    half = 0.5 * (ego.width + widths) + cfg.corridor_margin
+    in_corridor = (lat >= lo - half) & (lat <= hi + half)
+    s_min, reach = _ego_reach(ego.speed, cfg)
+    ahead = (s > s_min) & (s <= reach)
+    out = in_corridor[:, 0] & (s[:, 0] <= 0.0)  # behind the ego in its corridor now
+    if ego.road is Road.APPROACH:  # behind it on its approach, in either lane
+        ux, uy = math.cos(ego.heading), math.sin(ego.heading)
+        out |= np.array([
+            nv.road is Road.APPROACH and nv.arm == ego.arm
+            and (nv.x - ego.x) * ux + (nv.y - ego.y) * uy < 0.0
+            for nv in neighbours
+        ])  # fmt: skip
+    if path.kind is PathKind.RING and math.isfinite(path.leave_s):  # past the ego's exit now
+        out |= np.array(
+            [nv.road is Road.RING and s0 > path.leave_s + nv.length
+             for nv, s0 in zip(neighbours, s[:, 0].tolist(), strict=True)]
+        )  # fmt: skip
+    idx = np.flatnonzero(np.any((in_corridor & ahead)[:, 1:], axis=1) & ~out)
+    dist = np.abs(tracks[idx, 0] - complex(ego.x, ego.y))
+    return idx[np.argsort(dist, kind="stable")][: cfg.max_neighbours].tolist()
 
 
 def _constant_profile(speed: float, accel: float, cfg: MpcConfig) -> list[float]:
@@ -972,8 +655,17 @@ class MpcController:
     ``r.fallback and not r.held``; :attr:`n_fallbacks` counts them, :attr:`n_solves` all solves.
     """
 
-    def __init__(self, cfg: MpcConfig | None = None) -> None:
+    def __init__(
+        self,
+        cfg: MpcConfig | None = None,
+        geometry: RoundaboutGeometry | None = None,
+        prediction: InspectorConfig | None = None,
+    ) -> None:
+        """``geometry`` and ``prediction`` (the inspector's configuration: its path model) are
+        what :meth:`predict` predicts the neighbours with; default the standard roundabout."""
         self.cfg = cfg or MpcConfig()
+        self.geometry = geometry or RoundaboutGeometry()
+        self.prediction = prediction or InspectorConfig()
         cfg = self.cfg
         M, n_p = cfg.max_neighbours, cfg.n_p
         rollout = _rollout_function(cfg)
@@ -985,18 +677,13 @@ class MpcController:
         # the solver's inputs (x0, v*, path, gains, nb, w, u0, lam0): x0 (4), v* (1), path (5)
         # and gains (2) in one buffer, set in one go; views of nb (2M, n_p) (writing them sets
         # the input): its slot rows (M, n_p)
-        self._small_in = np.zeros(12 + _SLOT * M + 2)  # (+ the slots function's input)
+        self._small_in = np.zeros(12)
         for i, (lo, hi) in enumerate(((0, 4), (4, 5), (5, 10), (10, 12))):
             self._solver.share_arg(i, self._small_in[lo:hi])
         a, r = self._solver.args, self._solver.res
         self._in_nb = a[4].reshape((2 * M, n_p), order="F")
         assert np.shares_memory(self._in_nb, a[4])
         self._nb_x, self._nb_y = self._in_nb[0::2], self._in_nb[1::2]
-        # nb and w from the slots' vehicles, by which slots hold ring vehicles (a bit mask):
-        # built when first needed, but the usual ones (the first j slots, j = 0..M)
-        self._slots: dict[int, _Buffered] = {}
-        for j in range(M + 1):
-            self._slots_buffer((1 << j) - 1)
         # functions that read the solver's buffers (x0, path, gains, nb; its solution)
         self._rollout = _Buffered(rollout)  # the fallback's prediction
         margin, check = _distance_functions(rollout, cfg)
@@ -1083,17 +770,6 @@ class MpcController:
                     os.chdir(cwd)
         opti.solver(name, opts)
         return opti.to_function(*args)
-
-    def _slots_buffer(self, ring: int) -> _Buffered:
-        """The :func:`_slots_function` of the slots in bit mask ``ring``, on the solver's
-        buffers."""
-        f = self._slots.get(ring)
-        if f is None:
-            f = self._slots[ring] = _Buffered(_slots_function(self.cfg, ring))
-            f.share_arg(0, self._small_in[12:])
-            f.share_res(0, self._solver.args[4])
-            f.share_res(1, self._solver.args[5])
-        return f
 
     # -- episode state -----------------------------------------------------------------------
 
@@ -1209,6 +885,22 @@ class MpcController:
             iterations=iters,
         )
 
+    def predict(self, neighbours: Sequence[VehicleState]) -> np.ndarray:
+        """The neighbours' positions ``x + i y`` [m] at k dt, k = 0 .. n_p, shape (N, n_p + 1),
+        by the inspector's path model (:func:`kdqn_sumo.safety.prediction.positions`: along
+        their lanes and out at their outlets): at constant acceleration (their last measured
+        one, speed within [0, v_max]: a braking vehicle stops and stays stopped), or at constant
+        speed with ``neighbour_model="constant_speed"``."""
+        cfg = self.cfg
+        v0 = np.clip(np.array([nv.speed for nv in neighbours], dtype=float), 0.0, cfg.v_max)
+        if cfg.neighbour_model == "constant_accel":
+            a = np.array([nv.accel for nv in neighbours], dtype=float)
+        else:
+            a = np.zeros(len(neighbours))
+        v_end = np.where(a < 0.0, 0.0, np.where(a > 0.0, cfg.v_max, v0))
+        t = _times(cfg.dt, cfg.n_p)
+        return positions(neighbours, self.geometry, self.prediction, t, v0, a, v_end)
+
     def _set_inputs(
         self,
         ego: VehicleState,
@@ -1217,35 +909,23 @@ class MpcController:
         path: PathSpec,
     ) -> list[int]:
         """Set the solver's inputs but the initial guess: x0, v*, path, gains and, for the
-        neighbours :func:`select_neighbours` chooses (returned), nb and w: the ring vehicles'
-        tracks and the empty slots by :func:`_slots_function`, then the tracks it has
-        predicted already."""
+        neighbours :func:`select_neighbours` chooses (returned), nb and w (an empty slot is
+        far away, weight 0)."""
         cfg = self.cfg
-        chosen, tracks = select_neighbours(ego, path, neighbours, cfg, _times_list(cfg.dt, cfg.n_p))
-        if path.kind is PathKind.RING:  # path.as_parameter()
-            p = (1.0, path.radius, 0.0, 0.0, 0.0)
-        else:
-            p = (0.0, 1.0, path.x0, path.y0, path.heading)
-        q = [ego.x, ego.y, ego.speed, ego.heading, v_target, *p, *lookahead_gains(ego.speed, cfg)]
-        ring = [neighbours[i] for i, tr in zip(chosen, tracks, strict=True) if tr is None]
-        if len(ring) > 1:  # (numpy's atan2: see _tracks)
-            th = iter(np.arctan2([v.y for v in ring], [v.x for v in ring]).tolist())
-        else:
-            th = iter([float(np.arctan2(v.y, v.x)) for v in ring])
-        mask = 0  # the slots of ring vehicles
-        for slot, (i, tr) in enumerate(zip(chosen, tracks, strict=True)):
-            if tr is None:
-                q += _slot_parameters(neighbours[i], next(th), cfg)
-                mask |= 1 << slot
-            else:
-                q += _UNUSED_SLOT
-        q += _UNUSED_SLOT * (cfg.max_neighbours - len(chosen))
-        self._small_in[:] = [*q, ego.x, ego.y]
-        self._slots_buffer(mask).evaluate()
-        for slot, tr in enumerate(tracks):  # k = 1 .. n_p
-            if tr is not None:
-                self._nb_x[slot], self._nb_y[slot] = tr
-                self._solver.args[5][slot] = 1.0
+        chosen: list[int] = []
+        if neighbours:
+            tracks = self.predict(neighbours)
+            chosen = select_neighbours(ego, path, neighbours, tracks, cfg)
+            tracks = tracks[chosen]
+        p = path.as_parameter().tolist()
+        self._small_in[:] = [ego.x, ego.y, ego.speed, ego.heading, v_target, *p,
+                             *lookahead_gains(ego.speed, cfg)]  # fmt: skip
+        w = self._solver.args[5]
+        w[:] = 0.0
+        self._nb_x[:], self._nb_y[:] = ego.x + _FAR, ego.y + _FAR
+        for slot in range(len(chosen)):  # k = 1 .. n_p
+            self._nb_x[slot], self._nb_y[slot] = tracks[slot, 1:].real, tracks[slot, 1:].imag
+            w[slot] = 1.0
         return chosen
 
     def _initial_guess(

@@ -23,9 +23,6 @@ from kdqn_sumo.safety.mpc import (
     MpcResult,
     PathKind,
     PathSpec,
-    _entry_distance_at,
-    _times_list,
-    _travel_at,
     select_neighbours,
 )
 from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
@@ -131,21 +128,24 @@ def load_scenes(path: Path | str) -> list[MpcScene]:
         raise UserError(f"{path}: malformed MPC scene ({exc})") from None
 
 
-def _advance(v: VehicleState, dt: float, accel: float, cfg: MpcConfig) -> VehicleState:
-    """``v`` moved ``dt`` [s] along its lane with ``accel`` [m/s^2] (speed clipped to
-    [0, v_max]): counter-clockwise on the ring, straight elsewhere; an approaching vehicle that
-    reaches ``ring_entry_radius`` goes on on the outer lane. The MPC's own neighbour model
-    (:func:`kdqn_sumo.safety.mpc._travel_at`, :func:`kdqn_sumo.safety.mpc._entry_distance_at`)."""
-    s = _travel_at(v.speed, accel, (dt,), cfg.v_max)[0]
-    speed = min(cfg.v_max, max(0.0, v.speed + accel * dt))
+def _advance(
+    v: VehicleState, dt: float, accel: float, cfg: MpcConfig, geo: RoundaboutGeometry
+) -> VehicleState:
+    """The synthetic world's motion: ``v`` moved ``dt`` [s] along its lane with ``accel``
+    [m/s^2] (speed clipped to [0, v_max]): counter-clockwise on the ring, straight elsewhere;
+    an approaching vehicle that reaches the outer lane's centre line goes on along it."""
+    v0 = min(max(v.speed, 0.0), cfg.v_max)
+    speed = min(cfg.v_max, max(0.0, v0 + accel * dt))
+    t_move = dt if accel == 0.0 or speed not in (0.0, cfg.v_max) else (speed - v0) / accel
+    s = v0 * t_move + 0.5 * accel * t_move * t_move + speed * (dt - t_move)
     road, lane = v.road, v.ring_lane
     if v.road is Road.APPROACH:
-        c, sn = math.cos(v.heading), math.sin(v.heading)
-        s_in = _entry_distance_at(v.x, v.y, c, sn, cfg.ring_entry_radius)
+        c, sn, r_in = math.cos(v.heading), math.sin(v.heading), geo.lane_radius(0)
+        pd = v.x * c + v.y * sn  # where the line along its heading enters that circle
+        disc = pd * pd - (v.x * v.x + v.y * v.y - r_in * r_in)
+        s_in = -pd - math.sqrt(disc) if pd < 0.0 and disc >= 0.0 else math.inf
         if s >= s_in:
-            v = dataclasses.replace(
-                v, x=v.x + s_in * math.cos(v.heading), y=v.y + s_in * math.sin(v.heading)
-            )
+            v = dataclasses.replace(v, x=v.x + s_in * c, y=v.y + s_in * sn)
             s -= s_in
             road, lane = Road.RING, 0
     if road is Road.RING:
@@ -198,7 +198,7 @@ def synthetic_scenes(
     """
     cfg = cfg or MpcConfig()
     geo = geometry or RoundaboutGeometry()
-    ts = _times_list(cfg.dt, cfg.n_p)
+    predictor = MpcController(cfg, geo)  # (the controller's prediction, for the IDM's leader)
     rng = np.random.default_rng(seed)
     scenes: list[MpcScene] = []
     episode = 0
@@ -251,15 +251,15 @@ def synthetic_scenes(
                     for nv in nbs
                 ]
             # the ego: IDM towards v* behind the nearest vehicle that matters
-            chosen, _ = select_neighbours(ego, path, nbs, cfg, ts)
+            chosen = select_neighbours(ego, path, nbs, predictor.predict(nbs), cfg)
             gap, v_lead = None, None
             if chosen:
                 lead = nbs[chosen[0]]
                 gap = max(0.1, ego.distance_to(lead) - 0.5 * (ego.length + lead.length))
                 v_lead = lead.speed
             acc = idm_acceleration(ego.speed, max(v_target, 1.0), gap, v_lead, _SCENE_IDM)
-            ego = _advance(ego, cfg.dt, min(cfg.a_max, max(cfg.a_min, acc)), cfg)
-            nbs = [_advance(nv, cfg.dt, _hdv_accel(nv, ego), cfg) for nv in nbs]
+            ego = _advance(ego, cfg.dt, min(cfg.a_max, max(cfg.a_min, acc)), cfg, geo)
+            nbs = [_advance(nv, cfg.dt, _hdv_accel(nv, ego), cfg, geo) for nv in nbs]
         episode += 1
     return scenes
 

@@ -564,6 +564,29 @@ def predict(
     )  # fmt: skip
 
 
+def positions(
+    vehicles: Sequence[VehicleState],
+    geometry: RoundaboutGeometry,
+    cfg: InspectorConfig,
+    t: np.ndarray,
+    v0: np.ndarray,
+    accel: np.ndarray,
+    v_end: np.ndarray,
+) -> np.ndarray:
+    """Where each vehicle's reference point (its ``x, y``: the front bumper's middle with
+    ``position_reference="front"``, half a length ahead of the centre on the centre's path) is
+    at times ``t`` (K,), as ``x + i y`` [m], shape (N, K): along its path (:func:`path_of`: its lane, and out at its outlet when ``exit_arm`` is
+    known), from speed ``v0`` (N,) with acceleration ``accel`` (N,) until ``v_end`` (N,), then
+    holding it. The MPC's neighbour prediction (:mod:`kdqn_sumo.safety.mpc`)."""
+    ports = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
+    rows = [path_of(v, geometry, cfg, exit_arm=v.exit_arm, ports=ports) for v in vehicles]
+    rate = np.maximum(np.abs(accel), 1e-6)
+    s, _ = speed_profile(v0, v_end, rate, rate, t)
+    if cfg.position_reference == "front":  # half a length further along the centre's path
+        s = s + 0.5 * np.array([v.length for v in vehicles], dtype=float)[:, None]
+    return evaluate_paths(Paths.of(rows), s)[0]
+
+
 def ego_half(ego: VehicleState, cfg: InspectorConfig) -> tuple[float, float]:
     return (0.5 * ego.length + cfg.margin_longitudinal, 0.5 * ego.width + cfg.margin_lateral)
 
