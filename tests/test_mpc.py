@@ -164,29 +164,52 @@ def test_warm_started_solution_equals_a_cold_solve() -> None:
 
 
 @pytest.mark.parametrize("gap", [10.0, 20.0])
-def test_infeasible_scene_returns_the_pid_command_and_counts_it(gap: float) -> None:
+def test_infeasible_scene_returns_the_fallback_command_and_counts_it(gap: float) -> None:
     # a stopped vehicle closer than any braking distance from 20 m/s (33 m at 6 m/s^2)
     ctrl, path = MpcController(), PathSpec.ring(R_IN)
     assert not ctrl.solve(ring("ego", 0.0, 20.0), 15.0, [], path).fallback  # a warm start
     r = ctrl.solve(ring("ego", 0.0, 20.0), 15.0, [ring("stopped", gap, 0.0)], path)
     assert r.fallback
     assert r.status != "Solve_Succeeded"
-    assert r.u == pytest.approx(PidSpeedController.from_config(CFG)(20.0, 15.0))
+    # the PID's command, or the IDM's behind the stopped vehicle where that is lower: here
+    # the hardest braking
+    assert PidSpeedController.from_config(CFG)(20.0, 15.0) > CFG.a_min
+    assert r.u == pytest.approx(CFG.a_min)
     assert ctrl.n_fallbacks == 1 and ctrl.n_solves == 2
     assert r.min_distance < CFG.d_safe  # the reason: the plan cannot keep D_safe
     assert not ctrl.has_warm_start  # a failed solve is no warm start
+
+
+def test_the_fallback_does_not_drive_into_a_leader_the_pid_knows_nothing_of() -> None:
+    # Held-out normal episode 246 of results/conflicts at the one prediction model (random
+    # policy): the ego changed lanes 9 m behind an HDV that then braked at 4.5 m/s^2, the
+    # problem turned infeasible, and the PID, tracking v* = 20 m/s, accelerated it into the
+    # HDV at a_max. The fallback takes the lower of the PID and the IDM behind the leader.
+    ctrl, path = MpcController(), PathSpec.ring(R_IN)
+    ego, lead = ring("ego", 0.0, 15.4), ring("lead", 9.3, 12.2, accel=-4.5)
+    r = ctrl.solve(ego, 20.0, [lead], path)
+    assert r.fallback and r.neighbours == ("lead",)
+    assert PidSpeedController.from_config(CFG)(15.4, 20.0) > 0.0  # what the PID alone did
+    assert r.u < -3.0, r.u
+    # a leader far ahead leaves the PID's command as it is (no failure to brake for)
+    far = MpcController(MpcConfig(max_iter=1))
+    r = far.solve(ring("ego", 0.0, 20.0), 15.0, [ring("lead", 40.0, 20.0)], path)
+    assert r.fallback and r.u == pytest.approx(PidSpeedController.from_config(CFG)(20.0, 15.0))
 
 
 def test_pid_state_runs_over_consecutive_fallbacks_only() -> None:
     ctrl, path = MpcController(), PathSpec.ring(R_IN)
     ego, stopped = ring("ego", 0.0, 20.0), [ring("stopped", 10.0, 0.0)]
     pid = PidSpeedController.from_config(CFG)
-    first = ctrl.solve(ego, 15.0, stopped, path).u
-    assert first == pytest.approx(pid(20.0, 15.0))
-    assert ctrl.solve(ego, 15.0, stopped, path).u == pytest.approx(pid(20.0, 15.0))  # integrates
-    assert not ctrl.solve(ego, 15.0, [], path).fallback  # the MPC is back: the PID starts anew
-    assert ctrl.solve(ego, 15.0, stopped, path).u == pytest.approx(first)
-    assert ctrl.n_fallbacks == 3
+    assert ctrl.solve(ego, 15.0, stopped, path).fallback
+    pid(20.0, 15.0)
+    assert ctrl.pid._integral == pid._integral != 0.0  # the fallback ran the PID ...
+    assert ctrl.solve(ego, 15.0, stopped, path).fallback
+    pid(20.0, 15.0)
+    assert ctrl.pid._integral == pid._integral  # ... which integrates over consecutive ones
+    assert not ctrl.solve(ego, 15.0, [], path).fallback
+    assert ctrl.pid._integral == 0.0  # the MPC is back: the PID starts anew
+    assert ctrl.n_fallbacks == 2
 
 
 # -- more behaviour -------------------------------------------------------------------------------

@@ -86,7 +86,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
@@ -98,6 +98,7 @@ from kdqn_sumo.safety.control import PidSpeedController, target_speed_accelerati
 from kdqn_sumo.safety.inspector import InspectorConfig
 from kdqn_sumo.safety.prediction import positions, speed_profile
 from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
 
 SolverName = Literal["sqp_daqp", "sqp_qrqp", "sqp_qpoases", "sqp_osqp", "ipopt"]
@@ -713,6 +714,7 @@ class MpcController:
         self._held: MpcResult | None = None
         self._held_target: float | None = None
         self._steps_since_solve = 0
+        self._constrained: tuple[PathSpec | None, list[VehicleState]] = (None, [])
 
     # -- building ----------------------------------------------------------------------------
 
@@ -832,6 +834,7 @@ class MpcController:
         cfg = self.cfg
         chosen = self._set_inputs(ego, v_target, neighbours, path)
         ids = tuple([neighbours[i].id for i in chosen])
+        self._constrained = (path, [neighbours[i] for i in chosen])  # (for _fallback)
         n_used, ex, ey, speed = len(chosen), ego.x, ego.y, ego.speed
         a = self._solver.args
 
@@ -885,13 +888,30 @@ class MpcController:
             iterations=iters,
         )
 
-    def predict(self, neighbours: Sequence[VehicleState]) -> np.ndarray:
+    def predict(
+        self,
+        neighbours: Sequence[VehicleState],
+        ego: VehicleState | None = None,
+        path: PathSpec | None = None,
+    ) -> np.ndarray:
         """The neighbours' positions ``x + i y`` [m] at k dt, k = 0 .. n_p, shape (N, n_p + 1),
         by the inspector's path model (:func:`kdqn_sumo.safety.prediction.positions`: along
         their lanes and out at their outlets): at constant acceleration (their last measured
         one, speed within [0, v_max]: a braking vehicle stops and stays stopped), or at constant
-        speed with ``neighbour_model="constant_speed"``."""
+        speed with ``neighbour_model="constant_speed"``.
+
+        With the ``ego`` and a ring ``path``, a neighbour that leaves by the ego's own outlet is
+        predicted in the ego's frame, on round the ring as the ego's model is (its path is its
+        ring lane): the two turn off at the same place, and the one ahead stays ahead (predicted
+        leaving, it left the ego's corridor, and the ego ran into it in the exit).
+        """
         cfg = self.cfg
+        if ego is not None and path is not None and path.kind is PathKind.RING:
+            if ego.exit_arm is not None:
+                neighbours = [
+                    replace(nv, exit_arm=None) if nv.exit_arm == ego.exit_arm else nv
+                    for nv in neighbours
+                ]
         v0 = np.clip(np.array([nv.speed for nv in neighbours], dtype=float), 0.0, cfg.v_max)
         if cfg.neighbour_model == "constant_accel":
             a = np.array([nv.accel for nv in neighbours], dtype=float)
@@ -914,7 +934,7 @@ class MpcController:
         cfg = self.cfg
         chosen: list[int] = []
         if neighbours:
-            tracks = self.predict(neighbours)
+            tracks = self.predict(neighbours, ego, path)
             chosen = select_neighbours(ego, path, neighbours, tracks, cfg)
             tracks = tracks[chosen]
         p = path.as_parameter().tolist()
@@ -1050,9 +1070,13 @@ class MpcController:
         iters: int,
         solver_ms: float = 0.0,
     ) -> MpcResult:
-        """Alg. 3's else branch: the PID on speed drives this step; counted."""
+        """Alg. 3's else branch: the PID on speed drives this step; counted. No faster than
+        the IDM (eq. 26, the inspector's following parameters) behind the nearest constrained
+        neighbour ahead on the path: the PID tracks v* and knows no leader, and it drove an
+        ego whose problem had turned infeasible behind a braking HDV into it at full
+        acceleration (a speed and a gap controller, the more cautious one acting, as in ACC)."""
         cfg = self.cfg
-        u = self.pid(ego.speed, v_target)
+        u = min(self.pid(ego.speed, v_target), self._gap_limit(ego))
         plan = np.full(cfg.n_c, u)
         self._rollout.args[1][:] = plan
         self._rollout.evaluate()  # (x0, path and gains: shared with the solver)
@@ -1076,6 +1100,24 @@ class MpcController:
             neighbours=ids,
             iterations=iters,
         )
+
+    def _gap_limit(self, ego: VehicleState) -> float:
+        """IDM's acceleration [m/s^2] behind the nearest of the last solve's constrained
+        neighbours that is ahead of the ego along its path (bumper to bumper, its front being
+        its position); a_max when none is."""
+        path, nbs = self._constrained
+        ahead = []
+        for nv in nbs:
+            s, _ = path.frenet(np.array([nv.x, nv.y]), (ego.x, ego.y))
+            if float(s) > 0.0:
+                ahead.append((float(s) - nv.length, nv.speed))
+        if not ahead:
+            return self.cfg.a_max
+        gap, v_lead = min(ahead)
+        idm = self.prediction.idm
+        # (desired speed v_max: the gap's term alone, the PID tracks v*)
+        a = idm_acceleration(max(ego.speed, 0.0), self.cfg.v_max, max(gap, 0.1), v_lead, idm)
+        return min(self.cfg.a_max, max(self.cfg.a_min, a))
 
 
 def _as_held(r: MpcResult) -> MpcResult:
