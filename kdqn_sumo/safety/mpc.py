@@ -1103,13 +1103,26 @@ class MpcController:
 
     def _gap_limit(self, ego: VehicleState) -> float:
         """IDM's acceleration [m/s^2] behind the nearest of the last solve's constrained
-        neighbours that is ahead of the ego along its path (bumper to bumper, its front being
-        its position); a_max when none is."""
+        neighbours that is ahead of the ego in its lane (overlapping it sideways) and drives
+        along its path (within 60 deg of its direction), bumper to bumper (a position is a
+        front); a_max when none is."""
         path, nbs = self._constrained
+        _, ego_lat = path.frenet(np.array([ego.x, ego.y]), (ego.x, ego.y))
         ahead = []
         for nv in nbs:
-            s, _ = path.frenet(np.array([nv.x, nv.y]), (ego.x, ego.y))
-            if float(s) > 0.0:
+            s, lat = path.frenet(np.array([nv.x, nv.y]), (ego.x, ego.y))
+            if path.kind is PathKind.RING:  # the path's direction where the neighbour is
+                along = math.atan2(nv.y, nv.x) + 0.5 * math.pi
+            else:
+                along = path.heading
+            # a leader: ahead, in the ego's lane (the two overlap sideways) and driving along
+            # the path. One beside or crossing it is none (braking for an HDV passing on the
+            # outer lane stopped an ego crossing that lane to its exit in the HDVs' path).
+            if (
+                float(s) > 0.0
+                and abs(float(lat - ego_lat)) < 0.5 * (ego.width + nv.width)
+                and math.cos(nv.heading - along) > 0.5
+            ):
                 ahead.append((float(s) - nv.length, nv.speed))
         if not ahead:
             return self.cfg.a_max
