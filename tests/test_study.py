@@ -587,6 +587,85 @@ def test_reuse_adopts_only_finished_cells_that_ran_the_same_commands(tmp_path):
         reuse_finished(state, [tmp_path / "nowhere"])
 
 
+def test_remake_stale_sets_aside_only_the_matching_cells_older_code_made(tmp_path):
+    from kdqn_sumo.cli.study import StudyState, set_aside_stale, spec_from_dict
+
+    out = _fake_study(tmp_path, code_version())
+    record = json.loads((out / "study.json").read_text())
+    for c in record["cells"][:2]:
+        c["commit"] = "0" * 40  # seeds 0 and 1: code that is not this one's history
+    (out / "study.json").write_text(json.dumps(record))
+    for cell in (out / "cells").iterdir():
+        (cell / "run.config.json").write_text("{}")
+    before = {c: (out / "cells" / c / "run.csv").read_bytes() for c in os.listdir(out / "cells")}
+    spec = spec_from_dict(record["spec"])
+    state = StudyState.open(out, spec)
+    assert set_aside_stale(state, ["*seed-[12]"]) == [
+        ("policy-faster__mode-hard__seed-1", out / "0000000" / "cells"
+         / "policy-faster__mode-hard__seed-1"),
+    ]  # fmt: skip
+    # seed 0: stale but not asked for; seed 2: asked for but made by this code
+    assert state.finished("policy-faster__mode-hard__seed-0")
+    assert state.finished("policy-faster__mode-hard__seed-2")
+    assert not state.finished("policy-faster__mode-hard__seed-1")
+    saved = {c["id"]: c for c in json.loads((out / "study.json").read_text())["cells"]}
+    assert saved["policy-faster__mode-hard__seed-1"]["status"] == "pending"
+    archive = json.loads((out / "0000000" / "study.json").read_text())
+    assert archive["spec"] == record["spec"]
+    assert [c["status"] for c in archive["cells"]] == ["pending", "done", "pending"]
+    assert archive["cells"][1] == record["cells"][1]
+    moved = out / "0000000" / "cells" / "policy-faster__mode-hard__seed-1" / "run.csv"
+    assert moved.read_bytes() == before["policy-faster__mode-hard__seed-1"]
+    assert aggregate_study(out / "0000000")  # a study record of its own
+    # A second cell of the same commit joins the archive; one already there is not overwritten.
+    assert [c for c, _ in set_aside_stale(state, ["*"])] == ["policy-faster__mode-hard__seed-0"]
+    assert sum(c["status"] == "done" for c in
+               json.loads((out / "0000000" / "study.json").read_text())["cells"]) == 2  # fmt: skip
+    (out / "cells" / "policy-faster__mode-hard__seed-1").mkdir()
+    (out / "cells" / "policy-faster__mode-hard__seed-1" / "run.csv").write_text("x")
+    (out / "cells" / "policy-faster__mode-hard__seed-1" / "run.config.json").write_text("{}")
+    state.records["policy-faster__mode-hard__seed-1"].update(status="done", commit="0" * 40)
+    with pytest.raises(UserError, match="already exists"):
+        set_aside_stale(state, ["*"])
+    assert moved.read_bytes() == before["policy-faster__mode-hard__seed-1"]
+    assert state.finished("policy-faster__mode-hard__seed-1")
+
+
+def test_remake_stale_makes_the_cells_again_and_reuse_skips_stale_ones(tmp_path, cli):
+    from kdqn_sumo.cli.study import StudyState, reuse_finished, spec_from_dict
+
+    spec = _write(tmp_path, TINY)
+    out = tmp_path / "study"
+    assert cli("study", spec, "--out", out, "--no-progress")[0] == 0
+    record = json.loads((out / "study.json").read_text())
+    old = {c["id"]: (out / "cells" / c["id"] / "run.csv").read_bytes() for c in record["cells"]}
+    for c in record["cells"]:
+        c["commit"] = "0" * 40
+    (out / "study.json").write_text(json.dumps(record))
+    idle = next(c for c in old if "idle" in c)
+
+    # --reuse with --remake-stale adopts no stale cell of the source
+    other = tmp_path / "other"
+    other.mkdir()
+    state = StudyState.open(other, spec_from_dict(record["spec"]))
+    assert reuse_finished(state, [out], fresh=["*"]) == []
+    assert len(reuse_finished(state, [out])) == 2  # (without it, it does)
+
+    code, stdout, stderr = cli("study", spec, "--out", out, "--no-progress",
+                               "--remake-stale", "policy-idle*")  # fmt: skip
+    assert code == 0, stderr
+    assert f"stale   {idle}  set aside in 0000000" in stdout
+    assert "1 finished, 1 to run" in stdout
+    cells = {c["id"]: c for c in json.loads((out / "study.json").read_text())["cells"]}
+    assert cells[idle]["commit"] == code_version() and cells[idle]["status"] == "done"
+    assert next(c["commit"] for i, c in cells.items() if i != idle) == "0" * 40
+    # made again by the same code from the same seed: the same episodes
+    assert (out / "cells" / idle / "run.csv").read_bytes() == old[idle]
+    assert (out / "0000000" / "cells" / idle / "run.csv").read_bytes() == old[idle]
+    code, stdout, _ = cli("study", spec, "--out", out, "--no-progress", "--remake-stale")
+    assert code == 0 and "1 finished, 1 to run" in stdout and "set aside" in stdout
+
+
 def test_training_curves_put_the_variants_in_rows_of_panels(tmp_path):
     """The comparison's layout: one line per algorithm, one row of panels per variant (with the
     layer and plain differ in scale); one row when only the algorithm varies."""

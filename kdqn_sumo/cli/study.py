@@ -26,6 +26,12 @@ SIGTERM stops the cells (a training cell saves a checkpoint first), keeps every 
 exits 130 / 143. A failed cell is recorded with its error line and the others go on; the study
 then exits 1 and names the failed cells. At the end the study is aggregated
 (:mod:`kdqn_sumo.cli.aggregate`: ``summary.csv``, ``summary.md``, plots).
+
+When the code changes what a cell computes, ``--remake-stale`` re-makes the cells it touches:
+each finished cell made by code that behaves differently from the running one
+(:func:`kdqn_sumo.cli.aggregate.behaviour_changes`) moves, folder and record, to
+``DIR/<its commit>/`` (a study record of its own, which ``kdqn-sumo report`` reads), and runs
+again (:func:`set_aside_stale`).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import contextlib
+import fnmatch
 import itertools
 import json
 import os
@@ -45,7 +52,7 @@ import tempfile
 import threading
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -613,15 +620,18 @@ def _run_key(cell: Cell) -> str:
     return json.dumps([cell.kind, cell.episodes, cell.eval_episodes, flags])
 
 
-def reuse_finished(state: StudyState, sources: list[Path]) -> list[str]:
+def reuse_finished(state: StudyState, sources: list[Path], fresh: Sequence[str] = ()) -> list[str]:
     """Adopt the finished cells of other studies that ran the same commands as unfinished cells
     of this one (:func:`_run_key`; e.g. the ablation's ``full`` is the comparison's K-DQN with
     the layer): the folder is copied and the record keeps the source's commit and seconds, with
-    ``reused_from`` (the source cell, relative to this study). Returns the cell ids adopted.
+    ``reused_from`` (the source cell, relative to this study). A cell of this study whose id
+    matches a pattern of ``fresh`` adopts only a cell made by code that behaves as the running
+    code does (see :func:`set_aside_stale`). Returns the cell ids adopted.
 
     Raises:
         UserError: a source is not a readable study folder.
     """
+    stale = _StaleCheck() if fresh else None
     wanted = {_run_key(c): c for c in state.cells.values() if not state.finished(c.id)}
     adopted: list[str] = []
     for src in sources:
@@ -639,6 +649,8 @@ def reuse_finished(state: StudyState, sources: list[Path]) -> list[str]:
                 continue
             if not all((folder / n).is_file() for n in CELL_FILES[c.kind]):
                 continue
+            if stale is not None and _matches(mine.id, fresh) and stale(rec.get("commit", "")):
+                continue
             dest = state.cell_dir(mine.id)
             tmp = dest.with_name(f".{dest.name}.reusing")
             shutil.rmtree(tmp, ignore_errors=True)
@@ -653,6 +665,94 @@ def reuse_finished(state: StudyState, sources: list[Path]) -> list[str]:
             adopted.append(mine.id)
     state.save()
     return adopted
+
+
+class _StaleCheck:
+    """Whether a cell made at a commit may compute other numbers than the running code does:
+    a commit with behaviour changes since it (:func:`~kdqn_sumo.cli.aggregate.behaviour_changes`),
+    uncommitted code (``+dirty``) or none recorded. Asks git once per commit."""
+
+    def __init__(self) -> None:
+        self.here = code_version()
+        self._known: dict[str, bool] = {}
+
+    def __call__(self, commit: str) -> bool:
+        if commit == self.here:
+            return False
+        if not commit or commit.endswith("+dirty") or commit.startswith("kdqn_sumo-"):
+            return True
+        if commit not in self._known:
+            from kdqn_sumo.cli.aggregate import behaviour_changes
+
+            try:
+                self._known[commit] = bool(behaviour_changes(commit))
+            except (OSError, subprocess.SubprocessError) as exc:
+                raise UserError(
+                    f"cannot tell whether the cells made at {commit[:12]} are stale: git: {exc}"
+                ) from None
+        return self._known[commit]
+
+
+def _matches(cell_id: str, patterns: Sequence[str]) -> bool:
+    return any(fnmatch.fnmatchcase(cell_id, p) for p in patterns)
+
+
+def archive_name(commit: str) -> str:
+    """The folder, inside a study's, that keeps the cells set aside from ``commit``."""
+    if not commit:
+        return "unknown-commit"
+    short = commit.split("+")[0][:7]
+    return short + ("-dirty" if commit.endswith("+dirty") else "")
+
+
+def set_aside_stale(state: StudyState, patterns: Sequence[str]) -> list[tuple[str, Path]]:
+    """Set aside the finished cells whose id matches one of ``patterns`` (shell-style, e.g.
+    ``*__layer``) and that were made by code that may compute other numbers than the running
+    code (:class:`_StaleCheck`), so that the study makes them again.
+
+    Each cell's folder moves to ``OUT/<commit>/cells/<id>`` (:func:`archive_name`) and its record
+    to ``OUT/<commit>/study.json``, a study record of the same spec in which only the cells set
+    aside are finished: ``kdqn-sumo report OUT/<commit>`` aggregates them. Here the cell becomes
+    pending. Every move is a rename, recorded before it is made, so an interruption leaves each
+    cell either here or there, never lost. Returns (cell id, where it went) of every cell.
+
+    Raises:
+        UserError: git cannot tell, or an archive already holds one of these cells (checked
+            before anything moves).
+    """
+    if not patterns:
+        return []
+    stale = _StaleCheck()
+    chosen = [
+        (cid, state.records[cid]["commit"])
+        for cid in state.cells
+        if _matches(cid, patterns) and state.finished(cid) and stale(state.records[cid]["commit"])
+    ]
+    for cid, commit in chosen:
+        there = state.out / archive_name(commit) / "cells" / cid
+        if there.exists():
+            raise UserError(
+                f"{there} already exists: cell {cid} was set aside from {commit[:12]} before; "
+                f"move one of the two away first"
+            )
+    archives: dict[str, StudyState] = {}
+    moved = []
+    for cid, commit in chosen:
+        name = archive_name(commit)
+        if name not in archives:
+            archives[name] = StudyState.open(state.out / name, state.spec)
+            archives[name].out.mkdir(exist_ok=True)
+        archive = archives[name]
+        archive.records[cid] = dict(state.records[cid])
+        archive.save()
+        dest = archive.cell_dir(cid)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        state.cell_dir(cid).rename(dest)
+        state.records[cid].update(status="pending", seconds=0.0, commit="", error="")
+        state.records[cid].pop("reused_from", None)
+        state.save()
+        moved.append((cid, dest))
+    return moved
 
 
 def _jsonable(obj: Any) -> Any:
@@ -837,6 +937,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--reuse", type=Path, action="append", default=[], metavar="STUDY",
         help="adopt the finished cells of this study that ran the same commands (repeatable)",
     )  # fmt: skip
+    p.add_argument(
+        "--remake-stale", action="append", nargs="?", const="*", default=[], metavar="GLOB",
+        help="make again the finished cells (those whose id matches GLOB, default all) that "
+        "older code made and the code has changed for since; their folders and records move to "
+        "DIR/<commit>/ (repeatable)",
+    )  # fmt: skip
 
 
 def _cores() -> int:
@@ -852,11 +958,13 @@ def run_study(
     progress: bool = True,
     aggregate: bool = True,
     reuse: list[Path] | None = None,
+    remake_stale: Sequence[str] = (),
 ) -> int:
     """Run every unfinished cell of the study; the exit status of ``kdqn-sumo study``.
     ``aggregate=False`` skips the summary at the end (``bench study`` times the cells alone);
     ``reuse``: studies whose finished cells are adopted where they ran the same commands
-    (:func:`reuse_finished`)."""
+    (:func:`reuse_finished`); ``remake_stale``: id patterns of the cells to make again where
+    older code made them (:func:`set_aside_stale`)."""
     spec = load_spec(spec_path)
     workers = _cores() if workers is None else workers
     if workers < 1:
@@ -869,7 +977,9 @@ def run_study(
     if not spec_copy.exists():
         atomic_write_bytes(spec_copy, Path(spec_path).read_bytes())
     state.save()
-    for cell_id in reuse_finished(state, list(reuse or [])):
+    for cell_id, dest in set_aside_stale(state, remake_stale):
+        print(f"stale   {cell_id}  set aside in {dest.relative_to(state.out)}")
+    for cell_id in reuse_finished(state, list(reuse or []), remake_stale):
         print(f"reused  {cell_id}  from {state.records[cell_id]['reused_from']}")
 
     todo = [c for c in state.cells.values() if not state.finished(c.id)]
@@ -948,7 +1058,7 @@ def _cell_line(state: StudyState, result: CellResult) -> str:
 def main(args: argparse.Namespace) -> int:
     return run_study(
         args.spec, args.out, args.workers, args.backend, args.ray_address, not args.no_progress,
-        reuse=args.reuse,
+        reuse=args.reuse, remake_stale=args.remake_stale,
     )  # fmt: skip
 
 
