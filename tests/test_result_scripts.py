@@ -56,6 +56,20 @@ def test_density_table_has_a_row_per_level():
     assert [line.split("|")[1].strip() for line in out[2:]] == [f"L{k}" for k in range(9)]
 
 
+def test_the_ring_table_has_a_row_per_policy_world_and_level_from_the_summary():
+    out = _script("density_table.py", "--ring", "results/density").splitlines()
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in out[2:]]
+    assert [r[:3] for r in rows] == [
+        [world, policy, f"L{k}"]
+        for policy in ("idm", "faster") for world in ("paper", "physical") for k in range(9)
+    ]  # fmt: skip
+    s = pd.read_csv(ROOT / "results" / "density" / "summary.csv")
+    flow = s[(s.policy == "faster") & (s.world == "physical") & (s.variant == "L5")
+             & (s.metric == "ring_flow_veh_per_h")].iloc[0]  # fmt: skip
+    row = next(r for r in rows if r[:3] == ["physical", "faster", "L5"])
+    assert row[4] == f"{flow['mean']:.1f} [{flow.ci95_low:.1f}, {flow.ci95_high:.1f}]"
+
+
 def test_table2_pairs_every_ablation_variant_with_the_whole_stack_of_its_seed():
     out = _script("table2.py").splitlines()
     rows = {line.split("|")[1].strip(): line.split("|")[2:-1] for line in out[2:]}
