@@ -1,12 +1,15 @@
 """The paper's Table III beside ours: the README's comparison table, made from the studies.
 
-    python scripts/table3.py            # from results/comparison, results/floors, results/ceiling
+    python scripts/table3.py    # results/comparison, results/floors, results/floors_plain,
+                                # results/ceiling
 
 Per mode and learner: the paper's collision rate and speed; ours with the safety layer and plain
 (held-out greedy evaluation, mean over seeds [Student-t 95 %], speed pooled: distance over time);
 the layered learner minus the layered always-FASTER floor on the same episodes (`paired.csv` of
 ``kdqn-sumo report results/comparison --against results/floors``), with the episodes it drove
-faster / slower. Then the floors and the free-flow ceiling as rows of the same table.
+faster / slower. Then the floors and the free-flow ceiling as rows of the same table: a floor's
+layered columns from ``--floors`` (variant ``layer``), its plain ones from ``--floors-plain``
+(variant ``plain``: neither inspector nor MPC, as the plain learners run).
 """
 
 from __future__ import annotations
@@ -42,11 +45,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--comparison", type=Path, default=Path("results/comparison"))
     p.add_argument("--floors", type=Path, default=Path("results/floors"))
+    p.add_argument("--floors-plain", type=Path, default=Path("results/floors_plain"))
     p.add_argument("--ceiling", type=Path, default=Path("results/ceiling"))
     args = p.parse_args()
     s = pd.read_csv(args.comparison / "summary.csv")
     paired = pd.read_csv(args.comparison / "paired.csv")
     floors = pd.read_csv(args.floors / "summary.csv")
+    plain_floors = pd.read_csv(args.floors_plain / "summary.csv")
     ceiling = pd.read_csv(args.ceiling / "summary.csv")
     head = ("| mode | policy | paper: collisions [%] | paper: speed [m/s] | layer: collisions [%] "
             "| layer: speed [m/s] | layer minus always-FASTER: speed [m/s] | faster / slower "
@@ -77,8 +82,8 @@ def main() -> None:
             print(f"| {mode} | {policy} (floor) | - | - | "
                   f"{cell(floors, 'eval_collision_rate', 1, **k, variant='layer')} | "
                   f"{cell(floors, 'eval_speed_mps', 2, **k, variant='layer')} | - | - | "
-                  f"{cell(floors, 'eval_collision_rate', 1, **k, variant='no-inspector')} | "
-                  f"{cell(floors, 'eval_speed_mps', 2, **k, variant='no-inspector')} | 3 |")  # fmt: skip
+                  f"{cell(plain_floors, 'eval_collision_rate', 1, **k, variant='plain')} | "
+                  f"{cell(plain_floors, 'eval_speed_mps', 2, **k, variant='plain')} | 3 |")  # fmt: skip
         if mode == "normal":
             k = {"mode": mode, "policy": "faster"}
             print(f"| {mode} | faster, empty ring (ceiling) | - | - | "

@@ -32,6 +32,12 @@ def test_table3_sets_the_papers_figures_beside_the_comparisons():
     faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
                     & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
     assert f"{faster['mean'].iloc[0]:.2f} [" in rows[("hard", "faster (floor)")]
+    # the floor's plain columns: neither inspector nor MPC, as the plain learners run
+    plain = pd.read_csv(ROOT / "results" / "floors_plain" / "summary.csv")
+    plain = plain[(plain.policy == "faster") & (plain["mode"] == "hard")
+                  & (plain.metric == "eval_collision_rate")].iloc[0]  # fmt: skip
+    cols = [c.strip() for c in rows[("hard", "faster (floor)")].split("|")[1:-1]]
+    assert cols[8] == f"{plain['mean']:.1f} [{plain.ci95_low:.1f}, {plain.ci95_high:.1f}]"
     assert len(rows) == 2 * 6 + 2 * 2 + 1  # six learners and two floors a mode, the ceiling
 
 
