@@ -21,14 +21,11 @@ def _script(name: str, *args: str) -> str:
 
 
 def test_table3_sets_the_papers_figures_beside_the_comparisons():
-    # (the README's table: the comparison of the layer of e6ccf16 with its floors, while
-    # results/comparison is being re-made)
-    out = _script("table3.py", "--comparison", "results/comparison/e6ccf16",
-                  "--floors", "results/floors/e6ccf16").splitlines()  # fmt: skip
+    out = _script("table3.py").splitlines()  # the README's table
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in out[2:]}
     assert "| 1 | 21.59 |" in rows[("normal", "kdqn")]  # the paper's K-DQN, normal mode
     assert "| 52 | 17.7 |" in rows[("hard", "dqn")]
-    floors = pd.read_csv(ROOT / "results" / "floors" / "e6ccf16" / "summary.csv")
+    floors = pd.read_csv(ROOT / "results" / "floors" / "summary.csv")
     faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
                     & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
     assert f"{faster['mean'].iloc[0]:.2f} [" in rows[("hard", "faster (floor)")]
