@@ -28,8 +28,11 @@ POLICIES = (
 )
 
 
-def value(s: pd.DataFrame, policy: str, level: str, metric: str, digits: int, ci: bool) -> str:
-    r = s[(s.policy == policy) & (s.variant == level) & (s.metric == metric) & (s.world == "paper")]
+def value(
+    s: pd.DataFrame, policy: str, level: str, metric: str, digits: int, ci: bool,
+    world: str = "paper",
+) -> str:  # fmt: skip
+    r = s[(s.policy == policy) & (s.variant == level) & (s.metric == metric) & (s.world == world)]
     if r.empty:
         return "-"
     r = r.iloc[0]
@@ -59,15 +62,7 @@ def ring_table(s: pd.DataFrame, levels: list[str]) -> None:
                 r = s[(s.policy == policy) & (s.world == world) & (s.variant == lv)]
                 if r.empty:
                     continue
-                cells = []
-                for metric, _ in RING:
-                    m = r[r.metric == metric]
-                    if m.empty or pd.isna(m.iloc[0]["mean"]):
-                        cells.append("-")
-                        continue
-                    m = m.iloc[0]
-                    ci = "" if pd.isna(m.ci95_low) else f" [{m.ci95_low:.1f}, {m.ci95_high:.1f}]"
-                    cells.append(f"{m['mean']:.1f}{ci}")
+                cells = [value(s, policy, lv, m, 1, True, world) for m, _ in RING]
                 print("| " + " | ".join([world, policy, lv, *cells]) + " |")
 
 
