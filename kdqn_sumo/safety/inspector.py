@@ -389,16 +389,25 @@ def _follower_brakes_in_time(
             acc = (v_row[k + 1] - v_row[k]) / h
         else:
             h, acc = 0.0, 0.0
+        v_idm = None  # the desired speed of this step's IDM, if IDM drives it
         if follower[k]:
             if gap < cfg.follower_min_gap:
                 return False
+            v_idm = v_des
             acc = idm_acceleration(v, v_des, gap, v_ego[k], cfg.idm)
             if acc < -cfg.follower_max_decel and v > _STANDING:
                 return False  # (a standing HDV does not brake: it stays, as IDM's gap wants)
         elif v < v_row[k] - 1e-6:
-            acc = idm_acceleration(v, max(v_row[k], 0.1), None, None, cfg.idm)
+            v_idm = max(v_row[k], 0.1)
+            acc = idm_acceleration(v, v_idm, None, None, cfg.idm)
         if h > 0.0:
             v_next = max(v + acc * h, 0.0)
+            if v_idm is not None and v <= v_idm < v_next:
+                # IDM approaches its desired speed from below and never passes it; a step of
+                # 0.25 s would (a standing HDV's v_des is 0.1 m/s), and the free-road term past
+                # it then brakes at the emergency rate: an HDV staying behind the ego would
+                # count as one that cannot brake for it.
+                v_next = v_idm
             lag += 0.5 * (v_row[k] + v_row[k + 1]) * h - 0.5 * (v + v_next) * h
             v = v_next
     # Still closing at the end: could it match the ego's speed in the remaining gap?
