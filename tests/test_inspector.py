@@ -306,17 +306,22 @@ def test_exiting_from_the_inner_lane_yields_to_the_outer_lane() -> None:
             assert dec.reason == "pass" and acc > 2.0, back
 
 
-def test_a_standing_queue_behind_does_not_hold_the_ego_at_its_line() -> None:
-    # the ego waiting on its line, an HDV standing 1.3 m behind it: IDM asks that HDV to brake
-    # (its gap is below IDM's s0), but it stands; FASTER is safe. Not so if it is moving.
+@pytest.mark.parametrize("back", [6.0, 6.26, 6.5, 7.0])  # [m] front to front
+@pytest.mark.parametrize("target", [0.0, 10.0])
+def test_a_standing_queue_behind_does_not_hold_the_ego_at_its_line(back, target) -> None:
+    # the ego waiting on its line, an HDV standing 1-2 m behind it (IDM's s0 is 2 m): IDM asks
+    # that HDV to brake, but it stands; FASTER is safe. Not so if it is moving. (The HDV's
+    # braking test integrates IDM towards its standing hypothesis' 0.1 m/s: a 0.25 s step past
+    # that speed once the ego pulled away braked it at the emergency rate, and the waiting ego
+    # was held at its line, or sent into the other lane, by the queue behind it.)
     for ego, queued in (
         (on_ring("ego", EXIT0_INNER_DEG, 1, 0.0, exit_arm=0),
-         on_ring("q", EXIT0_INNER_DEG - _deg(6.0), 1, 0.0)),
+         on_ring("q", EXIT0_INNER_DEG - _deg(back), 1, 0.0)),
         (on_approach("ego", 0, 0, CFG.port_end_distance, 0.0, exit_arm=2),
-         on_approach("q", 0, 0, CFG.port_end_distance + 6.0, 0.0)),
+         on_approach("q", 0, 0, CFG.port_end_distance + back, 0.0)),
     ):  # fmt: skip
-        assert decide(ego, [queued], FASTER, 0.0).reason == "pass"
-        moving = decide(ego, [replace(queued, speed=6.0)], FASTER, 0.0)
+        assert decide(ego, [queued], FASTER, target).reason == "pass"
+        moving = decide(ego, [replace(queued, speed=6.0)], FASTER, target)
         assert moving.overridden and moving.assessments[0].kind == "behind"
     ego, queued = (on_ring("ego", EXIT0_INNER_DEG, 1, 0.0, exit_arm=0),
                    on_ring("q", EXIT0_INNER_DEG - _deg(6.0), 1, 0.0))  # fmt: skip
