@@ -21,11 +21,13 @@ def _script(name: str, *args: str) -> str:
 
 
 def test_table3_sets_the_papers_figures_beside_the_comparisons():
-    out = _script("table3.py").splitlines()  # the README's table
+    # the README's table: the comparison's layer cells with the floors of their own layer
+    floors_dir = ROOT / "results" / "floors" / "ece13bf"
+    out = _script("table3.py", "--floors", str(floors_dir)).splitlines()
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in out[2:]}
     assert "| 1 | 21.59 |" in rows[("normal", "kdqn")]  # the paper's K-DQN, normal mode
     assert "| 52 | 17.7 |" in rows[("hard", "dqn")]
-    floors = pd.read_csv(ROOT / "results" / "floors" / "summary.csv")
+    floors = pd.read_csv(floors_dir / "summary.csv")
     faster = floors[(floors.policy == "faster") & (floors["mode"] == "hard")
                     & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
     assert f"{faster['mean'].iloc[0]:.2f} [" in rows[("hard", "faster (floor)")]
