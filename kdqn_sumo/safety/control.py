@@ -18,24 +18,20 @@ import numpy as np
 
 from kdqn_sumo.safety.inspector import (
     _STANDING,
-    Action,
     InspectorConfig,
     Status,
     classify_pair,
-    ego_path,
 )
 from kdqn_sumo.safety.prediction import (
+    Forecast,
     Paths,
     Scene,
     centre,
     current_lane,
     ego_half,
     evaluate_paths,
-    hypotheses,
-    near,
     port_geometry,
     predict,
-    sample_times,
 )
 from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
 from kdqn_sumo.world.idm import idm_acceleration
@@ -176,6 +172,7 @@ def idm_follow_command(
     cfg: InspectorConfig | None = None,
     *,
     desired_speed: float | None = None,
+    forecast: Forecast | None = None,
 ) -> float:
     """The ego's acceleration [m/s^2] in the inspector's IDM following mode; call every step.
 
@@ -197,16 +194,20 @@ def idm_follow_command(
     Args:
         ego, neighbours, geometry, cfg: as for :func:`inspect`.
         desired_speed: IDM desired speed v_e [m/s]; default ``cfg.follow_desired_speed``.
+        forecast: the scene's prediction (:class:`~kdqn_sumo.safety.prediction.Forecast` of
+            ``ego`` and ``neighbours``), shared with the inspector at the same instant; made
+            here if not given.
     """
     cfg = cfg or _DEFAULT_CFG
     v_des = cfg.follow_desired_speed if desired_speed is None else desired_speed
     v_des = max(min(v_des, geometry.speed_limit), 0.1)
     v = max(ego.speed, 0.0)
     acc = idm_acceleration(v, v_des, None, None, cfg.idm)
-    nbs = near(ego, neighbours, cfg.d_safe)
+    fc = forecast if forecast is not None else Forecast(ego, neighbours, geometry, cfg)
+    nbs = fc.nbs
     if not nbs:
         return acc
-    row = ego_path(ego, int(Action.IDLE), geometry, cfg)
+    row = fc.ego_path(0)  # keeping its lane
 
     # 1) the leader on the ego's path: project the neighbours onto a polyline of the path.
     s_poly = np.arange(0.0, cfg.d_safe + 1.0, 1.0)[None, :]
@@ -230,19 +231,14 @@ def idm_follow_command(
     # 2) is that IDM command itself clear of everybody else over the horizon? (A vehicle that
     #    would end up ahead in the ego's lane but is not on its path yet, e.g. one passing the
     #    entry, counts: IDM from its present distance does not see it crossing.)
-    hyps = hypotheses(nbs, geometry, cfg)
-    t = sample_times(cfg)
-    rows: dict[tuple[str, int], tuple[float, ...]] = {}
+    hyps = fc.hyps
 
     def predicted(profiles: list[float]) -> Scene:
         """The prediction of constant-acceleration profiles (one ego row each)."""
         prof = np.array(profiles, dtype=float)
         targets = np.where(prof > 0.0, v_des, np.where(prof < 0.0, 0.0, v))
         rates = (np.where(prof > 0.0, prof, 1.0), np.where(prof < 0.0, -prof, 1.0))
-        return predict(
-            ego, [row] * len(prof), list(targets), hyps, geometry, cfg, t, ego_half(ego, cfg),
-            rates, core_from=0, rows=rows,
-        )  # fmt: skip
+        return predict(fc, [row] * len(prof), list(targets), ego_half(ego, cfg), rates, core_from=0)
 
     def judge(
         scene: Scene, i: int, a: float, rank: bool, stop: bool = False

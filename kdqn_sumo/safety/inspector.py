@@ -35,15 +35,13 @@ from enum import StrEnum
 import numpy as np
 
 from kdqn_sumo.safety.prediction import (
+    Forecast,
     Scene,
     current_lane,
     ego_half,
-    hypotheses,
-    near,
     path_of,
     port_lane_offset,
     predict,
-    sample_times,
 )
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import IdmConfig, idm_acceleration
@@ -506,6 +504,7 @@ def inspect(
     q_values: Sequence[float] | np.ndarray | None = None,
     planner_lane: int | None = None,
     lane_changes: bool = True,
+    forecast: Forecast | None = None,
 ) -> InspectorDecision:
     """The action inspector, once per decision (Alg. 1 lines 13-17, Alg. 2, eq. 41).
 
@@ -533,6 +532,9 @@ def inspect(
         lane_changes: whether SUMO can change the ego's lane where it is (False inside a
             junction): if not, no lane change is a replacement, and the policy's lane change is
             judged (and executed) as the IDLE it amounts to.
+        forecast: the scene's prediction (:class:`~kdqn_sumo.safety.prediction.Forecast` of
+            ``ego`` and ``neighbours``), to share it with the other parts of the layer that
+            read the same instant; made here if not given.
 
     Returns:
         The decision: the action to execute or IDM following, whether the policy's action was
@@ -544,7 +546,7 @@ def inspect(
         raise ValueError(f"policy_action must be in 0..{N_ACTIONS - 1}, got {policy_action}")
     if not lane_changes and Action(policy_action) in _LANE_SHIFT:
         policy_action = IDLE  # what a lane change inside a junction amounts to
-    nbs = near(ego, neighbours, cfg.d_safe)
+    fc = forecast if forecast is not None else Forecast(ego, neighbours, geometry, cfg)
     scores = priority_scores(
         ego, geometry, cfg, policy_action=policy_action, target_speed=target_speed,
         q_values=q_values, planner_lane=planner_lane, lane_changes=lane_changes,
@@ -552,27 +554,20 @@ def inspect(
     candidates = [policy_action, *(a for a in scores if a != policy_action)]
     scores.setdefault(policy_action, -math.inf)  # an impossible lane change: scored last
 
-    hyps = hypotheses(nbs, geometry, cfg)
+    hyps = fc.hyps
     scene, min_ttc = None, math.inf
     if hyps:
-        t = sample_times(cfg)
-        by_lane: dict[int, tuple[float, ...]] = {}  # the ego's path by lane after the action
-        for a in candidates:
-            lane = lane_after(ego, a, geometry)
-            if lane not in by_lane:
-                by_lane[lane] = ego_path(ego, a, geometry, cfg)
-        rows: dict[tuple[str, int], tuple[float, ...]] = {}  # the neighbours' paths
+        lane_now = current_lane(ego, geometry)
         scene = predict(
-            ego,
-            [by_lane[lane_after(ego, a, geometry)] for a in candidates],
+            fc,
+            [fc.ego_path(lane_after(ego, a, geometry) - lane_now) for a in candidates],
             [target_speed_after(target_speed, a, cfg) for a in candidates],
-            hyps, geometry, cfg, t, ego_half(ego, cfg), rows=rows,
-        )  # fmt: skip
+            ego_half(ego, cfg),
+        )
         from kdqn_sumo.safety.ttc import time_to_collision  # the metric builds on this module
 
         # (the same paths: the ego's keeping its lane, the neighbours' in theirs)
-        keep = by_lane.get(lane_after(ego, IDLE, geometry))
-        min_ttc = time_to_collision(ego, nbs, geometry, cfg, ego_row=keep, rows=rows)
+        min_ttc = time_to_collision(ego, fc.nbs, geometry, cfg, forecast=fc)
     # P_t: equal scores are ordered by the safety margin of eq. 41, i.e. a later first
     # overlap, then a wider relative angle to the close neighbours.
     row_of = {a: i for i, a in enumerate(candidates)}

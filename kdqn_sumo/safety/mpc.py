@@ -133,7 +133,7 @@ from kdqn_sumo.safety.mpc_problem import (
     prediction_times,
     select_neighbours,
 )
-from kdqn_sumo.safety.prediction import path_of, port_geometry, positions
+from kdqn_sumo.safety.prediction import Forecast, path_of, port_geometry, positions
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
@@ -285,9 +285,12 @@ class MpcController:
         v_target: float,
         neighbours: Sequence[VehicleState],
         path: PathSpec,
+        forecast: Forecast | None = None,
     ) -> MpcResult:
         """Call once per SUMO step: re-solves every ``hold_steps`` steps (or at once when v*
-        changes or nothing is held) and otherwise returns the held result (``held=True``)."""
+        changes or nothing is held) and otherwise returns the held result (``held=True``).
+        ``forecast``: the layer's prediction of this instant (its paths are read; see
+        :meth:`solve`)."""
         if (
             self._held is not None
             and self._steps_since_solve < self.cfg.hold_steps
@@ -295,7 +298,7 @@ class MpcController:
         ):
             self._steps_since_solve += 1
             return _as_held(self._held)
-        result = self.solve(ego, v_target, neighbours, path)
+        result = self.solve(ego, v_target, neighbours, path, forecast)
         self._held, self._held_target, self._steps_since_solve = result, v_target, 1
         return result
 
@@ -305,15 +308,19 @@ class MpcController:
         v_target: float,
         neighbours: Sequence[VehicleState],
         path: PathSpec,
+        forecast: Forecast | None = None,
     ) -> MpcResult:
         """Solve the MPC once for the current state (Alg. 3); the PID takes over on failure.
 
         Warm start: the previous solution shifted by one MPC period (primal and dual), when it
-        still keeps D_safe (see :meth:`_initial_guess`).
+        still keeps D_safe (see :meth:`_initial_guess`). ``forecast``: the layer's prediction of
+        the same instant (:class:`~kdqn_sumo.safety.prediction.Forecast` built with this
+        controller's geometry and prediction config), whose neighbour paths are then read
+        instead of made again.
         """
         t0 = time.perf_counter()
         cfg = self.cfg
-        chosen = self._set_inputs(ego, v_target, neighbours, path)
+        chosen = self._set_inputs(ego, v_target, neighbours, path, forecast)
         ids = tuple([neighbours[i].id for i in chosen])
         self._constrained = (path, [neighbours[i] for i in chosen])  # (for _fallback)
         n_used, ex, ey, speed = len(chosen), ego.x, ego.y, ego.speed
@@ -413,13 +420,14 @@ class MpcController:
         v_target: float,
         neighbours: Sequence[VehicleState],
         path: PathSpec,
+        forecast: Forecast | None = None,
     ) -> list[int]:
         """Set the solver's inputs but the initial guess: x0, v*, path, gains and, for the
         neighbours :func:`select_neighbours` chooses (returned), nb and w (an empty slot is
         far away, weight 0)."""
         cfg = self.cfg
         if self._nbk is not None:  # compiled: the same numbers as below
-            return self._set_inputs_compiled(ego, v_target, neighbours, path)
+            return self._set_inputs_compiled(ego, v_target, neighbours, path, forecast)
         chosen: list[int] = []
         if neighbours:
             tracks = self.predict(neighbours, ego, path)
@@ -442,6 +450,7 @@ class MpcController:
         v_target: float,
         neighbours: Sequence[VehicleState],
         path: PathSpec,
+        forecast: Forecast | None = None,
     ) -> list[int]:
         """:meth:`_set_inputs` with :meth:`predict` and :func:`select_neighbours` in one
         compiled call per ``SLOTS`` neighbours (the paths, :func:`path_of`, in Python:
@@ -481,7 +490,11 @@ class MpcController:
                 arm = nv.exit_arm
                 if same_exit is not None and arm == same_exit:
                     arm = None
-                rows.append(path_of(nv, geo, pc, ports=ports, exit_arm=arm))
+                rows.append(
+                    path_of(nv, geo, pc, ports=ports, exit_arm=arm)
+                    if forecast is None
+                    else forecast.path(nv, 0, arm)
+                )
                 veh += (nv.speed, nv.accel, nv.length, nv.width, nv.x, nv.y, road[nv.road],
                         -1.0 if nv.arm is None else nv.arm)  # fmt: skip
             n = len(chunk)

@@ -27,7 +27,7 @@ import functools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -504,63 +504,131 @@ def hypotheses(
     return out
 
 
+class NeighbourSamples(NamedTuple):
+    """Every neighbour hypothesis of a :class:`Forecast` sampled at its instants: N rows, K
+    columns."""
+
+    s: np.ndarray  # (N, K) [m] arc length along its path
+    v: np.ndarray  # (N, K) [m/s]
+    z: np.ndarray  # (N, K) centre, x + i y [m]
+    u: np.ndarray  # (N, K) heading, a unit complex number
+    code: np.ndarray  # (N, K) lane code
+    half: tuple[np.ndarray, np.ndarray]  # (half length, half width) [m], each (N, 1)
+
+
+_OWN = object()  # Forecast.path's default: the vehicle's own exit
+
+
+class Forecast:
+    """The prediction of one scene at one instant, made once and read by every part of the
+    safety layer that looks ahead from it: the action inspector (:func:`inspect`), the min-TTC
+    metric, the IDM-following command and the MPC's neighbour prediction.
+
+    From a snapshot (the ego and its neighbours, as read from SUMO at one step) it holds the
+    neighbours within ``d_safe``, their hypotheses (:func:`hypotheses`), every path it was asked
+    for (:func:`path_of`, by vehicle id, lane shift and exit: the ego's by action, the
+    neighbours' by hypothesis, the MPC's with its own exit rule) and the hypotheses sampled at
+    the inspector's instants (:func:`sample_times`, (N, K) arrays). Each is computed once, when
+    first read. A forecast belongs to one snapshot: build a new one after a SUMO step.
+    """
+
+    __slots__ = ("ego", "geometry", "cfg", "ports", "nbs", "t", "_hyps", "_paths", "_samples")
+
+    def __init__(
+        self,
+        ego: VehicleState,
+        neighbours: Iterable[VehicleState],
+        geometry: RoundaboutGeometry,
+        cfg: InspectorConfig,
+    ) -> None:
+        self.ego, self.geometry, self.cfg = ego, geometry, cfg
+        self.ports = port_geometry(
+            geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
+        )
+        self.nbs = near(ego, neighbours, cfg.d_safe)  # those within D_safe
+        self.t = sample_times(cfg)  # (K,) [s]
+        self._hyps: list[Hypothesis] | None = None
+        self._paths: dict[tuple[str, int, int | None], tuple[float, ...]] = {}
+        self._samples: NeighbourSamples | None = None
+
+    @property
+    def hyps(self) -> list[Hypothesis]:
+        """The neighbours' hypotheses (:func:`hypotheses`), N rows."""
+        if self._hyps is None:
+            self._hyps = hypotheses(self.nbs, self.geometry, self.cfg)
+        return self._hyps
+
+    def path(self, v: VehicleState, lane_shift: int = 0, exit_arm: Any = _OWN) -> tuple[float, ...]:
+        """:func:`path_of` ``v`` with ``lane_shift`` towards ``exit_arm`` (default its own
+        ``exit_arm``; ``None``: round the ring), computed once."""
+        arm = v.exit_arm if exit_arm is _OWN else exit_arm
+        key = (v.id, lane_shift, arm)
+        row = self._paths.get(key)
+        if row is None:
+            row = path_of(
+                v, self.geometry, self.cfg, lane_shift=lane_shift, exit_arm=arm, ports=self.ports
+            )
+            self._paths[key] = row
+        return row
+
+    def ego_path(self, lane_shift: int = 0) -> tuple[float, ...]:
+        """The ego's path towards its outlet, ``lane_shift`` lanes over (an action's lane)."""
+        return self.path(self.ego, lane_shift)
+
+    def samples(self) -> NeighbourSamples:
+        """Every hypothesis along its path at the instants ``t``: from its speed, with its
+        acceleration held until its end speed (:func:`speed_profile`)."""
+        if self._samples is None:
+            hyps = self.hyps
+            nbs = [h.vehicle for h in hyps]
+            paths = Paths.of([self.path(h.vehicle, h.lane_shift) for h in hyps])
+            v0 = np.array([max(n.speed, 0.0) for n in nbs], dtype=float)
+            acc = np.array([h.accel for h in hyps], dtype=float)
+            v_end = np.array([h.v_end for h in hyps], dtype=float)
+            rate = np.maximum(np.abs(acc), 1e-6)
+            s_n, v_n = speed_profile(v0, v_end, rate, rate, self.t)
+            z, u, code = evaluate_paths(paths, s_n)
+            half = (
+                np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
+                np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
+            )
+            self._samples = NeighbourSamples(s_n, v_n, z, u, code, half)
+        return self._samples
+
+
 def predict(
-    ego: VehicleState,
+    forecast: Forecast,
     ego_rows: Sequence[tuple[float, ...]],
     ego_targets: Sequence[float],
-    hyps: Sequence[Hypothesis],
-    geometry: RoundaboutGeometry,
-    cfg: InspectorConfig,
-    t: np.ndarray,
     e_half: tuple[float, float],
     ego_rates: tuple[np.ndarray, np.ndarray] | None = None,
     core_from: int | None = None,
-    rows: dict[str, tuple[float, ...]] | None = None,
 ) -> Scene:
-    """Sample every ego candidate (A rows) and every neighbour hypothesis (N rows, see
-    :func:`hypotheses`) at times ``t`` and test overlaps.
+    """Sample every ego candidate (A rows: its paths ``ego_rows`` and target speeds) at the
+    forecast's instants and test them for overlaps with every neighbour hypothesis (N rows, see
+    :func:`hypotheses`, sampled once by :meth:`Forecast.samples`).
 
     ``ego_rates`` are the (acceleration, braking) [m/s^2] of each ego row, > 0; default the
     config's ``ego_accel`` / ``ego_decel``. ``core_from`` also tests the bare ego rectangle, for
     the ego rows from that one on.
-    ``rows`` caches the neighbours' paths by (id, lane shift) across calls on one scene.
     """
+    ego, cfg, t = forecast.ego, forecast.cfg, forecast.t
     n_a = len(ego_rows)
-    nbs = [h.vehicle for h in hyps]
-    rows = {} if rows is None else rows
-    ports = port_geometry(geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg)
-    keys = [(h.vehicle.id, h.lane_shift) for h in hyps]
-    for h, key in zip(hyps, keys, strict=True):
-        if key not in rows:
-            rows[key] = path_of(
-                h.vehicle, geometry, cfg, lane_shift=h.lane_shift, exit_arm=h.vehicle.exit_arm,
-                ports=ports,
-            )  # fmt: skip
-    paths = Paths.of([*ego_rows, *(rows[key] for key in keys)])
+    nb = forecast.samples()
     if ego_rates is None:
         ego_rates = (np.full(n_a, cfg.ego_accel), np.full(n_a, cfg.ego_decel))
     s_e, v_e = speed_profile(
         max(ego.speed, 0.0), np.asarray(ego_targets, dtype=float), *ego_rates, t
     )
-    v0 = np.array([max(n.speed, 0.0) for n in nbs], dtype=float)
-    acc = np.array([h.accel for h in hyps], dtype=float)
-    v_end = np.array([h.v_end for h in hyps], dtype=float)
-    rate = np.maximum(np.abs(acc), 1e-6)
-    s_n, v_n = speed_profile(v0, v_end, rate, rate, t)
-    z, u, code = evaluate_paths(paths, np.concatenate([s_e, s_n], axis=0))
-    n_half = (
-        np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
-        np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
-    )
+    z, u, code = evaluate_paths(Paths.of(ego_rows), s_e)
     e_core = None if core_from is None else (0.5 * ego.length, 0.5 * ego.width)
     overlap, core_ov, lon, lat, dist = overlaps(
-        z[:n_a], u[:n_a], e_half, z[n_a:], u[n_a:], n_half, e_core, core_from or 0
+        z, u, e_half, nb.z, nb.u, nb.half, e_core, core_from or 0
     )
-    half_len = 0.5 * (ego.length + n_half[0][:, 0] * 2.0)
-    tail = tail_risk(code[:n_a], code[n_a:], v_e, v_n, lon, dist, half_len, cfg)
+    half_len = 0.5 * (ego.length + nb.half[0][:, 0] * 2.0)
+    tail = tail_risk(code, nb.code, v_e, nb.v, lon, dist, half_len, cfg)
     return Scene(
-        t, s_e, v_e, v_n, code[:n_a], code[n_a:], overlap, core_ov, core_from or 0, lon, lat, dist,
-        tail,
+        t, s_e, v_e, nb.v, code, nb.code, overlap, core_ov, core_from or 0, lon, lat, dist, tail,
     )  # fmt: skip
 
 

@@ -13,8 +13,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from kdqn_sumo.safety.inspector import Action, InspectorConfig, ego_path
-from kdqn_sumo.safety.prediction import Paths, evaluate_paths, near, overlaps, path_of
+from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.prediction import Forecast, Paths, evaluate_paths, overlaps
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import VehicleState
 
@@ -25,8 +25,7 @@ def time_to_collision(
     geometry: RoundaboutGeometry,
     cfg: InspectorConfig | None = None,
     *,
-    ego_row: tuple[float, ...] | None = None,
-    rows: dict[tuple[str, int], tuple[float, ...]] | None = None,
+    forecast: Forecast | None = None,
 ) -> float:
     """The scene's time to collision [s]: when the ego and a neighbour would first touch.
 
@@ -36,25 +35,19 @@ def time_to_collision(
     within the horizon, 0 when they already touch. It does not depend on T_n, so it is
     comparable across the sweep and with the inspector switched off;
     :func:`kdqn_sumo.safety.inspector.inspect` reports the same number as ``min_ttc_s``, and
-    passes the paths its prediction has built for this scene: ``ego_row`` (the ego's path
-    keeping its lane) and ``rows`` (the neighbours' by (id, lane shift), as
-    :func:`kdqn_sumo.safety.prediction.predict` caches them); those missing are built here.
+    passes its ``forecast`` of the scene (:class:`~kdqn_sumo.safety.prediction.Forecast`), whose
+    paths it reads: the ego's keeping its lane, the neighbours' in theirs.
     """
     cfg = cfg or InspectorConfig()
-    nbs = near(ego, neighbours, cfg.d_safe)
+    fc = forecast if forecast is not None else Forecast(ego, neighbours, geometry, cfg)
+    nbs = fc.nbs
     if not nbs:
         return math.inf
     # The constant-speed case of predict, without its speed profiles, tail check and expanded
     # boundary, every ttc_step_s.
     n = math.ceil(cfg.ttc_horizon_s / cfg.ttc_step_s - 1e-9)
     t = np.arange(n + 1, dtype=float) * cfg.ttc_step_s
-    rows = {} if rows is None else rows
-    for n in nbs:
-        if (n.id, 0) not in rows:
-            rows[(n.id, 0)] = path_of(n, geometry, cfg, exit_arm=n.exit_arm)
-    if ego_row is None:
-        ego_row = ego_path(ego, int(Action.IDLE), geometry, cfg)
-    paths = Paths.of([ego_row, *(rows[(n.id, 0)] for n in nbs)])
+    paths = Paths.of([fc.ego_path(0), *(fc.path(n) for n in nbs)])
     v = np.array([max(ego.speed, 0.0), *(max(n.speed, 0.0) for n in nbs)], dtype=float)
     z, u, _ = evaluate_paths(paths, v[:, None] * t[None, :])
     n_half = (
