@@ -20,6 +20,10 @@ from kdqn_sumo.errors import UserError
 
 T = TypeVar("T")
 
+# [steps] T_n, the action inspector's prediction horizon: the paper's best (T_n = 8; 0, 3 and 6
+# were swept). The one default of EnvConfig.horizon, InspectorConfig.horizon_steps and --horizon.
+HORIZON_STEPS = 8
+
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:
     """A JSON-ready dictionary of a (possibly nested) config dataclass."""

@@ -58,6 +58,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from kdqn_sumo.config import HORIZON_STEPS
 from kdqn_sumo.errors import SimulationError, UserError
 from kdqn_sumo.safety.inspector import InspectorConfig
 from kdqn_sumo.safety.mpc import MpcConfig
@@ -219,7 +220,7 @@ class EnvConfig:
     # that leads P_t; off, the route stays the shortest and the inspector has no planner lane.
     planner: bool = True
     mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
-    horizon: int = 8  # T_n, the inspector's prediction steps (paper's best)
+    horizon: int = HORIZON_STEPS  # T_n, the inspector's prediction steps (paper's best)
     follow_period: int = (
         3  # [steps] the IDM following of Alg. 2 re-evaluated every 0.3 s (as the MPC)
     )

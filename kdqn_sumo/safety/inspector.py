@@ -34,6 +34,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from kdqn_sumo.config import HORIZON_STEPS
 from kdqn_sumo.safety.prediction import (
     Scene,
     current_lane,
@@ -63,7 +64,7 @@ class InspectorConfig:
     boundary; every other value is ours, with its reason."""
 
     # [steps] T_n, the prediction horizon (paper: 8 best; 0, 3, 6 swept). 0 = current positions.
-    horizon_steps: int = 8
+    horizon_steps: int = HORIZON_STEPS
     # [s] length of one prediction step. With T_n = 8 the horizon is 4 s, the usual TTC alarm
     # threshold; steps of one decision period (1 s) would reach 160 m at 20 m/s, a whole lap of
     # the outer lane, and flag every entry.
