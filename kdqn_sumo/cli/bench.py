@@ -464,7 +464,7 @@ def _train_setups(seed: int, config: str | None) -> dict[str, tuple[Any, Any]]:
         if config is not None:
             argv += ["--config", config]
         try:
-            setups[algo] = train._resolve(parser.parse_args(argv))
+            setups[algo] = train.resolve_run(parser.parse_args(argv))
         except UserError as exc:
             raise UserError(str(exc).replace("--config", "--train-config", 1)) from None
     return setups

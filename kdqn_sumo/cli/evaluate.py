@@ -23,14 +23,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.cli.run import (
-    add_demand_arguments,
+from kdqn_sumo.cli.options import (
+    DEMAND_FLAGS,
+    add_env_flags,
     check_env_config,
     demand_kwargs,
+    non_negative_int,
     reward_config,
 )
 from kdqn_sumo.cli.signals import GracefulStop
-from kdqn_sumo.cli.train import _non_negative_int
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
@@ -132,10 +133,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mode", choices=MODES, help="roundabout traffic mode (default: the training mode)"
     )
-    parser.add_argument("--episodes", type=_non_negative_int, default=100, help="default 100")
-    parser.add_argument("--seed", type=_non_negative_int, default=0, help="evaluation seed")
+    parser.add_argument("--episodes", type=non_negative_int, default=100, help="default 100")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="evaluation seed")
     parser.add_argument("--csv", type=Path, required=True, metavar="PATH", help="per-episode CSV")
-    add_demand_arguments(parser)
+    add_env_flags(parser, DEMAND_FLAGS)
     parser.add_argument(
         "--resume",
         action="store_true",

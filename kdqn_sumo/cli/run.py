@@ -31,144 +31,22 @@ from pathlib import Path
 import numpy as np
 
 from kdqn_sumo.cli.decision_log import DecisionLog
+from kdqn_sumo.cli.options import DEMAND_FLAGS, add_env_flags, env_kwargs
 from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
 from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
-from kdqn_sumo.world.scenario import HDV_DRIVERS, MODES
 
-
-def add_env_arguments(p: argparse.ArgumentParser) -> None:
-    """The options shared by every command that builds the roundabout environment."""
-    p.add_argument("--mode", default="normal", help="traffic mode: normal or hard (default normal)")
-    p.add_argument(
-        "--no-inspector", action="store_true", help="switch the action inspector off (ablation)"
-    )
-    p.add_argument(
-        "--no-mpc", action="store_true", help="switch the MPC off: track the target speed directly"
-    )
-    p.add_argument(
-        "--traffic-measures",
-        action="store_true",
-        help="SUMO's edge data per episode: ring density, flow, speed and the wait at the entries",
-    )
-    p.add_argument(
-        "--no-planner",
-        action="store_true",
-        help="switch the route planner off: shortest route, no planner lane in P_t (ablation)",
-    )
-    p.add_argument(
-        "--horizon", type=int, default=8, help="inspector prediction steps T_n (default 8)"
-    )
-    add_demand_arguments(p)
-    p.add_argument(
-        "--net", type=Path, default=None, help="network file (default: the committed one)"
-    )
-    p.add_argument(
-        "--route-file",
-        type=Path,
-        default=None,
-        help="route file (default: scenarios/<mode>.rou.xml)",
-    )
-
-
-def add_demand_arguments(p: argparse.ArgumentParser) -> None:
-    """``--world``, ``--hdv-driver``, ``--hdvs`` and ``--merge-rate``: the world, the HDVs'
-    driver and the demand (overriding the mode's preset)."""
-    p.add_argument(
-        "--world", choices=("paper", "physical"), default=None,
-        help="paper: the paper's ring, no curve-speed cap (default); physical: every lane capped "
-        "at 5.5 m/s^2 of lateral acceleration",
-    )  # fmt: skip
-    p.add_argument(
-        "--hdv-driver", choices=tuple(HDV_DRIVERS), default=None,
-        help="the HDVs' driver: paper (SUMO's defaults, the default) or calibrated (junction "
-        "and lane-change parameters fitted to HCM 2010's entry capacity; README)",
-    )  # fmt: skip
-    p.add_argument(
-        "--hdvs", type=int, default=None, metavar="N",
-        help="circulating HDVs at the ego's start (default: the mode's, normal 6, hard 10)",
-    )  # fmt: skip
-    p.add_argument(
-        "--merge-rate", type=float, default=None, metavar="R",
-        help="merging HDVs per entrance [veh/h] (default: the mode's, normal 144, hard 216)",
-    )  # fmt: skip
-    p.add_argument(
-        "--time-cost", type=float, default=None, metavar="C",
-        help="reward -C per second on the road, beside eq. 11 (not the paper's; default 0)",
-    )  # fmt: skip
-    p.add_argument(
-        "--observe-lane", action="store_true", default=None,
-        help="the ego's lane (0 right/outer, 1 left/inner) as a ninth ego feature of the "
-        "observation (not the paper's state)",
-    )  # fmt: skip
-
-
-def reward_config(time_cost: float):
-    """Eq. 11's weights with a time cost of ``time_cost`` [1/s] (``--time-cost``)."""
-    from kdqn_sumo.env import RewardConfig
-
-    if not (math.isfinite(time_cost) and time_cost >= 0.0):
-        raise UserError(f"--time-cost must be a finite number >= 0, got {time_cost}")
-    return RewardConfig(time_cost=time_cost)
-
-
-def demand_kwargs(args: argparse.Namespace) -> dict:
-    """The env's demand overrides from :func:`add_demand_arguments`' options (and the reward's
-    time cost, which ``train`` records and ``eval`` reuses the same way)."""
-    kw = {}
-    if getattr(args, "time_cost", None) is not None:
-        kw["reward"] = reward_config(args.time_cost)
-    if getattr(args, "observe_lane", False):
-        kw["observe_lane"] = True
-    if getattr(args, "world", None) is not None:
-        kw["world"] = args.world
-    if getattr(args, "hdv_driver", None) is not None:
-        kw["hdv_driver"] = args.hdv_driver
-    if getattr(args, "hdvs", None) is not None:
-        kw["hdvs"] = args.hdvs
-    if getattr(args, "merge_rate", None) is not None:
-        kw["merge_rate_veh_h"] = args.merge_rate
-    return kw
-
-
-def env_kwargs(args: argparse.Namespace) -> dict:
-    """Environment keyword arguments from :func:`add_env_arguments`' options, validated."""
-    if args.mode not in MODES:
-        raise UserError(f"unknown mode {args.mode!r} (expected one of: {', '.join(MODES)})")
-    if args.horizon < 0:
-        raise UserError(f"--horizon must be >= 0, got {args.horizon}")
-    kw = {
-        "mode": args.mode,
-        "inspector": not args.no_inspector,
-        "mpc": not args.no_mpc,
-        "planner": not args.no_planner,
-        "horizon": args.horizon,
-        **demand_kwargs(args),
-        **({"traffic_measures": True} if getattr(args, "traffic_measures", False) else {}),
-    }
-    for opt, key in (("net", "net_file"), ("route_file", "route_file")):
-        path = getattr(args, opt, None)
-        if path is not None:
-            if not Path(path).is_file():
-                raise UserError(f"{opt.replace('_', '-')} not found: {path}")
-            kw[key] = str(path)
-    check_env_config(kw)  # with the files: --route-file excludes --merge-rate, --hdv-driver
-    return kw
-
-
-def check_env_config(kw: dict) -> None:
-    """Build the env's config now, so that a bad value is one line before any work."""
-    from kdqn_sumo.env import EnvConfig
-
-    try:
-        EnvConfig(**kw)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
+# run's env flags (options.ENV_FLAGS), in the order of its --help
+ENV_FLAG_NAMES: tuple[str, ...] = (
+    "no-inspector", "no-mpc", "traffic-measures", "no-planner", "horizon", *DEMAND_FLAGS, "net",
+    "route-file",
+)  # fmt: skip
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_env_arguments(p)
+    p.add_argument("--mode", default="normal", help="traffic mode: normal or hard (default normal)")
+    add_env_flags(p, ENV_FLAG_NAMES)
     p.add_argument(
         "--policy",
         default="idm",

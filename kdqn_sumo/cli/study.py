@@ -393,16 +393,16 @@ def _flag_dests(kind: str) -> dict[str, str]:
 
 
 def _check_cell(cell: Cell, where: str) -> None:
-    from kdqn_sumo.cli import run, train
+    from kdqn_sumo.cli import options, run, train
 
     argv = cell.commands()[0][1:]
     try:
         args = _parser(cell.kind).parse_args(argv)
         if cell.kind == "run":
-            run.env_kwargs(args)
+            options.env_kwargs(args)
             run.check_policy(args.policy)
         else:
-            train._resolve(args)
+            train.resolve_run(args)
     except UserError as exc:
         raise UserError(f"{where}: cell {cell.id}: {exc}") from None
 

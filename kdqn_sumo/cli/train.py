@@ -47,14 +47,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kdqn_sumo import ENV_ID
-from kdqn_sumo.cli.run import (
-    add_demand_arguments,
+from kdqn_sumo.cli.options import (
+    DEMAND_FLAGS,
+    add_env_flags,
     check_env_config,
     demand_kwargs,
+    non_negative_int,
+    positive_int,
     reward_config,
 )
 from kdqn_sumo.cli.signals import GracefulStop
-from kdqn_sumo.config import config_from_dict, config_to_dict, write_config
+from kdqn_sumo.config import HORIZON_STEPS, config_from_dict, config_to_dict, write_config
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
@@ -70,7 +73,6 @@ if TYPE_CHECKING:  # torch and Stable-Baselines3 are imported by the run, not by
 # The --algo names (INTERFACE.md): learner.ALGOS, then baselines.ALGOS (a test holds them equal),
 # written out so that building the command line imports neither torch nor Stable-Baselines3.
 ALL_ALGOS: tuple[str, ...] = ("kdqn", "dqn", "dqn-wide", "ppo", "a2c", "acktr")
-DEFAULT_HORIZON = 8  # T_n, the paper's best prediction horizon of the action inspector
 CONFIG_NAME = "config.json"
 CSV_NAME = "episodes.csv"
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -121,21 +123,8 @@ class RunConfig:
 # Command line
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    value = _non_negative_int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+# train's env flags (options.ENV_FLAGS), in the order of its --help
+ENV_FLAG_NAMES: tuple[str, ...] = ("no-inspector", "no-mpc", *DEMAND_FLAGS, "no-planner", "horizon")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -146,23 +135,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="kdqn (KAN), dqn (MLP), or the on-policy benchmarks ppo, a2c, acktr",
     )
     parser.add_argument("--mode", choices=MODES, help="roundabout traffic mode (default normal)")
-    parser.add_argument("--seed", type=_non_negative_int, default=0, help="run seed (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="run seed (default 0)")
     parser.add_argument(
-        "--episodes", type=_non_negative_int, default=1000, help="total training episodes"
+        "--episodes", type=non_negative_int, default=1000, help="total training episodes"
     )
-    parser.add_argument(
-        "--no-inspector", action="store_true", help="roundabout: no action inspector"
-    )
-    parser.add_argument("--no-mpc", action="store_true", help="roundabout: no MPC (PID only)")
-    add_demand_arguments(parser)
-    parser.add_argument(
-        "--no-planner", action="store_true", help="roundabout: no route planner (ablation)"
-    )
-    parser.add_argument(
-        "--horizon",
-        type=_non_negative_int,
-        help=f"roundabout: inspector horizon T_n (default {DEFAULT_HORIZON})",
-    )
+    # --horizon defaults to None: a resumed run must match its checkpoint's horizon, and
+    # resolve_run then takes HORIZON_STEPS, the default its help names
+    add_env_flags(parser, ENV_FLAG_NAMES, horizon_default=None, horizon_type=non_negative_int)
     parser.add_argument(
         "--env", metavar="ID", help="another gymnasium id (Box obs, Discrete actions)"
     )
@@ -170,7 +149,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     parser.add_argument(
         "--checkpoint-every",
-        type=_positive_int,
+        type=positive_int,
         default=50,
         metavar="N",
         help="episodes (default 50)",
@@ -189,12 +168,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '{"grid_size": 8}}, or the path of a file holding one (ppo/a2c/acktr: the fields of '
         'their config, e.g. {"n_steps": 64})',
     )
-    parser.add_argument(
-        "--threads", type=_positive_int, default=1, help="torch threads (default 1)"
-    )
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
 
 
-def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
+def resolve_run(args: argparse.Namespace) -> tuple[RunConfig, Any]:
     """The run and learner configs of a new run, from the command line."""
     if args.env:
         given = [
@@ -221,7 +198,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, Any]:
         env_id, mode, extra = args.env, args.env, {}
     else:
         env_id, mode = ENV_ID, args.mode or "normal"
-        horizon = DEFAULT_HORIZON if args.horizon is None else args.horizon
+        horizon = HORIZON_STEPS if args.horizon is None else args.horizon
         extra = {
             "inspector": not args.no_inspector,
             "mpc": not args.no_mpc,
@@ -331,7 +308,7 @@ def _rolling(rows: list[dict[str, Any]], key: str, n: int = 100) -> float:
 def main(args: argparse.Namespace) -> int:
     # Everything that can be checked without writing is checked first: a bad argument leaves
     # no run folder behind.
-    run, learner_cfg = _resolve(args)
+    run, learner_cfg = resolve_run(args)
     if args.resume and (args.config is not None or args.preset != "auto"):
         raise UserError(
             "--resume continues with the checkpoint's learner config; drop --config/--preset"
