@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from kdqn_sumo.cli.study import code_version
+from kdqn_sumo.cli.provenance import code_version
 from kdqn_sumo.env import SUMO_LOG_SUFFIX, EnvConfig, RoundaboutEnv
 from kdqn_sumo.io import atomic_write_text
 from kdqn_sumo.world import sumo_outputs as so

@@ -21,7 +21,8 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from kdqn_sumo.cli.aggregate import mean_ci95  # noqa: E402
-from kdqn_sumo.cli.paired import _episodes, pair_cells  # noqa: E402
+from kdqn_sumo.cli.paired import pair_cells  # noqa: E402
+from kdqn_sumo.cli.tables import cell_episodes  # noqa: E402
 
 # Table II (collision rate [%], average speed [m/s]) and Fig. 6c (collision rate by T_n, read
 # off the figure: no speed given).
@@ -84,8 +85,8 @@ def main() -> None:
                 full = cells[(cells["variant"] == "full") & (cells["seed"] == row["seed"])]
                 if full.empty:
                     continue
-                a = _episodes(args.ablation, row, "train")
-                b = _episodes(args.ablation, full.iloc[0], "train")
+                a = cell_episodes(args.ablation, row, "train")
+                b = cell_episodes(args.ablation, full.iloc[0], "train")
                 diffs.append(pair_cells(a, b))
             if diffs:
                 d_col = _fmt(*mean_ci95(d["d_collision_pct"] for d in diffs), 1, sign=True)

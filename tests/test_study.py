@@ -17,7 +17,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from kdqn_sumo.cli.aggregate import aggregate_study, mean_ci95, stale_warnings
+from kdqn_sumo.cli.aggregate import aggregate_study, mean_ci95
+from kdqn_sumo.cli.provenance import stale_warnings
 from kdqn_sumo.cli.study import REPO_ROOT, child_env, code_version, load_spec, spec_from_dict
 from kdqn_sumo.errors import UserError
 
@@ -469,7 +470,7 @@ def test_the_summary_counts_the_ego_collisions_by_sumos_role_and_type(tmp_path):
 
 
 def test_a_commit_marked_behaviour_unchanged_does_not_make_cells_stale(tmp_path):
-    from kdqn_sumo.cli.aggregate import behaviour_changes
+    from kdqn_sumo.cli.provenance import behaviour_changes
 
     def git(*argv):
         return subprocess.run(

@@ -3,8 +3,12 @@
 Each sub-command lives in a module of this package (``COMMANDS``; ``net`` in ``sumo_net``) and
 exposes ``add_arguments(parser)`` and ``main(args) -> int``. Bad input raises
 :class:`~kdqn_sumo.errors.UserError`, reported here as one line with exit status 2 and no
-traceback. Beside the commands: what only they use (the study runner's aggregation and paired
-comparison, the decision log, the signal handling).
+traceback. Beside the commands, what only they use: the leaf modules that several commands share
+and that import no command (``options``: the env flags and their resolution; ``signals``: the
+stop on SIGINT / SIGTERM; ``provenance``: code versions and staleness; ``tables`` and
+``plotting``: reading a study's CSVs, the shared figure helpers), the study runner's parts
+(``study_spec``, ``study_cell``, ``study_state``), the aggregation and paired comparison, and the
+decision log.
 
 Imports: everything (the top level, ``world``, ``safety``, ``learning``, the environment); nothing
 imports it but the console script (``kdqn-sumo = kdqn_sumo.cli:main``) and ``python -m

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -37,7 +36,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from kdqn_sumo.cli.report import CURVES, ROLLING, save_png
+from kdqn_sumo.cli.plotting import CURVES, ROLLING, save_png
+from kdqn_sumo.cli.provenance import stale_warnings
+from kdqn_sumo.cli.study_spec import fill
+from kdqn_sumo.cli.tables import group_label, read_csv
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
 from kdqn_sumo.world.metrics import TRAFFIC_COLUMNS
@@ -142,20 +144,13 @@ def train_metrics(df: pd.DataFrame) -> dict[str, float]:
     }
 
 
-def _read_csv(path: Path) -> pd.DataFrame:
-    try:
-        return pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise UserError(f"cannot read {path}: {str(exc).splitlines()[0]}") from None
-
-
 def cell_metrics(folder: Path, kind: str) -> dict[str, float]:
     """Every metric of one finished cell."""
     if kind == "run":
-        return episode_metrics(_read_csv(folder / "run.csv"))
+        return episode_metrics(read_csv(folder / "run.csv"))
     return {
-        **episode_metrics(_read_csv(folder / "eval.csv")),
-        **train_metrics(_read_csv(folder / "episodes.csv")),
+        **episode_metrics(read_csv(folder / "eval.csv")),
+        **train_metrics(read_csv(folder / "episodes.csv")),
     }
 
 
@@ -200,12 +195,10 @@ def group_keys(spec: dict[str, Any]) -> list[str]:
 def _template_of(values: list[Any], filled: Any, flags: dict[str, Any]) -> Any:
     """The grid value with ``{name}`` fields (e.g. ``.../seed-{seed}__.../policy.pt``) that a
     cell's ``filled`` value came from, so that the seeds of one template form one group."""
-    from kdqn_sumo.cli.study import _fill
-
     for v in values:
         if isinstance(v, str) and "{" in v:
             try:
-                if _fill(v, flags) == filled:
+                if fill(v, flags) == filled:
                     return v
             except KeyError:
                 continue
@@ -305,20 +298,6 @@ def _checkpoint_label(path: str) -> str:
     return "__".join(x for x in name.split("__") if not x.startswith("seed-")) or name
 
 
-def _label(row: pd.Series | dict, keys: list[str]) -> str:
-    parts = []
-    for k in keys:
-        v = row[k]
-        if isinstance(v, bool | np.bool_):
-            if v:
-                parts.append(k)
-        elif k in ("policy", "algo", "variant"):
-            parts.append(str(v))
-        else:
-            parts.append(f"{k}={v}")
-    return " ".join(parts) or "all"
-
-
 def plot_metrics(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     """Per mode: each of the main metrics as bars per group, with the 95 % intervals."""
     import matplotlib
@@ -336,7 +315,7 @@ def plot_metrics(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
         fig, axes = plt.subplots(1, len(metrics), figsize=(3.6 * len(metrics), 3.6), squeeze=False)
         for ax, metric in zip(axes[0], metrics, strict=True):
             f = frame[frame["metric"] == metric].reset_index(drop=True)
-            labels = [_label(r, row_keys) for _, r in f.iterrows()]
+            labels = [group_label(r, row_keys) for _, r in f.iterrows()]
             low = (f["mean"] - f["ci95_low"]).fillna(0.0).clip(lower=0.0)
             high = (f["ci95_high"] - f["mean"]).fillna(0.0).clip(lower=0.0)
             ax.bar(range(len(f)), f["mean"], yerr=[low, high], capsize=3, color="#4c72b0")
@@ -379,12 +358,12 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
             for _, g in lines:
                 curves = []
                 for _, cell in g.iterrows():
-                    df = _read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
+                    df = read_csv(study / "cells" / cell["cell"] / "episodes.csv").sort_values(
                         "episode"
                     )
                     curves.append(df[[c for c, _ in CURVES]].rolling(ROLLING, min_periods=1).mean())
                 n = min(len(c) for c in curves)
-                label = _label(g.iloc[0], line_keys or row_keys)
+                label = group_label(g.iloc[0], line_keys or row_keys)
                 colour = colours.get(g.iloc[0][line_keys[0]]) if line_keys else None
                 for ax, (col, _) in zip(axes, CURVES, strict=True):
                     stack = np.stack([c[col].to_numpy()[:n] for c in curves])
@@ -394,7 +373,7 @@ def plot_training(cells: pd.DataFrame, keys: list[str], study: Path, out: Path) 
                     if len(curves) > 1:
                         ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), alpha=0.2,
                                         color=line.get_color(), linewidth=0)  # fmt: skip
-            where = _label(pframe.iloc[0], panel_keys) if panel_keys else ""
+            where = group_label(pframe.iloc[0], panel_keys) if panel_keys else ""
             for ax, (_, name) in zip(axes, CURVES, strict=True):
                 ax.set_xlabel("episode")
                 ax.set_title(f"{name}, {where}" if where else name, fontsize=9)
@@ -439,7 +418,7 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     groups = wide.groupby(series, sort=False) if series else [((), wide)]
     for name, g in groups:
         name = name if isinstance(name, tuple) else (name,)
-        label = _label(dict(zip(series, name, strict=True)), series)
+        label = group_label(dict(zip(series, name, strict=True)), series)
         g = g.dropna(subset=[("mean", "ring_density_veh_per_km")])
         if g.empty:  # a combination of keys no cell has (e.g. a study run in one world only)
             continue
@@ -464,77 +443,6 @@ def plot_density(long: pd.DataFrame, keys: list[str], out: Path) -> list[Path]:
     return [save_png(fig, out / "density.png")]
 
 
-NEUTRAL_TRAILER = "Behaviour"  # `Behaviour: unchanged` in a commit message: see below
-NEUTRAL_VALUE = "unchanged"
-
-
-def behaviour_changes(commit: str, repo: Path | None = None) -> list[str]:
-    """The commits between ``commit`` and HEAD that may change a cell's numbers.
-
-    A commit counts if it touches the code that makes the results (``study.CODE_PATHS`` less
-    ``RESULT_NEUTRAL``) and does not declare itself behaviour-neutral with the trailer
-    ``Behaviour: unchanged`` (a refactor, a file move: made only after the fixed-seed CSVs were
-    checked byte-identical, and the message says how). When ``commit`` is not an ancestor of HEAD
-    the two trees are compared instead: ``["<commit>..HEAD"]`` if they differ. Raises
-    ``subprocess.SubprocessError`` / ``OSError`` if git cannot answer.
-    """
-    from kdqn_sumo.cli.study import CODE_PATHS, REPO_ROOT, RESULT_NEUTRAL
-
-    def git(*argv: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run(
-            ["git", "-C", str(repo or REPO_ROOT), *argv],
-            capture_output=True, text=True, timeout=10,
-        )  # fmt: skip
-
-    paths = ("--", *CODE_PATHS, *RESULT_NEUTRAL)
-    if git("merge-base", "--is-ancestor", commit, "HEAD").returncode != 0:
-        differ = git("diff", "--quiet", commit, "HEAD", *paths).returncode != 0
-        return [f"{commit}..HEAD"] if differ else []
-    fmt = f"--format=%H %(trailers:key={NEUTRAL_TRAILER},valueonly,separator=%x2C)"
-    log = git("log", fmt, f"{commit}..HEAD", *paths)
-    if log.returncode != 0:
-        raise subprocess.SubprocessError(log.stderr.strip())
-    out = []
-    for line in log.stdout.splitlines():
-        sha, _, value = line.partition(" ")
-        if sha and value.strip().lower() != NEUTRAL_VALUE:
-            out.append(sha)
-    return out
-
-
-def stale_warnings(study: dict[str, Any]) -> list[str]:
-    """One line per commit whose code differs from the checkout's (results that may be stale).
-
-    Only the code that makes a cell's numbers counts: a change to the study runner, the
-    aggregation, the report, the benchmarks or the drawing does not make a cell stale, nor a
-    commit marked ``Behaviour: unchanged`` (:func:`behaviour_changes`).
-    """
-    from kdqn_sumo.cli.study import code_version
-
-    here = code_version()
-    commits: dict[str, int] = {}
-    for rec in study["cells"]:
-        if rec["status"] == "done" and rec.get("commit"):
-            commits[rec["commit"]] = commits.get(rec["commit"], 0) + 1
-    out = []
-    for commit, n in sorted(commits.items()):
-        if commit.endswith("+dirty"):
-            out.append(f"{n} cell(s) were made by uncommitted code (on {commit[:12]}+dirty)")
-            continue
-        if commit == here:
-            continue
-        try:
-            same = not behaviour_changes(commit)
-        except (OSError, subprocess.SubprocessError):
-            same = False
-        if not same:
-            out.append(
-                f"{n} cell(s) were made by older code ({commit[:12]}; the checkout is "
-                f"{here[:12]}): the results may be stale"
-            )
-    return out
-
-
 def collision_table(out: Path) -> pd.DataFrame:
     """Every evaluation episode of the study's finished cells that ended in an ego collision,
     counted per group, SUMO's role of the ego (``collider`` / ``victim``) and SUMO's collision
@@ -544,7 +452,7 @@ def collision_table(out: Path) -> pd.DataFrame:
     name = "run.csv" if study["spec"]["kind"] == "run" else "eval.csv"
     frames = []
     for _, row in cells.iterrows():
-        df = _read_csv(Path(out) / "cells" / row["cell"] / name)
+        df = read_csv(Path(out) / "cells" / row["cell"] / name)
         hit = df[df["collision"].astype(int) == 1]
         if hit.empty:
             continue

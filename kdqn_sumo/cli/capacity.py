@@ -292,7 +292,7 @@ def main(args: argparse.Namespace) -> int:
     ]
     from tqdm import tqdm
 
-    from kdqn_sumo.cli.study import code_version
+    from kdqn_sumo.cli.provenance import code_version
 
     commit = code_version()  # of the code as the runs start
     t0 = time.monotonic()

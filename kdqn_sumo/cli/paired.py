@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from kdqn_sumo.cli.aggregate import _label, _read_csv, cell_table, mean_ci95
+from kdqn_sumo.cli.aggregate import cell_table, mean_ci95
+from kdqn_sumo.cli.tables import cell_episodes, group_label
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text
 
@@ -43,17 +44,6 @@ COLUMNS = (
     "d_arrival_pct", "d_arrival_low", "d_arrival_high",
     "n_seeds", "episodes", "faster_episodes", "slower_episodes", "wilcoxon_p",
 )  # fmt: skip
-
-
-def _episodes(study: Path, row: pd.Series, kind: str) -> pd.DataFrame:
-    """The evaluation episodes of one cell, with a per-episode speed."""
-    name = "run.csv" if kind == "run" else "eval.csv"
-    df = _read_csv(Path(study) / "cells" / row["cell"] / name)
-    if "episode_seed" not in df:
-        raise UserError(f"{study}/cells/{row['cell']}/{name} has no episode_seed column")
-    time_s = df["sim_time_s"].astype(float)
-    df = df.assign(speed=np.where(time_s > 0, df["distance_m"].astype(float) / time_s, np.nan))
-    return df.set_index("episode_seed")
 
 
 def _pooled(df: pd.DataFrame) -> float:
@@ -99,7 +89,7 @@ def paired_table(study: Path, reference: Path) -> tuple[pd.DataFrame, list[str],
     def eps(which: Path, row: pd.Series, kind: str) -> pd.DataFrame:
         key = (str(which), row["cell"])
         if key not in episodes:
-            episodes[key] = _episodes(which, row, kind)
+            episodes[key] = cell_episodes(which, row, kind)
         return episodes[key]
 
     rows: list[dict[str, Any]] = []
@@ -177,10 +167,10 @@ def paired_markdown(table: pd.DataFrame, ids: list[str], refs: list[str], study:
                 "faster / slower / episodes", "p", "n"]  # fmt: skip
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for _, r in frame.iterrows():
-            ref = _label({k[4:]: r[k] for k in refs}, [k[4:] for k in refs])
+            ref = group_label({k[4:]: r[k] for k in refs}, [k[4:] for k in refs])
             p = "-" if not math.isfinite(r["wilcoxon_p"]) else f"{r['wilcoxon_p']:.2g}"
             lines.append("| " + " | ".join([
-                _label(r, who), ref,
+                group_label(r, who), ref,
                 _fmt(r["d_speed_mps"], r["d_speed_low"], r["d_speed_high"]),
                 _fmt(r["d_collision_pct"], r["d_collision_low"], r["d_collision_high"], 1),
                 _fmt(r["d_arrival_pct"], r["d_arrival_low"], r["d_arrival_high"], 1),

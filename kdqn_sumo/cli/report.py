@@ -26,12 +26,12 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from kdqn_sumo.cli.plotting import CURVES, ROLLING, save_png
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_open, atomic_write_text, ensure_writable_dir
 from kdqn_sumo.world.metrics import CSV_COLUMNS
 
 REQUIRED = {"algo", "mode", "phase", "episode", "collision", "arrived", "avg_speed_mps", "reward"}
-ROLLING = 100  # [episodes] window of the training curves
 
 if TYPE_CHECKING:
     import pandas as pd  # imported where used: `kdqn-sumo --help` needs no pandas
@@ -151,13 +151,6 @@ def markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-CURVES = (
-    ("reward", "reward"),
-    ("collision", f"collisions per episode (rolling {ROLLING})"),
-    ("avg_speed_mps", "avg speed [m/s]"),
-)
-
-
 def _curves(runs: dict[str, pd.DataFrame], title: str, path: Path) -> Path:
     """One figure of the rolling training curves of ``runs`` (one line each), saved to ``path``."""
     import matplotlib
@@ -179,17 +172,6 @@ def _curves(runs: dict[str, pd.DataFrame], title: str, path: Path) -> Path:
         axes[0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     return save_png(fig, path)
-
-
-def save_png(fig, path: Path) -> Path:
-    """Lay out ``fig``, write it atomically as a PNG and close it."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    with atomic_open(path, "wb") as fh:
-        fig.savefig(fh, format="png", dpi=110)
-    plt.close(fig)
-    return path
 
 
 def plot_training(name: str, df: pd.DataFrame, out: Path) -> Path:

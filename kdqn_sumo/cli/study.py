@@ -29,775 +29,52 @@ then exits 1 and names the failed cells. At the end the study is aggregated
 
 When the code changes what a cell computes, ``--remake-stale`` re-makes the cells it touches:
 each finished cell made by code that behaves differently from the running one
-(:func:`kdqn_sumo.cli.aggregate.behaviour_changes`) moves, folder and record, to
+(:func:`kdqn_sumo.cli.provenance.behaviour_changes`) moves, folder and record, to
 ``DIR/<its commit>/`` (a study record of its own, which ``kdqn-sumo report`` reads), and runs
-again (:func:`set_aside_stale`).
+again (:func:`~kdqn_sumo.cli.study_state.set_aside_stale`).
+
+This module is the command: its options, the two backends and the progress. The parts it puts
+together: :mod:`~kdqn_sumo.cli.study_spec` (the spec and its cells),
+:mod:`~kdqn_sumo.cli.study_cell` (running one cell), :mod:`~kdqn_sumo.cli.study_state`
+(``study.json``, ``--reuse``, ``--remake-stale``), :mod:`~kdqn_sumo.cli.provenance` (commits and
+staleness) and :mod:`~kdqn_sumo.cli.signals` (the stop on SIGINT / SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import contextlib
-import fnmatch
-import itertools
-import json
 import os
-import re
-import shutil
-import signal
-import subprocess
 import sys
-import tempfile
 import threading
 import time
-import tomllib
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from kdqn_sumo.cli.provenance import REPO_ROOT, code_version
+from kdqn_sumo.cli.signals import GracefulStop
+from kdqn_sumo.cli.study_cell import (
+    CellResult,
+    child_env,
+    execute_cell,
+    export_policy,
+    run_cell_in_scratch,
+)
+from kdqn_sumo.cli.study_spec import Cell, Spec, load_spec, spec_from_dict
+from kdqn_sumo.cli.study_state import StudyState, reuse_finished, set_aside_stale
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.io import atomic_write_bytes, atomic_write_text, ensure_writable_dir
+from kdqn_sumo.io import atomic_write_bytes, ensure_writable_dir
 
-STUDY_FORMAT = "kdqn_sumo.study/1"
-KINDS = ("run", "train")
-TOP_KEYS = ("kind", "episodes", "eval_episodes", "name", "description", "grid", "variant")
-# Flags a cell sets itself: a spec may not sweep them.
-RESERVED = {
-    "run": {"csv", "episodes", "no-progress", "sumo-output"},
-    "train": {"out", "episodes", "resume"},
-}
-# Flags that take a path: made absolute (relative to where `study` is run), since a cell runs in
-# its own folder. On a Ray cluster these files must be readable on every node.
-PATH_FLAGS = {"net", "route-file", "config", "policy"}
-CELL_FILES = {
-    "run": ("run.csv", "run.config.json"),
-    "train": ("episodes.csv", "config.json", "eval.csv"),
-}
-LOG_NAME = "cell.log"
-# A finished training cell's greedy policy, without the replay memory and optimizer state that
-# only `train --resume` needs: small enough to commit beside the results (checkpoint.pt, ~10 MB
-# with its replay memory, is not), so that later studies can evaluate the policy again.
-POLICY_NAME = "policy.pt"
-CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-CODE_PATHS = ("kdqn_sumo", "sumo_net", "scenarios", "pyproject.toml")  # what makes the results
-# ... except the modules that only run, aggregate, time or draw cells: a change to them does not
-# make a finished cell stale (git pathspecs). Each at its path now and at the one it had before
-# the sub-packages, so that the commits of the cells' history that touched only those still do
-# not count.
-_NEUTRAL_MODULES = (
-    *(f"cli/{m}" for m in ("study", "aggregate", "paired", "report", "bench", "render", "signals")),
-    "world/drawing",
-)
-RESULT_NEUTRAL = (
-    *(f":(exclude)kdqn_sumo/{m}.py" for m in _NEUTRAL_MODULES),
-    *(f":(exclude)kdqn_sumo/{m.split('/')[1]}.py" for m in _NEUTRAL_MODULES),
-    # the dispatcher (kdqn_sumo/cli.py before the sub-packages) hands argv to a command's own
-    # add_arguments and main and has no option of its own: it can change no number
-    ":(exclude)kdqn_sumo/cli/__init__.py",
-    ":(exclude)kdqn_sumo/cli/__main__.py",
-    ":(exclude)kdqn_sumo/cli.py",
-    # the generator makes the committed networks, which are what the cells read: a change to it
-    # that leaves them byte-identical changes no number
-    ":(exclude)sumo_net/generate.py",
-)
-REPO_ROOT = Path(__file__).resolve().parents[2]  # kdqn_sumo/cli/study.py
-_INTERRUPTED = 130  # what an interrupted child returns (kdqn-sumo's SIGINT status)
 STOP_POLL_S = 1.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
 
 
 # ------------------------------------------------------------------------------------------------
-# The spec
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One cell of a study: its id, its kind and the flags of its command."""
-
-    id: str
-    kind: str  # "run" | "train"
-    flags: dict[str, Any]  # grid and variant flags, in spec order (without the variant name)
-    variant: str  # "" without [[variant]] tables
-    episodes: int
-    eval_episodes: int
-
-    @property
-    def seed(self) -> int:
-        return int(self.flags.get("seed", 0))
-
-    def record_flags(self) -> dict[str, Any]:
-        """The flags as study.json records them (the variant name included)."""
-        return {**self.flags, **({"variant": self.variant} if self.variant else {})}
-
-    def commands(self, resume: bool = False) -> list[list[str]]:
-        """The ``kdqn-sumo`` command lines of this cell, to run in its folder."""
-        argv = _flags_argv(self.flags)
-        if self.kind == "run":
-            return [
-                [
-                    "run",
-                    *argv,
-                    "--episodes",
-                    str(self.episodes),
-                    "--csv",
-                    "run.csv",
-                    "--no-progress",
-                ]
-            ]
-        train = ["train", *argv, "--episodes", str(self.episodes), "--out", "."]
-        if resume:
-            train = [*_without_learner_choice(train), "--resume"]
-        evaluate = [
-            "eval", "--checkpoint", "checkpoint.pt", "--episodes", str(self.eval_episodes),
-            "--seed", str(self.seed), "--csv", "eval.csv",
-        ]  # fmt: skip
-        return [train, evaluate]
-
-
-@dataclass(frozen=True)
-class Spec:
-    kind: str
-    episodes: int
-    eval_episodes: int
-    grid: dict[str, list[Any]]
-    variants: tuple[dict[str, Any], ...]
-    raw: dict[str, Any] = field(repr=False)  # the parsed TOML, paths made absolute
-
-    def cells(self) -> list[Cell]:
-        keys = list(self.grid)
-        variants = self.variants or ({"name": ""},)
-        cells = []
-        for values in itertools.product(*(self.grid[k] for k in keys)):
-            for variant in variants:
-                grid_flags = dict(zip(keys, values, strict=True))
-                flags = {**grid_flags, **{k: v for k, v in variant.items() if k != "name"}}
-                flags = {k: _fill(v, flags) for k, v in flags.items()}
-                grid_flags = {k: flags[k] for k in grid_flags}
-                name = str(variant["name"])
-                cells.append(
-                    Cell(_cell_id(grid_flags, name), self.kind, flags, name, self.episodes,
-                         self.eval_episodes)
-                )  # fmt: skip
-        ids = [c.id for c in cells]
-        if len(set(ids)) != len(ids):  # two values that read the same once made a file name
-            cells = [
-                Cell(f"{c.id}__{i:03d}", c.kind, c.flags, c.variant, c.episodes, c.eval_episodes)
-                for i, c in enumerate(cells)
-            ]
-        return cells
-
-
-_FIELD = re.compile(r"\{([A-Za-z0-9_-]+)\}")
-
-
-def _fill(value: Any, flags: Mapping[str, Any]) -> Any:
-    """A string flag with ``{name}`` fields filled in from the cell's other flags (e.g. a
-    policy checkpoint per seed: ``cells/algo-kdqn__mode-normal__seed-{seed}__layer/...``)."""
-    if not isinstance(value, str) or "{" not in value:
-        return value
-
-    def one(m: re.Match) -> str:
-        key = m.group(1)
-        if key not in flags or isinstance(flags[key], bool) or "{" in str(flags[key]):
-            raise KeyError(key)
-        return str(flags[key])
-
-    return _FIELD.sub(one, value)
-
-
-def _flags_argv(flags: Mapping[str, Any]) -> list[str]:
-    argv: list[str] = []
-    for key, value in flags.items():
-        if value is True:
-            argv.append(f"--{key}")
-        elif value is not False:
-            argv += [f"--{key}", str(value)]
-    return argv
-
-
-def _without_learner_choice(argv: list[str]) -> list[str]:
-    """``train --resume`` takes the learner config from the checkpoint: drop --config/--preset."""
-    out, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-        elif a in ("--config", "--preset"):
-            skip = True
-        else:
-            out.append(a)
-    return out
-
-
-def _cell_id(flags: Mapping[str, Any], variant: str) -> str:
-    parts = []
-    for key, value in flags.items():
-        if isinstance(value, bool):
-            if value:
-                parts.append(key)
-            continue
-        text = str(value)
-        if key in PATH_FLAGS and os.sep in text:
-            path = Path(text)  # a checkpoint is named by the training cell it comes from
-            text = path.parent.name if path.stem in ("checkpoint", "policy") else path.stem
-        parts.append(f"{key}-{text}")
-    if variant:
-        parts.append(variant)
-    return re.sub(r"[^A-Za-z0-9._=-]+", "_", "__".join(parts)) or "cell"
-
-
-def load_spec(path: Path, cwd: Path | None = None) -> Spec:
-    """Parse and validate a spec; every cell's command line is checked as its command would.
-
-    Raises:
-        UserError: one line naming the key (an unknown key, a bad value, an empty grid).
-    """
-    path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UserError(f"cannot read spec {path}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a text file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{path}: not valid TOML ({exc})") from None
-    return spec_from_dict(raw, str(path), cwd or Path.cwd())
-
-
-def spec_from_dict(raw: dict[str, Any], where: str = "spec", cwd: Path | None = None) -> Spec:
-    def bad(key: str, message: str) -> UserError:
-        return UserError(f"{where}: {key}: {message}")
-
-    for key in raw:
-        if key not in TOP_KEYS:
-            raise bad(key, f"unknown key (expected one of: {', '.join(TOP_KEYS)})")
-    kind = raw.get("kind")
-    if kind not in KINDS:
-        raise bad("kind", f'must be "run" or "train", got {kind!r}')
-    episodes = _count(raw, "episodes", bad, required=True)
-    if kind == "run" and "eval_episodes" in raw:
-        raise bad("eval_episodes", 'only for kind = "train"')
-    eval_episodes = _count(raw, "eval_episodes", bad, default=100) if kind == "train" else 0
-    grid = raw.get("grid")
-    if not isinstance(grid, dict) or not grid:
-        raise bad("grid", "a non-empty table of flag = [values] is required")
-    variants = raw.get("variant", [])
-    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
-        raise bad("variant", "expected [[variant]] tables")
-
-    cwd = cwd or Path.cwd()
-    flag_dests = _flag_dests(kind)
-    clean_grid: dict[str, list[Any]] = {}
-    for key, values in grid.items():
-        values = values if isinstance(values, list) else [values]
-        if not values:
-            raise bad(f"grid.{key}", "empty list: the grid would have no cell")
-        clean_grid[key] = [_check_flag(kind, f"grid.{key}", key, v, flag_dests, bad, cwd)
-                           for v in values]  # fmt: skip
-    names: set[str] = set()
-    clean_variants = []
-    for i, variant in enumerate(variants):
-        name = variant.get("name")
-        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9._-]+", name):
-            raise bad(
-                f"variant[{i}].name", "a name of letters, digits, '.', '_' or '-' is required"
-            )
-        if name in names:
-            raise bad(f"variant[{i}].name", f"{name!r} is used twice")
-        names.add(name)
-        clean = {"name": name}
-        for key, value in variant.items():
-            if key == "name":
-                continue
-            if key in clean_grid:
-                raise bad(f"variant[{i}].{key}", "is also a grid key")
-            clean[key] = _check_flag(kind, f"variant.{name}.{key}", key, value, flag_dests, bad,
-                                     cwd)  # fmt: skip
-        clean_variants.append(clean)
-    if (
-        kind == "train"
-        and "algo" not in clean_grid
-        and not all("algo" in v for v in clean_variants or [{}])
-    ):
-        raise bad("grid.algo", 'required for kind = "train"')
-
-    normal = {k: v for k, v in raw.items() if k not in ("grid", "variant")} | {
-        "grid": clean_grid,
-        "variant": clean_variants,
-    }
-    spec = Spec(kind, episodes, eval_episodes, clean_grid, tuple(clean_variants), normal)
-    try:
-        cells = spec.cells()
-    except KeyError as exc:
-        raise bad(
-            "grid", f"{{{exc.args[0]}}} in a flag's value names no other flag of the cell"
-        ) from None
-    for cell in cells:  # each command line as its command would parse it
-        _check_cell(cell, where)
-    return spec
-
-
-def _count(raw, key, bad, required=False, default=0) -> int:
-    if key not in raw:
-        if required:
-            raise bad(key, "required (a positive number of episodes)")
-        return default
-    value = raw[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise bad(key, f"must be a positive integer, got {value!r}")
-    return value
-
-
-def _check_flag(kind, where, key, value, dests, bad, cwd: Path) -> Any:
-    if key in RESERVED[kind]:
-        raise bad(where, f"is set by the study itself, not by a spec (kind = {kind!r})")
-    if key not in dests:
-        raise bad(where, f"not a flag of `kdqn-sumo {kind}`")
-    if not isinstance(value, str | int | float | bool):
-        raise bad(where, f"expected a string, number or boolean, got {value!r}")
-    if dests[key] == "flag" and not isinstance(value, bool):
-        raise bad(where, f"is an on/off flag: true or false, got {value!r}")
-    if dests[key] != "flag" and isinstance(value, bool):
-        raise bad(where, f"takes a value, got {value!r}")
-    if key in PATH_FLAGS and isinstance(value, str):
-        from kdqn_sumo.cli.run import NAMED_POLICIES
-
-        named = key == "policy" and value in NAMED_POLICIES
-        inline = key == "config" and value.lstrip().startswith("{")  # a JSON object, not a file
-        if not (named or inline):
-            value = str((cwd / value).resolve()) if not Path(value).is_absolute() else value
-    return value
-
-
-class _RaisingParser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        raise UserError(message)
-
-
-def _parser(kind: str) -> argparse.ArgumentParser:
-    from kdqn_sumo.cli import run, train
-
-    p = _RaisingParser(prog=f"kdqn-sumo {kind}", add_help=False)
-    (run if kind == "run" else train).add_arguments(p)
-    return p
-
-
-def _flag_dests(kind: str) -> dict[str, str]:
-    """{flag name without dashes: "flag" for on/off flags, else "value"}."""
-    out = {}
-    for action in _parser(kind)._actions:
-        for opt in action.option_strings:
-            if opt.startswith("--"):
-                out[opt[2:]] = "flag" if action.nargs == 0 else "value"
-    return out
-
-
-def _check_cell(cell: Cell, where: str) -> None:
-    from kdqn_sumo.cli import options, run, train
-
-    argv = cell.commands()[0][1:]
-    try:
-        args = _parser(cell.kind).parse_args(argv)
-        if cell.kind == "run":
-            options.env_kwargs(args)
-            run.check_policy(args.policy)
-        else:
-            train.resolve_run(args)
-    except UserError as exc:
-        raise UserError(f"{where}: cell {cell.id}: {exc}") from None
-
-
-# ------------------------------------------------------------------------------------------------
-# Running one cell (the same code on every backend)
-
-
-@dataclass
-class CellResult:
-    id: str
-    status: str  # "done" | "failed" | "pending" (interrupted)
-    seconds: float
-    commit: str
-    error: str = ""
-    files: dict[str, bytes] | None = None  # Ray: the cell's files, returned to the driver
-
-
-def code_version() -> str:
-    """The commit of the code that runs (``+dirty`` with uncommitted changes to it)."""
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"],
-            capture_output=True, text=True, check=True, timeout=10,
-        ).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--", *CODE_PATHS,
-             *RESULT_NEUTRAL],
-            capture_output=True, text=True, check=True, timeout=10,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        from kdqn_sumo import __version__
-
-        return f"kdqn_sumo-{__version__}"
-    return head + ("+dirty" if dirty else "")
-
-
-def child_env() -> dict[str, str]:
-    """The environment of a cell's commands: this process's, one thread per library, and the
-    package of this process first on ``PYTHONPATH``, so that a cell runs the code whose commit
-    :func:`code_version` records (an editable install elsewhere, e.g. the main checkout while
-    the study runs from a worktree, would otherwise be imported instead)."""
-    paths = [str(REPO_ROOT), *filter(None, os.environ.get("PYTHONPATH", "").split(os.pathsep))]
-    return {**os.environ, **CHILD_ENV, "PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
-
-
-def execute_cell(
-    cell: Cell,
-    folder: Path,
-    stop: Callable[[], bool],
-    started: Callable[[subprocess.Popen], None] | None = None,
-) -> CellResult:
-    """Run ``cell``'s commands in ``folder``; ``stop()`` polled once a second interrupts it.
-
-    An interrupted command gets one SIGINT (a training run then saves its checkpoint) and the
-    cell stays ``pending``. A command that fails ends the cell ``failed`` with its last line.
-    """
-    t0 = time.monotonic()
-    commit = code_version()
-    resume = cell.kind == "train" and (folder / "checkpoint.pt").is_file()
-    if cell.kind == "train" and not resume:  # a half-started run without its checkpoint
-        for name in ("episodes.csv", "config.json"):
-            with contextlib.suppress(FileNotFoundError):
-                (folder / name).unlink()
-    env = child_env()
-    with open(folder / LOG_NAME, "ab") as log:
-        for argv in cell.commands(resume=resume):
-            if stop():
-                return CellResult(cell.id, "pending", time.monotonic() - t0, commit, "interrupted")
-            log.write(("$ kdqn-sumo " + " ".join(argv) + "\n").encode())
-            log.flush()
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "kdqn_sumo.cli", *argv], cwd=folder, env=env,
-                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.PIPE,
-                start_new_session=True,  # a terminal's Ctrl-C reaches the study, which relays it
-            )  # fmt: skip
-            if started is not None:
-                started(proc)
-            stderr = _wait(proc, stop)
-            log.write(stderr)
-            if proc.returncode == 0:
-                continue
-            seconds = time.monotonic() - t0
-            if proc.returncode in (_INTERRUPTED, -signal.SIGINT) and stop():
-                return CellResult(cell.id, "pending", seconds, commit, "interrupted")
-            return CellResult(cell.id, "failed", seconds, commit, _error_line(stderr, proc))
-    if cell.kind == "train":
-        export_policy(folder)
-    return CellResult(cell.id, "done", time.monotonic() - t0, commit)
-
-
-def export_policy(folder: Path) -> Path | None:
-    """Write ``folder/policy.pt`` from ``folder/checkpoint.pt`` unless it is there (or there is
-    no checkpoint to take it from, as for a cell finished on a machine since wiped)."""
-    target, source = folder / POLICY_NAME, folder / "checkpoint.pt"
-    if target.is_file() or not source.is_file():
-        return None
-    from kdqn_sumo.learning.learner import export_policy as write
-
-    write(source, target)
-    return target
-
-
-def _wait(proc: subprocess.Popen, stop: Callable[[], bool]) -> bytes:
-    chunks: list[bytes] = []
-    reader = threading.Thread(target=lambda: chunks.append(proc.stderr.read()), daemon=True)
-    reader.start()
-    signalled = False
-    while True:
-        try:
-            proc.wait(timeout=1.0)
-            break
-        except subprocess.TimeoutExpired:
-            if stop() and not signalled:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGINT)
-                signalled = True
-    reader.join()
-    return b"".join(chunks)
-
-
-def _error_line(stderr: bytes, proc: subprocess.Popen) -> str:
-    lines = [ln.strip() for ln in stderr.decode(errors="replace").splitlines() if ln.strip()]
-    lines = [ln for ln in lines if not ln.startswith(("Warning:", "Step #"))] or lines
-    return lines[-1][:500] if lines else f"exit status {proc.returncode}"
-
-
-def run_cell_in_scratch(
-    cell: Cell, files_in: dict[str, bytes], stop: Callable[[], bool]
-) -> CellResult:
-    """Run a cell in a scratch folder seeded with ``files_in`` and return its files (Ray)."""
-    with tempfile.TemporaryDirectory(prefix="kdqn_cell_") as tmp:
-        folder = Path(tmp)
-        for name, data in files_in.items():
-            (folder / name).write_bytes(data)
-        result = execute_cell(cell, folder, stop)
-        result.files = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
-        return result
-
-
-# ------------------------------------------------------------------------------------------------
-# The study: state, backends, progress
-
-
-class StudyState:
-    """``DIR/study.json``: the spec and every cell's record, rewritten atomically."""
-
-    def __init__(self, out: Path, spec: Spec) -> None:
-        self.out, self.spec = out, spec
-        self.path = out / "study.json"
-        self.cells = {c.id: c for c in spec.cells()}
-        self.records: dict[str, dict[str, Any]] = {
-            c.id: {"id": c.id, "flags": c.record_flags(), "status": "pending", "seconds": 0.0,
-                   "commit": "", "error": ""}
-            for c in spec.cells()
-        }  # fmt: skip
-        self._lock = threading.Lock()
-
-    @classmethod
-    def open(cls, out: Path, spec: Spec) -> StudyState:
-        """The state of ``out``: new, or the one it holds if it is the same study.
-
-        Raises:
-            UserError: ``out`` holds another study, or files that are not a study.
-        """
-        state = cls(out, spec)
-        if state.path.is_file():
-            try:
-                old = json.loads(state.path.read_text(encoding="utf-8"))
-                same = old["spec"] == _jsonable(spec.raw)
-            except (OSError, ValueError, KeyError, TypeError):
-                raise UserError(f"{state.path} is not a readable study record") from None
-            if not same:
-                raise UserError(
-                    f"{out} holds another study (its spec differs from this one); use another --out"
-                )
-            for rec in old["cells"]:
-                if rec.get("id") in state.records:
-                    state.records[rec["id"]].update(rec)
-        elif out.exists() and any(out.iterdir()):
-            raise UserError(f"{out} is not empty and holds no study.json; use another --out")
-        return state
-
-    def cell_dir(self, cell_id: str) -> Path:
-        return self.out / "cells" / cell_id
-
-    def finished(self, cell_id: str) -> bool:
-        rec, cell = self.records[cell_id], self.cells[cell_id]
-        folder = self.cell_dir(cell_id)
-        return rec["status"] == "done" and all(
-            (folder / n).is_file() for n in CELL_FILES[cell.kind]
-        )
-
-    def update(self, result: CellResult) -> None:
-        with self._lock:
-            self.records[result.id].update(
-                status=result.status, seconds=round(result.seconds, 2), commit=result.commit,
-                error=result.error,
-            )  # fmt: skip
-            self.save()
-
-    def save(self) -> None:
-        payload = {
-            "format": STUDY_FORMAT,
-            "spec": _jsonable(self.spec.raw),
-            "cells": list(self.records.values()),
-        }
-        atomic_write_text(self.path, json.dumps(payload, indent=1) + "\n")
-
-
-def _run_key(cell: Cell) -> str:
-    """What makes two cells the same run: the kind, the episode counts and the flags (in any
-    order; the variant's name is only a label)."""
-    flags = sorted((k, str(v)) for k, v in cell.flags.items())
-    return json.dumps([cell.kind, cell.episodes, cell.eval_episodes, flags])
-
-
-def reuse_finished(state: StudyState, sources: list[Path], fresh: Sequence[str] = ()) -> list[str]:
-    """Adopt the finished cells of other studies that ran the same commands as unfinished cells
-    of this one (:func:`_run_key`; e.g. the ablation's ``full`` is the comparison's K-DQN with
-    the layer): the folder is copied and the record keeps the source's commit and seconds, with
-    ``reused_from`` (the source cell, relative to this study). A cell of this study whose id
-    matches a pattern of ``fresh`` adopts only a cell made by code that behaves as the running
-    code does (see :func:`set_aside_stale`). Returns the cell ids adopted.
-
-    Raises:
-        UserError: a source is not a readable study folder.
-    """
-    stale = _StaleCheck() if fresh else None
-    wanted = {_run_key(c): c for c in state.cells.values() if not state.finished(c.id)}
-    adopted: list[str] = []
-    for src in sources:
-        src = Path(src)
-        try:
-            old = json.loads((src / "study.json").read_text(encoding="utf-8"))
-            cells = spec_from_dict(old["spec"], f"--reuse {src}").cells()
-            records = {r["id"]: r for r in old["cells"]}
-        except (OSError, ValueError, KeyError, TypeError):
-            raise UserError(f"--reuse {src}: not a readable study folder (no study.json)") from None
-        for c in cells:
-            mine, rec = wanted.get(_run_key(c)), records.get(c.id, {})
-            folder = src / "cells" / c.id
-            if mine is None or rec.get("status") != "done":
-                continue
-            if not all((folder / n).is_file() for n in CELL_FILES[c.kind]):
-                continue
-            if stale is not None and _matches(mine.id, fresh) and stale(rec.get("commit", "")):
-                continue
-            dest = state.cell_dir(mine.id)
-            tmp = dest.with_name(f".{dest.name}.reusing")
-            shutil.rmtree(tmp, ignore_errors=True)
-            shutil.copytree(folder, tmp)
-            shutil.rmtree(dest, ignore_errors=True)  # an interrupted attempt of its own
-            tmp.rename(dest)
-            state.records[mine.id].update(
-                status="done", seconds=rec.get("seconds", 0.0), commit=rec.get("commit", ""),
-                error="", reused_from=os.path.relpath(folder, state.out),
-            )  # fmt: skip
-            del wanted[_run_key(c)]
-            adopted.append(mine.id)
-    state.save()
-    return adopted
-
-
-class _StaleCheck:
-    """Whether a cell made at a commit may compute other numbers than the running code does:
-    a commit with behaviour changes since it (:func:`~kdqn_sumo.cli.aggregate.behaviour_changes`),
-    uncommitted code (``+dirty``) or none recorded. Asks git once per commit."""
-
-    def __init__(self) -> None:
-        self.here = code_version()
-        self._known: dict[str, bool] = {}
-
-    def __call__(self, commit: str) -> bool:
-        if commit == self.here:
-            return False
-        if not commit or commit.endswith("+dirty") or commit.startswith("kdqn_sumo-"):
-            return True
-        if commit not in self._known:
-            from kdqn_sumo.cli.aggregate import behaviour_changes
-
-            try:
-                self._known[commit] = bool(behaviour_changes(commit))
-            except (OSError, subprocess.SubprocessError) as exc:
-                raise UserError(
-                    f"cannot tell whether the cells made at {commit[:12]} are stale: git: {exc}"
-                ) from None
-        return self._known[commit]
-
-
-def _matches(cell_id: str, patterns: Sequence[str]) -> bool:
-    return any(fnmatch.fnmatchcase(cell_id, p) for p in patterns)
-
-
-def archive_name(commit: str) -> str:
-    """The folder, inside a study's, that keeps the cells set aside from ``commit``."""
-    if not commit:
-        return "unknown-commit"
-    short = commit.split("+")[0][:7]
-    return short + ("-dirty" if commit.endswith("+dirty") else "")
-
-
-def set_aside_stale(state: StudyState, patterns: Sequence[str]) -> list[tuple[str, Path]]:
-    """Set aside the finished cells whose id matches one of ``patterns`` (shell-style, e.g.
-    ``*__layer``) and that were made by code that may compute other numbers than the running
-    code (:class:`_StaleCheck`), so that the study makes them again.
-
-    Each cell's folder moves to ``OUT/<commit>/cells/<id>`` (:func:`archive_name`) and its record
-    to ``OUT/<commit>/study.json``, a study record of the same spec in which only the cells set
-    aside are finished: ``kdqn-sumo report OUT/<commit>`` aggregates them. Here the cell becomes
-    pending. Every move is a rename, recorded before it is made, so an interruption leaves each
-    cell either here or there, never lost. Returns (cell id, where it went) of every cell.
-
-    Raises:
-        UserError: git cannot tell, or an archive already holds one of these cells (checked
-            before anything moves).
-    """
-    if not patterns:
-        return []
-    stale = _StaleCheck()
-    chosen = [
-        (cid, state.records[cid]["commit"])
-        for cid in state.cells
-        if _matches(cid, patterns) and state.finished(cid) and stale(state.records[cid]["commit"])
-    ]
-    for cid, commit in chosen:
-        there = state.out / archive_name(commit) / "cells" / cid
-        if there.exists():
-            raise UserError(
-                f"{there} already exists: cell {cid} was set aside from {commit[:12]} before; "
-                f"move one of the two away first"
-            )
-    archives: dict[str, StudyState] = {}
-    moved = []
-    for cid, commit in chosen:
-        name = archive_name(commit)
-        if name not in archives:
-            archives[name] = StudyState.open(state.out / name, state.spec)
-            archives[name].out.mkdir(exist_ok=True)
-        archive = archives[name]
-        archive.records[cid] = dict(state.records[cid])
-        archive.save()
-        dest = archive.cell_dir(cid)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        state.cell_dir(cid).rename(dest)
-        state.records[cid].update(status="pending", seconds=0.0, commit="", error="")
-        state.records[cid].pop("reused_from", None)
-        state.save()
-        moved.append((cid, dest))
-    return moved
-
-
-def _jsonable(obj: Any) -> Any:
-    return json.loads(json.dumps(obj, default=str))
-
-
-class _Stop:
-    """Set by SIGINT / SIGTERM; remembers which, for the exit status."""
-
-    def __init__(self) -> None:
-        self.signum = 0
-        self.event = threading.Event()
-
-    def __call__(self) -> bool:
-        return self.event.is_set()
-
-    def _handler(self, signum: int, frame: Any) -> None:
-        if not self.event.is_set():
-            print(
-                f"\nkdqn-sumo study: {signal.Signals(signum).name}: stopping the cells "
-                "(training cells save a checkpoint); finished cells are kept",
-                file=sys.stderr,
-            )
-        self.signum = self.signum or signum
-        self.event.set()
-
-    def install(self) -> None:
-        """(Re)install the handlers: ``ray.init`` puts a SIGTERM handler of its own in place
-        (one that ends the driver at once), so the Ray backend installs these again after it."""
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, self._handler)
-
-    @contextlib.contextmanager
-    def installed(self) -> Iterator[None]:
-        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-        self.install()
-        try:
-            yield
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
+# Backends
 
 
 def run_local(
-    state: StudyState, todo: list[Cell], workers: int, stop: _Stop, on_done: Callable
+    state: StudyState, todo: list[Cell], workers: int, stop: GracefulStop, on_done: Callable
 ) -> None:
     def one(cell: Cell) -> CellResult:
         if stop():
@@ -827,7 +104,7 @@ def run_ray(
     todo: list[Cell],
     workers: int,
     address: str | None,
-    stop: _Stop,
+    stop: GracefulStop,
     on_done: Callable,
 ) -> None:
     try:
@@ -1014,20 +291,24 @@ def run_study(
                     tqdm.write(_cell_line(state, result))
             bar.set_postfix(running=len(running), failed=len(failed), refresh=True)
 
-    stop = _Stop()
+    stop = GracefulStop(
+        "study",
+        notice="stopping the cells (training cells save a checkpoint); finished cells are kept",
+        abort_twice=False,  # the cells are stopping already
+    )
     with bar, stop.installed():
         if backend == "ray":
             run_ray(state, todo, workers, ray_address, stop, on_done)
         else:
             run_local(state, todo, workers, stop, on_done)
 
-    if stop.signum:
+    if stop:
         print(
             f"kdqn-sumo study: stopped; {sum(state.finished(c) for c in state.cells)}/{total} "
             f"cells finished; run the same command to resume",
             file=sys.stderr,
         )
-        return 128 + stop.signum
+        return stop.status
     if aggregate:
         from kdqn_sumo.cli.aggregate import aggregate_study
 
@@ -1062,4 +343,21 @@ def main(args: argparse.Namespace) -> int:
     )  # fmt: skip
 
 
-__all__ = ["Cell", "Spec", "load_spec", "run_study", "execute_cell", "code_version"]
+# What tests and scripts import from here, whose homes are the modules split out of this one.
+__all__ = [
+    "REPO_ROOT",
+    "Cell",
+    "CellResult",
+    "Spec",
+    "StudyState",
+    "child_env",
+    "code_version",
+    "execute_cell",
+    "export_policy",
+    "load_spec",
+    "reuse_finished",
+    "run_cell_in_scratch",
+    "run_study",
+    "set_aside_stale",
+    "spec_from_dict",
+]
