@@ -579,21 +579,33 @@ class Forecast:
         """Every hypothesis along its path at the instants ``t``: from its speed, with its
         acceleration held until its end speed (:func:`speed_profile`)."""
         if self._samples is None:
-            hyps = self.hyps
-            nbs = [h.vehicle for h in hyps]
-            paths = Paths.of([self.path(h.vehicle, h.lane_shift) for h in hyps])
-            v0 = np.array([max(n.speed, 0.0) for n in nbs], dtype=float)
-            acc = np.array([h.accel for h in hyps], dtype=float)
-            v_end = np.array([h.v_end for h in hyps], dtype=float)
-            rate = np.maximum(np.abs(acc), 1e-6)
-            s_n, v_n = speed_profile(v0, v_end, rate, rate, self.t)
-            z, u, code = evaluate_paths(paths, s_n)
-            half = (
-                np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
-                np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
-            )
-            self._samples = NeighbourSamples(s_n, v_n, z, u, code, half)
+            self._sample()
+        assert self._samples is not None
         return self._samples
+
+    def _sample(
+        self, ego_rows: Sequence[tuple[float, ...]] = (), s_ego: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Sample the hypotheses (once) and the ego rows ``ego_rows`` at arc lengths ``s_ego``
+        (A, K) in one evaluation of the paths; the ego rows' (z, u, code), if any."""
+        hyps = self.hyps
+        nbs = [h.vehicle for h in hyps]
+        v0 = np.array([max(n.speed, 0.0) for n in nbs], dtype=float)
+        acc = np.array([h.accel for h in hyps], dtype=float)
+        v_end = np.array([h.v_end for h in hyps], dtype=float)
+        rate = np.maximum(np.abs(acc), 1e-6)
+        s_n, v_n = speed_profile(v0, v_end, rate, rate, self.t)
+        rows = [*ego_rows, *(self.path(h.vehicle, h.lane_shift) for h in hyps)]
+        n_a = len(ego_rows)
+        z, u, code = evaluate_paths(
+            Paths.of(rows), s_n if s_ego is None else np.concatenate([s_ego, s_n], axis=0)
+        )
+        half = (
+            np.array([0.5 * n.length for n in nbs], dtype=float).reshape(-1, 1),
+            np.array([0.5 * n.width for n in nbs], dtype=float).reshape(-1, 1),
+        )
+        self._samples = NeighbourSamples(s_n, v_n, z[n_a:], u[n_a:], code[n_a:], half)
+        return (z[:n_a], u[:n_a], code[:n_a]) if n_a else None
 
 
 def predict(
@@ -614,13 +626,18 @@ def predict(
     """
     ego, cfg, t = forecast.ego, forecast.cfg, forecast.t
     n_a = len(ego_rows)
-    nb = forecast.samples()
     if ego_rates is None:
         ego_rates = (np.full(n_a, cfg.ego_accel), np.full(n_a, cfg.ego_decel))
     s_e, v_e = speed_profile(
         max(ego.speed, 0.0), np.asarray(ego_targets, dtype=float), *ego_rates, t
     )
-    z, u, code = evaluate_paths(Paths.of(ego_rows), s_e)
+    if forecast._samples is None:  # the neighbours' and the ego's in one evaluation
+        ego_part = forecast._sample(ego_rows, s_e)
+        assert ego_part is not None
+        z, u, code = ego_part
+    else:
+        z, u, code = evaluate_paths(Paths.of(ego_rows), s_e)
+    nb = forecast.samples()
     e_core = None if core_from is None else (0.5 * ego.length, 0.5 * ego.width)
     overlap, core_ov, lon, lat, dist = overlaps(
         z, u, e_half, nb.z, nb.u, nb.half, e_core, core_from or 0
