@@ -1,29 +1,25 @@
 """The ego's low-level controllers besides the MPC (paper Sec. IV-C and V): the IDM-following
-command of the inspector's following mode (Alg. 2), the PID fallback of Alg. 3 and the
-``--no-mpc`` target-speed command. Pure, no SUMO.
+command of the inspector's following mode (Alg. 2) and the yield line it stops at. Pure, no
+SUMO. (The PID fallback of Alg. 3 and the ``--no-mpc`` target-speed command are in
+:mod:`kdqn_sumo.safety.speed_control`, and importable from here.)
 
 :func:`idm_follow_command` runs every ``follow_period`` SUMO steps while the inspector has
 switched to IDM following; it predicts with :mod:`kdqn_sumo.safety.prediction` (the inspector's
-model) and judges overlaps as the inspector does (:func:`kdqn_sumo.safety.inspector.classify_pair`).
+model) and judges overlaps as the inspector does (:func:`kdqn_sumo.safety.conflicts.classify_pair`).
+The inspector builds on this module (:func:`can_stop_at_line`), not the other way round.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kdqn_sumo.safety.inspector import (
-    _STANDING,
-    Action,
-    InspectorConfig,
-    Status,
-    classify_pair,
-    ego_path,
-)
+from kdqn_sumo.safety.actions import ego_path
+from kdqn_sumo.safety.config import InspectorConfig
+from kdqn_sumo.safety.conflicts import STANDING_SPEED as _STANDING
+from kdqn_sumo.safety.conflicts import Status, classify_pair
 from kdqn_sumo.safety.prediction import (
     Paths,
     Scene,
@@ -37,12 +33,10 @@ from kdqn_sumo.safety.prediction import (
     predict,
     sample_times,
 )
+from kdqn_sumo.safety.speed_control import PidSpeedController, target_speed_acceleration
 from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry, ccw_delta
 from kdqn_sumo.world.idm import idm_acceleration
-from kdqn_sumo.world.records import Road, VehicleState
-
-if TYPE_CHECKING:
-    from kdqn_sumo.safety.mpc import MpcConfig
+from kdqn_sumo.world.records import Action, Road, VehicleState
 
 _DEFAULT_CFG = InspectorConfig()
 
@@ -364,56 +358,11 @@ def idm_follow_command(
     return max(tried, key=lambda r: r[2])[0]
 
 
-# ---------------------------------------------------------------------------------------------
-# PID fallback (Alg. 3) and the no-MPC command
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class PidSpeedController:
-    """Speed PID of Alg. 3's fallback: u = kp e + ki int(e) + kd de/dt, e = v* - v [m/s].
-
-    The output is clipped to [a_min, a_max]; the integral only grows while the output is not
-    saturated (anti-windup). ``dt`` [s] is the period between calls.
-    """
-
-    kp: float  # [1/s]
-    ki: float  # [1/s^2]
-    kd: float  # [-]
-    a_min: float  # [m/s^2]
-    a_max: float  # [m/s^2]
-    dt: float  # [s]
-    _integral: float = field(default=0.0, repr=False)  # [m]
-    _prev_error: float | None = field(default=None, repr=False)  # [m/s]
-
-    @classmethod
-    def from_config(cls, cfg: MpcConfig) -> PidSpeedController:
-        return cls(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.a_min, cfg.a_max, cfg.dt)
-
-    def reset(self) -> None:
-        self._integral = 0.0
-        self._prev_error = None
-
-    def __call__(self, speed: float, v_target: float) -> float:
-        """Acceleration command [m/s^2] for this period."""
-        e = v_target - speed
-        de = 0.0 if self._prev_error is None else (e - self._prev_error) / self.dt
-        self._prev_error = e
-        raw = self.kp * e + self.ki * (self._integral + e * self.dt) + self.kd * de
-        u = min(self.a_max, max(self.a_min, raw))
-        if u == raw:  # not saturated: integrate
-            self._integral += e * self.dt
-        return u
-
-
-def target_speed_acceleration(speed: float, v_target: float, cfg: MpcConfig, step: float) -> float:
-    """The ``--no-mpc`` command [m/s^2]: reach v* in one step of ``step`` [s], within the limits."""
-    return min(cfg.a_max, max(cfg.a_min, (v_target - speed) / step))
-
-
 __all__ = [
     "PidSpeedController",
+    "can_stop_at_line",
     "idm_follow_command",
+    "line_stop_acceleration",
     "stop_line_gap",
     "target_speed_acceleration",
 ]

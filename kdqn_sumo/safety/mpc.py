@@ -110,8 +110,7 @@ from itertools import chain
 
 import numpy as np
 
-from kdqn_sumo.safety.control import PidSpeedController, target_speed_acceleration
-from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.mpc_casadi import (
     N_PATH,
     N_VEH,
@@ -134,6 +133,7 @@ from kdqn_sumo.safety.mpc_problem import (
     select_neighbours,
 )
 from kdqn_sumo.safety.prediction import path_of, port_geometry, positions
+from kdqn_sumo.safety.speed_control import PidSpeedController, target_speed_acceleration
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState

@@ -24,7 +24,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from kdqn_sumo.safety._jit_cc import cache_dir
+from kdqn_sumo.safety.jit_cc import cache_dir
 from kdqn_sumo.safety.mpc_problem import FAR, N_CANDIDATES, MpcConfig
 
 _V_EPS = 0.1  # [m/s] smoothing of the stop at v = 0 (see _stop_at_zero)
@@ -171,7 +171,7 @@ def candidates_function(rollout: ca.Function, cfg: MpcConfig) -> ca.Function:
 
 # The "casadi" backend: the solver's functions (the NLP's and its derivatives', evaluated at
 # every SQP iteration) are compiled to C by CasADi's JIT (gcc -O1) when a C compiler is found;
-# the object file is cached (_jit_cc.py: the first build compiles for 5-10 s here, later ones
+# the object file is cached (jit_cc.py: the first build compiles for 5-10 s here, later ones
 # load it in ~0.5 s) and each configuration is built once per process (functions). The compiled
 # code does the same floating-point operations in the same order as CasADi's virtual machine:
 # the solutions are the same bit for bit (checked on 1,800 recorded and synthetic solves and on
@@ -187,7 +187,7 @@ def _jit_options(directory: str) -> dict[str, Any] | None:
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return None
-    wrapper = Path(__file__).with_name("_jit_cc.py")  # the compiler with a cache of its objects
+    wrapper = Path(__file__).with_name("jit_cc.py")  # the compiler with a cache of its objects
     compiler = " ".join(shlex.quote(str(a)) for a in (sys.executable, wrapper, cc))
     return {
         "jit": True,
@@ -375,7 +375,7 @@ def _generated(name: str, fs: Sequence[ca.Function]) -> list[ca.Function] | None
     """The functions ``fs`` generated as C in one file (``CodeGenerator``: sqpmethod and DAQP
     are C in CasADi), compiled against the DAQP that the casadi wheel ships, and loaded
     (``ca.external``, by their names); the shared library is cached by a hash of the source,
-    the flags and the compiler, like :mod:`kdqn_sumo.safety._jit_cc` (the first build compiles
+    the flags and the compiler, like :mod:`kdqn_sumo.safety.jit_cc` (the first build compiles
     for about 10 s here). None when ``KDQN_MPC_JIT=0``, without a C compiler or DAQP's files, or
     when the build fails."""
     cc = shutil.which("gcc") or shutil.which("cc")

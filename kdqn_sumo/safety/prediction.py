@@ -18,7 +18,7 @@ rectangles; :func:`overlaps` is a separating-axis test of the ego's (expanded) r
 the neighbours' at every sampled instant. :func:`predict` puts these together for a set of ego
 candidates against every neighbour hypothesis (a :class:`Scene`).
 
-The parameters are the inspector's (:class:`kdqn_sumo.safety.inspector.InspectorConfig`).
+The parameters are the inspector's (:class:`kdqn_sumo.safety.config.InspectorConfig`).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
 
 if TYPE_CHECKING:
-    from kdqn_sumo.safety.inspector import InspectorConfig
+    from kdqn_sumo.safety.config import InspectorConfig
 
 
 def current_lane(ego: VehicleState, geometry: RoundaboutGeometry) -> int:

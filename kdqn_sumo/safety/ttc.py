@@ -13,10 +13,11 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from kdqn_sumo.safety.inspector import Action, InspectorConfig, ego_path
+from kdqn_sumo.safety.actions import ego_path
+from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.prediction import Paths, evaluate_paths, near, overlaps, path_of
 from kdqn_sumo.world.geometry import RoundaboutGeometry
-from kdqn_sumo.world.records import VehicleState
+from kdqn_sumo.world.records import Action, VehicleState
 
 
 def time_to_collision(

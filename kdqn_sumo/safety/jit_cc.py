@@ -1,7 +1,7 @@
 """A C compiler command with a cache of its object files, for CasADi's JIT
 (``kdqn_sumo.safety.mpc``).
 
-``python _jit_cc.py CC ARGS...`` runs ``CC ARGS...``; a compile (``-c SRC -o OBJ``) whose source,
+``python jit_cc.py CC ARGS...`` runs ``CC ARGS...``; a compile (``-c SRC -o OBJ``) whose source,
 arguments and compiler are the same as an earlier one copies that one's object file from the
 cache instead (``$KDQN_SUMO_CACHE``, default ``~/.cache/kdqn_sumo``, subfolder ``jit``). Run as a
 script, not as a module: it imports nothing of the package.
