@@ -59,31 +59,26 @@ import numpy as np
 from gymnasium import spaces
 
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.safety.inspector import InspectorConfig
-from kdqn_sumo.safety.mpc import MpcConfig
-from kdqn_sumo.safety.planner import PlannerConfig
+from kdqn_sumo.safety.config import InspectorConfig
+from kdqn_sumo.safety.layer import Decision, SafetyLayer
+from kdqn_sumo.safety.mpc import MpcConfig, MpcController
+from kdqn_sumo.safety.planner import PlannerConfig, RoadGraph
+from kdqn_sumo.world.episode_start import EGO_FOLLOWER_CHECK_M, EpisodeStart  # noqa: F401
 from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
 from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
-from kdqn_sumo.world.idm import IdmConfig, start_speed
-from kdqn_sumo.world.records import VEHICLE_LENGTH, Action, Road, VehicleState
+from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.records import Action, Road, VehicleState
 from kdqn_sumo.world.scenario import (
-    EGO_TYPE,
-    HDV_TYPE,
     ScenarioConfig,
     demand,
     hdv_driver_attributes,
     ring_capacity,
-    ring_path,
-    route_id,
     route_xml,
-    sample_circulating,
     scenario_for,
-    start_speeds,
 )
 from kdqn_sumo.world.sumo_adapter import EGO_ID, CommandError, SumoAdapter
 from kdqn_sumo.world.sumo_adapter import VAR_LANE as _LANE
 from kdqn_sumo.world.sumo_adapter import VAR_ROAD as _ROAD
-from kdqn_sumo.world.sumo_adapter import VAR_SPEED as _SPEED
 
 if TYPE_CHECKING:
     from kdqn_sumo.world.drawing import Scene
@@ -97,7 +92,6 @@ DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"
 
 
 SUMO_OUTPUT_KINDS = ("tripinfo", "fcd", "collision")  # SUMO's files kept per episode
-EGO_FOLLOWER_CHECK_M = 150.0  # [m] behind the ego at its start: followers that must brake for it
 SUMO_LOG_SUFFIX = "_log.txt"  # ... and SUMO's messages, warnings on: <prefix>_log.txt
 
 
@@ -308,17 +302,6 @@ class EnvConfig:
 
 
 @dataclass(slots=True)
-class _Decided:
-    """What the decision step of :meth:`RoundaboutEnv.step` settled."""
-
-    chosen: int  # the policy's action
-    applied: int  # the action executed (the inspector's replacement; IDLE while following)
-    follow_idm: bool = False  # the inspector's IDM following for this decision (Alg. 2)
-    overridden: bool = False  # the inspector changed the policy's action
-    min_ttc: float = math.inf  # [s] the scene's time to collision
-
-
-@dataclass(slots=True)
 class _Simulated:
     """What the SUMO steps of one decision produced."""
 
@@ -406,47 +389,64 @@ class RoundaboutEnv(gym.Env):
         self._needs_restart = False
         self._done = True
         self._preferences: np.ndarray | None = None
-        self._inspector = None
-        self._mpc = None
         self._build_controllers()
+        self._start = EpisodeStart(self.adapter, cfg)
         # What render() shows beyond the simulation's state (recorded, never fed back):
-        self._planned_lane: int | None = None  # the planner's lane at the last decision
         self._last_override: OverrideMark | None = None  # the inspector's last override
         self._viewer = None  # kdqn_sumo.world.drawing.SceneViewer, built at the first render()
 
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
 
     def _build_controllers(self) -> None:
-        """The route planner (always), the action inspector (Sec. IV, when ``inspector``) and the
-        MPC (Sec. V, when ``mpc``; without it the target speed is applied directly within the
-        ego's acceleration limits)."""
+        """The safety layer: the route planner (Sec. IV-B, when ``planner``), the action
+        inspector (Sec. IV-C, when ``inspector``) and the MPC (Sec. V, when ``mpc``; without it
+        the target speed is applied directly within the ego's acceleration limits), their
+        configurations aligned with this env's. All off when SUMO drives the ego."""
         import sumolib
 
-        from kdqn_sumo.safety.planner import RoadGraph
-
         cfg = self.cfg
-        self.graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
-        self.inspector_config = replace(
+        agent = cfg.ego_driver == "agent"
+        graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
+        inspector_config = replace(
             cfg.inspector_config,
             horizon_steps=cfg.horizon,
             target_speeds=tuple(cfg.target_speeds),
             idm=cfg.idm,
             ego_brake_max=cfg.ego_decel_max,
         )
-        if cfg.inspector and cfg.ego_driver == "agent":
-            self._inspector = self._inspect_with_layer
-        if cfg.mpc and cfg.ego_driver == "agent":
-            from kdqn_sumo.safety.mpc import MpcController
-
-            self.mpc_config = replace(
+        mpc_config = None
+        if cfg.mpc and agent:
+            mpc_config = replace(
                 cfg.mpc_config,
                 sim_step=cfg.step_length,
                 v_max=min(cfg.mpc_config.v_max, cfg.v_max),
                 a_min=-cfg.ego_decel_max,
                 a_max=cfg.ego_accel_max,
             )
-            # (its neighbour prediction is the inspector's path model, on this roundabout)
-            self._mpc = MpcController(self.mpc_config, self.geo, self.inspector_config)
+        self.layer = SafetyLayer(
+            self.adapter, self.geo, graph, inspector_config, cfg.planner_config, mpc_config,
+            planner=cfg.planner and agent, inspector=cfg.inspector and agent,
+            follow_period=cfg.follow_period, accel_max=cfg.ego_accel_max,
+            decel_max=cfg.ego_decel_max, step_length=cfg.step_length,
+        )  # fmt: skip
+
+    @property
+    def inspector_config(self) -> InspectorConfig:
+        """The inspector's configuration as this env aligned it (T_n, target speeds, braking)."""
+        return self.layer.inspector_config
+
+    # (what tests and the benchmark read of the layer, by the names they had in the env)
+    @property
+    def _mpc(self) -> MpcController | None:
+        return self.layer.mpc
+
+    @property
+    def _route(self) -> list[str] | None:
+        return self.layer.route
+
+    @property
+    def _planned_lane(self) -> int | None:
+        return self.layer.planned_lane
 
     @property
     def ego_state(self) -> VehicleState | None:
@@ -496,7 +496,7 @@ class RoundaboutEnv(gym.Env):
             self._measure_files(),
             log_file=self._sumo_log(),
         )
-        self._populate(rng, entry, exit_, ego_lane)
+        self._n_circulating_at_start = self._start.populate(rng, entry, exit_, ego_lane)
         self._measure_begin = self.adapter.time  # [s] SUMO time of the ego's start
 
         self.entry_arm, self.exit_arm = entry, exit_
@@ -511,13 +511,9 @@ class RoundaboutEnv(gym.Env):
         self._hdv_caps: dict[str, float] = {}
         self._step_count = 0
         self._preferences = None
-        self._follow_acc = None
-        self._route = ring_path(self.geo, entry, exit_, start_on_ring=False)
-        if self._mpc is not None:
-            self._mpc.reset()
+        self.layer.reset(entry, exit_)
         raw = self.adapter.ego_raw()
         self._pending_raw = None
-        self._mpc_held_path = None
         self._ego = self.adapter.ego_state(raw, exit_arm=exit_)
         self._ego_lane = raw[_LANE] if raw else ""
         # The ego's speed over the ground is the controller's own state: SUMO's speed differs
@@ -525,7 +521,6 @@ class RoundaboutEnv(gym.Env):
         # would show jumps of +-20 % at every junction that are not physics.
         self._v_ground = self._ego.speed if self._ego is not None else 0.0
         self._neigh = self.adapter.neighbours()
-        self._planned_lane = None
         self._last_override = None
         obs = self._observe()
         info = {
@@ -572,44 +567,28 @@ class RoundaboutEnv(gym.Env):
 
     # --- the steps of step() ----------------------------------------------------------------
 
-    def _decide(self, action: int) -> _Decided:
-        """The route plan (eqs. 32-35) and the inspector's verdict on the policy's action (Alg.
-        2), or, without the inspector, only the scene's time to collision."""
-        cfg = self.cfg
-        agent = cfg.ego_driver == "agent"
-        out = _Decided(chosen=action, applied=action)
-        if agent and cfg.planner:
-            self._replan()
-        decision = self._inspect(action) if agent else None
-        if decision is not None:
-            out.applied, out.follow_idm, out.overridden = (
-                decision.action,
-                decision.follow_idm,
-                decision.overridden,
-            )
-            out.min_ttc = decision.min_ttc_s
-            if out.overridden:
-                ego = self._ego
-                self._last_override = OverrideMark(
-                    self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
-                )
-        elif self._ego is not None:
-            from kdqn_sumo.safety.ttc import time_to_collision
-
-            out.min_ttc = time_to_collision(
-                self._ego_record(), self._neigh, self.geo, self.inspector_config
+    def _decide(self, action: int) -> Decision:
+        """The safety layer's decision (the route plan, the planner's lane and the inspector's
+        verdict on the policy's action, with the policy's preferences), or, without the
+        inspector, only the scene's time to collision."""
+        out = self.layer.decide(
+            action, self._ego, self._neigh, preferences=self._preferences,
+            target_speed=self.cfg.target_speeds[self._target_idx], entry_arm=self.entry_arm,
+        )  # fmt: skip
+        if out.overridden:
+            ego = self._ego
+            self._last_override = OverrideMark(
+                self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
             )
         self._preferences = None
-        self._follow_acc = None
         return out
 
-    def _simulate(self, decided: _Decided) -> _Simulated:
+    def _simulate(self, decided: Decision) -> _Simulated:
         """Apply the action, then ``decision_period`` SUMO steps with the low-level controller
         (the MPC, the IDM following or the target speed), until a collision, the arrival, or
         the ego's removal."""
         cfg = self.cfg
         agent = cfg.ego_driver == "agent"
-        self._mpc_solves = 0
         sim = _Simulated(v_target=cfg.target_speeds[self._target_idx], v_start=self._v_ground)
         speeds = sim.speeds
         try:
@@ -621,7 +600,11 @@ class RoundaboutEnv(gym.Env):
             self._apply_inner_lane_rule()  # once per decision, on the states read at its start
             for _ in range(cfg.decision_period):
                 if agent:
-                    a, fell_back = self._control(v_target, decided.follow_idm)
+                    a, fell_back = self.layer.command(
+                        v_target, decided.follow_idm, step=self._step_count, ego=self._ego,
+                        neighbours=self._neigh, v_ground=self._v_ground,
+                        read_scene=self._read_scene,
+                    )  # fmt: skip
                     sim.mpc_fallbacks += fell_back
                     self._v_ground = max(0.0, self._v_ground + a * self.dt)
                     if cfg.world == "physical":
@@ -702,7 +685,7 @@ class RoundaboutEnv(gym.Env):
         return terminated, truncated
 
     def _info(
-        self, decided: _Decided, sim: _Simulated, rewards: dict[str, float], v: float
+        self, decided: Decision, sim: _Simulated, rewards: dict[str, float], v: float
     ) -> dict[str, Any]:
         agent = self.cfg.ego_driver == "agent"
         speeds = sim.speeds
@@ -716,7 +699,7 @@ class RoundaboutEnv(gym.Env):
             "inspector_override": decided.overridden,
             "mpc_fallback": sim.mpc_fallbacks > 0,
             "mpc_fallbacks_step": sim.mpc_fallbacks,
-            "mpc_solves_step": self._mpc_solves,
+            "mpc_solves_step": self.layer.mpc_solves,
             "lane_change": sim.lane_change,
             "action_chosen": decided.chosen,
             "action_applied": decided.applied,
@@ -882,89 +865,6 @@ class RoundaboutEnv(gym.Env):
             "sumo_time_s": round(self.adapter.output_time, 6),
         }
 
-    def _populate(self, rng: np.random.Generator, entry: int, exit_: int, ego_lane: int) -> None:
-        """Insert the circulating HDVs, warm up, then insert the ego on its entrance."""
-        cfg, ad = self.cfg, self.adapter
-        scen = cfg.scenario
-        if not hasattr(self, "_circuits"):
-            self._circuits = ad.ring_circuits(self.geo.n_arms)
-        lengths = {
-            lane: [sum(ln for _, ln in seg) for seg in segs]
-            for lane, segs in self._circuits.items()
-        }
-        spawns = sample_circulating(rng, scen, self.geo, lengths, scen.min_spacing)
-        # Each HDV's desired speed on the ring (SUMO's: its speed factor times the lane's limit,
-        # the lowest on its lane's circuit), and the speed its gap allows at the start.
-        limits = {
-            lane: min(ad.lane_info(lid).max_speed for seg in segs for lid, _ in seg)
-            for lane, segs in self._circuits.items()
-        }
-        desired = [sp.speed / self.geo.speed_limit * limits[sp.lane] for sp in spawns]
-        speeds = start_speeds(spawns, lengths, desired, cfg.idm)
-        # SUMO cannot insert vehicles into a busy ring at speed (its insertion checks need the
-        # braking distance of the follower free). So each HDV is inserted standing on its entrance,
-        # at a free spot, and then moved onto its sampled ring position at its start speed.
-        per_arm: dict[int, int] = {}
-        for k, sp in enumerate(spawns):
-            j = per_arm.get(sp.arm, 0)
-            per_arm[sp.arm] = j + 1
-            ad.add_route(f"circ{k}", sp.edges)
-            ad.add_vehicle(sp.id, f"circ{k}", HDV_TYPE, j % 2, 5.0 + 8.0 * (j // 2), 0.0)
-        ad.step()
-        for sp, v in zip(spawns, speeds, strict=True):
-            lane_id, pos = _locate(self._circuits[sp.lane][sp.arm], sp.offset)
-            ad.move_to(sp.id, lane_id, pos, v)
-            ad.set_speed_factor(sp.id, sp.speed / self.geo.speed_limit)
-        ids = {sp.id for sp in spawns}
-        extra = float(rng.uniform(scen.warmup_min, scen.warmup_max))
-        for _ in range(max(1, round(extra / self.dt))):
-            ad.step()
-        present = set(ad.vehicle_ids())
-        self._n_circulating_at_start = len(ids & present)
-        # The ego, ego_start_distance before the end of its entrance. HDVs in its way are
-        # removed: from 15 m ahead back to 60 m behind (a follower at 20 m/s needs that much room
-        # for SUMO to insert the ego in front of it).
-        in_edge = f"in{entry}"
-        pos = ad.lane_length(f"{in_edge}_0") - cfg.ego_start_distance
-        for vid, p in ad.vehicles_on(in_edge):
-            if pos - 60.0 < p < pos + 15.0:
-                ad.remove(vid)
-        # "max": the highest safe speed, so a queue ahead delays nothing; then capped at the
-        # configured initial speed (the ego starts at min(initial speed, safe speed)).
-        ad.add_vehicle(EGO_ID, route_id(entry, exit_), EGO_TYPE, ego_lane, pos, "max")
-        for _ in range(50):  # SUMO retries a pending insertion every step
-            ad.step()
-            if EGO_ID in ad.vehicle_ids():
-                break
-        else:
-            raise SimulationError("the ego could not be inserted within 5 s")
-        ad.setup_ego(agent_driven=cfg.ego_driver == "agent")
-        raw = ad.ego_raw()
-        # The HDVs behind the ego on its lane that could not brake comfortably for it at its
-        # start speed (the rule the circulating HDVs are placed by) were never there: removed,
-        # as those in its way are.
-        v_start = min(raw[_SPEED], cfg.ego_initial_speed) if raw is not None else 0.0
-        lead_v, extra = v_start, 0.0  # the nearest kept vehicle ahead: speed, gap added [m]
-        for vid, gap, v, v_desired in ad.followers(EGO_ID, EGO_FOLLOWER_CHECK_M):
-            if v > start_speed(gap + extra, lead_v, v_desired, cfg.idm) + 1e-6:
-                ad.remove(vid)  # the next one follows from further back
-                extra += gap + VEHICLE_LENGTH
-            else:
-                lead_v, extra = v, 0.0
-        if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
-            # Placed at the initial speed, as the HDVs are (no braking from SUMO's insertion
-            # speed in one step, which SUMO reads as 150 m/s^2 of emergency braking).
-            ad.set_current_speed(EGO_ID, cfg.ego_initial_speed)
-            if cfg.ego_driver == "agent":
-                ad.set_ego_speed(cfg.ego_initial_speed, raw[_LANE])
-            ad.step()
-
-    def _inspect(self, action: int):
-        """The safety-efficiency layer once per decision (Alg. 1 and 2), or None when it is off."""
-        if self._inspector is None:
-            return None
-        return self._inspector(action)
-
     def _fresh_ego(self) -> VehicleState:
         """The ego's state after the last SUMO step. Within a decision the agent-driven ego's
         state is only built when the controller needs it: its speed is ``_v_ground``, its
@@ -974,49 +874,6 @@ class RoundaboutEnv(gym.Env):
             self._pending_raw = None
             self._ego = self.adapter.ego_state(raw, speed=self._v_ground, exit_arm=self.exit_arm)
         return self._ego
-
-    def _ego_record(self) -> VehicleState:
-        """The ego as the decision logic sees it: with its target outlet (set by the adapter)."""
-        return self._ego
-
-    def _inspect_with_layer(self, action: int):
-        from kdqn_sumo.safety.inspector import inspect
-        from kdqn_sumo.safety.planner import preferred_lane
-
-        ego = self._ego_record()
-        lane = (
-            preferred_lane(
-                ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
-            )
-            if self.cfg.planner
-            else None
-        )
-        self._planned_lane = lane
-        here = self.adapter.lane_info(self._ego_lane_id())
-        return inspect(
-            ego,
-            self._neigh,
-            self.geo,
-            self.inspector_config,
-            policy_action=action,
-            target_speed=self.cfg.target_speeds[self._target_idx],
-            q_values=self._preferences,
-            planner_lane=lane,
-            lane_changes=here is not None and not here.internal,
-        )
-
-    def _replan(self) -> None:
-        """The modified BFS (eqs. 32-35) on live vehicle counts; SUMO's route follows the plan."""
-        from kdqn_sumo.safety.planner import plan_route
-
-        current = self.adapter.ego_road()
-        if current.startswith(":") or current == self._target_outlet:
-            return
-        counts = self.adapter.edge_vehicle_counts([e.id for e in self.graph.edges])
-        plan = plan_route(self.graph, current, self._target_outlet, counts, self.cfg.planner_config)
-        if plan != self._route:
-            self.adapter.set_ego_route(plan)
-            self._route = plan
 
     def _apply_action(self, action: int) -> bool:
         """Apply a high-level action; returns whether a lane change was commanded."""
@@ -1041,63 +898,10 @@ class RoundaboutEnv(gym.Env):
         raw = self.adapter.ego_raw()
         return raw[_LANE] if raw else ""
 
-    def _control(self, v_target: float, follow_idm: bool) -> tuple[float, int]:
-        """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back
-        (once per solve)."""
-        cfg = self.cfg
-        fell_back = 0
-        if follow_idm:  # the inspector's IDM following mode (Alg. 2)
-            from kdqn_sumo.safety.control import idm_follow_command
-
-            if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
-                self._neigh = self.adapter.neighbours()
-                self._follow_acc = idm_follow_command(
-                    self._fresh_ego(), self._neigh, self.geo, self.inspector_config
-                )
-            a = self._follow_acc
-        elif self._mpc is not None:
-            if self._mpc.will_solve(v_target):
-                self._neigh = self.adapter.neighbours()
-                ego = self._fresh_ego()
-                self._mpc_held_path = self._mpc_path(ego)
-            res = self._mpc.control(self._ego, v_target, self._neigh, self._mpc_held_path)
-            a = res.u
-            fell_back = int(res.fallback and not res.held)
-            self._mpc_solves += int(not res.held)
-        else:
-            a = (v_target - self._v_ground) / self.dt  # the ego's speed is _v_ground
-        return min(cfg.ego_accel_max, max(-cfg.ego_decel_max, float(a))), fell_back
-
-    def _mpc_path(self, ego: VehicleState):
-        """The lane the MPC's prediction follows: the ring lane, or the straight arm; on an
-        approach, the ring lane it feeds once the ego is within the MPC's look-ahead of it."""
-        from kdqn_sumo.safety.mpc import PathSpec
-
-        if ego.road is Road.RING and ego.ring_lane is not None:
-            return PathSpec.ring(
-                self.geo.lane_radius(ego.ring_lane), leave_s=self._ring_left_in(ego)
-            )
-        if ego.road is Road.APPROACH:
-            lane = min(max(ego.lane_index, 0), 1)
-            reach = ego.speed * self.mpc_config.n_p * self.mpc_config.dt
-            if ego.radius - self.geo.lane_radius(lane) < reach:
-                return PathSpec.ring(self.geo.lane_radius(lane))
-        return PathSpec.straight(ego.x, ego.y, ego.heading)
-
-    def _ring_left_in(self, ego: VehicleState) -> float:
-        """How far [m] along its ring lane the ego drives before its exit leaves that lane
-        (where the inspector's prediction starts its exit connection)."""
-        from kdqn_sumo.safety.prediction import port_geometry
-        from kdqn_sumo.world.geometry import ccw_delta
-
-        if ego.exit_arm is None or ego.ring_lane is None:
-            return math.inf
-        icfg = self.inspector_config
-        ports = port_geometry(
-            self.geo, icfg.port_end_distance, icfg.entry_join_deg, icfg.exit_split_deg
-        )
-        d = ccw_delta(math.atan2(ego.y, ego.x), ports.split[ego.exit_arm][ego.ring_lane])
-        return 0.0 if d > 1.5 * math.pi else self.geo.lane_radius(ego.ring_lane) * d
+    def _read_scene(self) -> tuple[VehicleState, list[VehicleState]]:
+        """The ego and its neighbours read afresh (for the layer's new command)."""
+        self._neigh = self.adapter.neighbours()
+        return self._fresh_ego(), self._neigh
 
     def _apply_inner_lane_rule(self) -> None:
         """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""
@@ -1172,16 +976,6 @@ def _lane_feature(ego: VehicleState) -> float:
     if ego.road is Road.RING and ego.ring_lane is not None:
         return float(ego.ring_lane)
     return float(min(max(ego.lane_index, 0), 1))
-
-
-def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float]:
-    """(lane id, position) at ``offset`` [m] along a ring segment's lanes."""
-    for lane_id, length in segment:
-        if offset < length:
-            return lane_id, offset
-        offset -= length
-    lane_id, length = segment[-1]
-    return lane_id, max(0.0, length - 0.1)
 
 
 __all__ = [
