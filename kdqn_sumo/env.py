@@ -60,20 +60,28 @@ from gymnasium import spaces
 
 from kdqn_sumo.errors import SimulationError, UserError
 from kdqn_sumo.safety.config import InspectorConfig
-from kdqn_sumo.safety.layer import Decision, SafetyLayer
+from kdqn_sumo.safety.layer import ACTION_NAMES, Decision, OverrideMark, SafetyLayer  # noqa: F401
 from kdqn_sumo.safety.mpc import MpcConfig, MpcController
 from kdqn_sumo.safety.planner import PlannerConfig, RoadGraph
-from kdqn_sumo.world.episode_start import EGO_FOLLOWER_CHECK_M, EpisodeStart  # noqa: F401
-from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
-from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
+from kdqn_sumo.world.episode_files import (  # noqa: F401  (importable from here, as before)
+    DEFAULT_NET,
+    SUMO_LOG_SUFFIX,
+    SUMO_OUTPUT_KINDS,
+    EpisodeFiles,
+    default_route_file,
+    episode_output_prefix,
+)
+from kdqn_sumo.world.episode_start import EGO_FOLLOWER_CHECK_M, EpisodeStart, draw_trip  # noqa: F401
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.hdv_rules import InnerLaneRule
 from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.observation import EGO_FEATURES, Observer  # noqa: F401
 from kdqn_sumo.world.records import Action, Road, VehicleState
 from kdqn_sumo.world.scenario import (
     ScenarioConfig,
     demand,
     hdv_driver_attributes,
     ring_capacity,
-    route_xml,
     scenario_for,
 )
 from kdqn_sumo.world.sumo_adapter import EGO_ID, CommandError, SumoAdapter
@@ -84,48 +92,6 @@ if TYPE_CHECKING:
     from kdqn_sumo.world.drawing import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (int(a) for a in Action)
-EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
-ACTION_NAMES = tuple(a.name for a in Action)
-
-_PKG_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"
-
-
-SUMO_OUTPUT_KINDS = ("tripinfo", "fcd", "collision")  # SUMO's files kept per episode
-SUMO_LOG_SUFFIX = "_log.txt"  # ... and SUMO's messages, warnings on: <prefix>_log.txt
-
-
-def default_route_file(mode: str, hdv_driver: str = "paper") -> Path:
-    """The committed route file of ``mode`` with the HDV driver ``hdv_driver``:
-    ``scenarios/<mode>.rou.xml`` for the paper's, ``scenarios/<mode>_<driver>.rou.xml`` else
-    (``scenarios/generate.py`` writes them)."""
-    stem = mode if hdv_driver == "paper" else f"{mode}_{hdv_driver}"
-    return _PKG_ROOT / "scenarios" / f"{stem}.rou.xml"
-
-
-def episode_output_prefix(output_dir: Path | str, episode: int) -> Path:
-    """The common prefix of one episode's files in a ``sumo_output_dir``: SUMO's are
-    ``<prefix>_<kind>.xml`` for each of :data:`SUMO_OUTPUT_KINDS`; the episode is the env's
-    reset count (0 for the first episode)."""
-    return Path(output_dir) / f"ep{int(episode):05d}"
-
-
-@dataclass(frozen=True, slots=True)
-class OverrideMark:
-    """Where and how the action inspector last replaced the policy's action (for drawing)."""
-
-    time_s: float  # [s] episode time of the decision
-    x: float  # [m] the ego's position when the inspector decided
-    y: float  # [m]
-    chosen: int  # the policy's action
-    applied: int  # the action executed instead (IDLE when following)
-    follow_idm: bool  # the replacement was IDM following (Alg. 2)
-
-    @property
-    def label(self) -> str:
-        applied = "IDM follow" if self.follow_idm else ACTION_NAMES[self.applied]
-        return f"{ACTION_NAMES[self.chosen]} -> {applied}"
-
 
 @dataclass(frozen=True, slots=True)
 class RewardConfig:
@@ -348,10 +314,8 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         self.geo = cfg.geometry
         self.dt = cfg.step_length
-        self._ego_features = EGO_FEATURES + int(cfg.observe_lane)
-        self.observation_space = spaces.Box(
-            -1.0, 1.0, shape=(self._ego_features + 5 * cfg.n_neighbours,), dtype=np.float32
-        )
+        self._observer = Observer(cfg)
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=self._observer.shape, dtype=np.float32)
         self.action_space = spaces.Discrete(5)
         self.metadata = {
             **type(self).metadata,
@@ -365,34 +329,16 @@ class RoundaboutEnv(gym.Env):
             gui_delay_ms=cfg.gui_delay_ms,
             gui_view=(-view, -view, view, view),
         )
-        self._route_dir = None  # the env's own files (a route file, the edge data), if any
-        self._route_path = cfg.route_path
-        if cfg.custom_demand or cfg.traffic_measures:
-            import tempfile
-
-            self._route_dir = tempfile.TemporaryDirectory(prefix="kdqn_env_")
-        if cfg.custom_demand:  # this demand's merging flows, in a route file of this env's own
-            from kdqn_sumo.io import atomic_write_text
-
-            self._route_path = Path(self._route_dir.name) / f"{cfg.mode}_custom.rou.xml"
-            atomic_write_text(
-                self._route_path,
-                route_xml(
-                    cfg.scenario, cfg.geometry, cfg.idm, cfg.ego_accel_max, cfg.ego_decel_max,
-                    cfg.hdv_driver,
-                ),  # fmt: skip
-            )
-        if not self._route_path.is_file():
-            raise UserError(f"route file not found: {self._route_path}")
-        self._position_scale = self.geo.outer_radius + self.geo.arm_length
+        self._files = EpisodeFiles(cfg)  # the route file, SUMO's outputs, the edge data
+        self._route_path = self._files.route_path
         self._episode = -1
         self._needs_restart = False
         self._done = True
         self._preferences: np.ndarray | None = None
         self._build_controllers()
         self._start = EpisodeStart(self.adapter, cfg)
+        self._inner_rule = InnerLaneRule(self.geo, cfg.inner_rule_lookahead)  # (Sec. IV-A)
         # What render() shows beyond the simulation's state (recorded, never fed back):
-        self._last_override: OverrideMark | None = None  # the inspector's last override
         self._viewer = None  # kdqn_sumo.world.drawing.SceneViewer, built at the first render()
 
     # --- controllers (the safety layer and the MPC plug in here) ----------------------------
@@ -406,28 +352,13 @@ class RoundaboutEnv(gym.Env):
 
         cfg = self.cfg
         agent = cfg.ego_driver == "agent"
-        graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
-        inspector_config = replace(
-            cfg.inspector_config,
-            horizon_steps=cfg.horizon,
-            target_speeds=tuple(cfg.target_speeds),
-            idm=cfg.idm,
-            ego_brake_max=cfg.ego_decel_max,
-        )
-        mpc_config = None
-        if cfg.mpc and agent:
-            mpc_config = replace(
-                cfg.mpc_config,
-                sim_step=cfg.step_length,
-                v_max=min(cfg.mpc_config.v_max, cfg.v_max),
-                a_min=-cfg.ego_decel_max,
-                a_max=cfg.ego_accel_max,
-            )
-        self.layer = SafetyLayer(
-            self.adapter, self.geo, graph, inspector_config, cfg.planner_config, mpc_config,
+        self.layer = SafetyLayer.for_ego(
+            self.adapter, self.geo, RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path))),
+            cfg.inspector_config, cfg.planner_config, cfg.mpc_config if cfg.mpc and agent else None,
             planner=cfg.planner and agent, inspector=cfg.inspector and agent,
-            follow_period=cfg.follow_period, accel_max=cfg.ego_accel_max,
-            decel_max=cfg.ego_decel_max, step_length=cfg.step_length,
+            horizon=cfg.horizon, target_speeds=cfg.target_speeds, idm=cfg.idm,
+            v_max=cfg.v_max, accel_max=cfg.ego_accel_max, decel_max=cfg.ego_decel_max,
+            step_length=cfg.step_length, follow_period=cfg.follow_period,
         )  # fmt: skip
 
     @property
@@ -468,22 +399,12 @@ class RoundaboutEnv(gym.Env):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         rng = np.random.default_rng(episode_seed)
         cfg = self.cfg
-        n = self.geo.n_arms
         entry = options.pop("entry_arm", cfg.entry_arm)
         exit_ = options.pop("exit_arm", cfg.exit_arm)
         ego_lane = options.pop("ego_lane", None)
         if options:
             raise ValueError(f"unknown reset option(s): {', '.join(sorted(options))}")
-        draw_entry, draw_exit, draw_lane = (
-            int(rng.integers(n)),
-            int(rng.integers(1, n)),
-            int(rng.integers(2)),
-        )
-        entry = draw_entry if entry is None else int(entry) % n
-        exit_ = (entry + draw_exit) % n if exit_ is None else int(exit_) % n
-        if exit_ == entry:
-            raise ValueError("exit_arm must differ from entry_arm")
-        ego_lane = draw_lane if ego_lane is None else int(ego_lane)
+        entry, exit_, ego_lane = draw_trip(rng, self.geo.n_arms, entry, exit_, ego_lane)
         self._episode += 1
 
         if self._needs_restart:
@@ -492,9 +413,9 @@ class RoundaboutEnv(gym.Env):
         self.adapter.load(
             self._route_path,
             episode_seed,
-            self._sumo_outputs(),
-            self._measure_files(),
-            log_file=self._sumo_log(),
+            self._files.sumo_outputs(self._episode),
+            self._files.measure_files(self._episode),
+            log_file=self._files.sumo_log(self._episode),
         )
         self._n_circulating_at_start = self._start.populate(rng, entry, exit_, ego_lane)
         self._measure_begin = self.adapter.time  # [s] SUMO time of the ego's start
@@ -508,7 +429,7 @@ class RoundaboutEnv(gym.Env):
         self._low_speed_time = 0.0
         self._done = False
         self._collision = ("", "", "")  # (role, type, lane) of the ego's collision
-        self._hdv_caps: dict[str, float] = {}
+        self._inner_rule.reset()
         self._step_count = 0
         self._preferences = None
         self.layer.reset(entry, exit_)
@@ -521,7 +442,6 @@ class RoundaboutEnv(gym.Env):
         # would show jumps of +-20 % at every junction that are not physics.
         self._v_ground = self._ego.speed if self._ego is not None else 0.0
         self._neigh = self.adapter.neighbours()
-        self._last_override = None
         obs = self._observe()
         info = {
             "entry_arm": entry,
@@ -574,12 +494,8 @@ class RoundaboutEnv(gym.Env):
         out = self.layer.decide(
             action, self._ego, self._neigh, preferences=self._preferences,
             target_speed=self.cfg.target_speeds[self._target_idx], entry_arm=self.entry_arm,
+            time_s=self._sim_time,
         )  # fmt: skip
-        if out.overridden:
-            ego = self._ego
-            self._last_override = OverrideMark(
-                self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
-            )
         self._preferences = None
         return out
 
@@ -597,7 +513,8 @@ class RoundaboutEnv(gym.Env):
             if agent and not decided.follow_idm:
                 sim.lane_change = self._apply_action(decided.applied)
             sim.v_target = v_target = cfg.target_speeds[self._target_idx]
-            self._apply_inner_lane_rule()  # once per decision, on the states read at its start
+            # the HDVs' inner-lane rule, once per decision, on the states read at its start
+            self._inner_rule.apply([*self._neigh, self._ego], self.adapter.set_hdv_speed)
             for _ in range(cfg.decision_period):
                 if agent:
                     a, fell_back = self.layer.command(
@@ -703,11 +620,11 @@ class RoundaboutEnv(gym.Env):
             "lane_change": sim.lane_change,
             "action_chosen": decided.chosen,
             "action_applied": decided.applied,
-            "action_executed": self._executed(
-                decided.chosen, decided.applied, decided.follow_idm, sim.v_start
-            )
-            if agent
-            else decided.chosen,
+            "action_executed": (
+                decided.executed(self._v_ground - sim.v_start, self.cfg.meta_action_dv)
+                if agent
+                else decided.chosen
+            ),
             "follow_idm": decided.follow_idm,
             "target_speed": sim.v_target,
             "min_ttc_s": decided.min_ttc if math.isfinite(decided.min_ttc) else None,
@@ -726,7 +643,8 @@ class RoundaboutEnv(gym.Env):
         if sim.arrived:
             info["travel_time_s"] = self._sim_time
         if self._done and self.cfg.traffic_measures and not sim.end_reason.startswith("sumo_error"):
-            info["traffic"] = self._traffic()  # SUMO's edge data of the episode
+            # SUMO's edge data of the episode
+            info["traffic"] = self._files.traffic(self.adapter, self._measure_begin)
         return info
 
     def render(self) -> np.ndarray | None:
@@ -769,7 +687,7 @@ class RoundaboutEnv(gym.Env):
             ego_id=EGO_ID,
             planned_edges=route,
             planned_lane=lane,
-            override=self._last_override,
+            override=self.layer.last_override,
             target_speed=cfg.target_speeds[self._target_idx] if not self._done else None,
             title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
             view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
@@ -787,73 +705,16 @@ class RoundaboutEnv(gym.Env):
             cap = min(cap, math.sqrt(limit * limit + 2.0 * b * dist))
         return v if v <= cap else max(cap, v - self.cfg.ego_decel_max * self.dt)
 
-    def _executed(self, chosen: int, applied: int, follow_idm: bool, v_start: float) -> int:
-        """The action the learners record: the one applied (the inspector may have replaced
-        the policy's), or while following IDM the meta-action the decision amounts to."""
-        if not follow_idm:
-            return applied
-        dv = self._v_ground - v_start  # [m/s] over the decision
-        if dv <= -self.cfg.meta_action_dv:
-            return SLOWER
-        return FASTER if dv >= self.cfg.meta_action_dv else IDLE
-
     def close(self) -> None:
         self.adapter.close()
         self._done = True
-        if getattr(self, "_route_dir", None) is not None:
-            self._route_dir.cleanup()
-            self._route_dir = None
+        if getattr(self, "_files", None) is not None:
+            self._files.cleanup()
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
 
     # --- internals --------------------------------------------------------------------------
-
-    def _measure_files(self) -> tuple[Path, ...]:
-        """The additional file of this episode's edge data (kept beside SUMO's outputs when they
-        are kept), or nothing without ``traffic_measures``."""
-        if not self.cfg.traffic_measures:
-            return ()
-        from kdqn_sumo.world import traffic
-
-        work = Path(self._route_dir.name)
-        if self.cfg.sumo_output_dir:
-            prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-            self._edge_data = Path(f"{prefix}_edgedata.xml")
-        else:
-            self._edge_data = work / "edgedata.xml"
-        add = work / "measures.add.xml"
-        period = self.cfg.decision_period * self.cfg.step_length  # [s] one interval a decision
-        edges = (*traffic.ring_edges(self.geo), *traffic.entry_edges(self.geo))
-        add.write_text(traffic.edge_data_additional(self._edge_data.resolve(), edges, period))
-        return (add,)
-
-    def _traffic(self) -> dict[str, float] | None:
-        """SUMO's measures of the episode so far (its whole intervals), or None."""
-        from kdqn_sumo.world import traffic
-
-        if not hasattr(self, "_ring_lengths"):
-            self._ring_lengths = {
-                e: self.adapter.lane_length(f"{e}_0") for e in traffic.ring_edges(self.geo)
-            }
-        m = traffic.read_measures(
-            self._edge_data, self._ring_lengths, traffic.entry_edges(self.geo),
-            begin_s=self._measure_begin,
-        )  # fmt: skip
-        return None if m is None else m.as_dict()
-
-    def _sumo_log(self) -> Path | None:
-        """SUMO's messages of this episode (warnings on) beside its outputs, or None (off)."""
-        if not self.cfg.sumo_output_dir:
-            return None
-        prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-        return Path(f"{prefix}{SUMO_LOG_SUFFIX}")
-
-    def _sumo_outputs(self) -> dict[str, Path] | None:
-        if not self.cfg.sumo_output_dir:
-            return None
-        prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-        return {kind: Path(f"{prefix}_{kind}.xml") for kind in SUMO_OUTPUT_KINDS}
 
     def _where(self) -> dict[str, Any]:
         """``ego_xy``: the ego's position [m] (SUMO's, its front bumper; the last known one once
@@ -903,21 +764,6 @@ class RoundaboutEnv(gym.Env):
         self._neigh = self.adapter.neighbours()
         return self._fresh_ego(), self._neigh
 
-    def _apply_inner_lane_rule(self) -> None:
-        """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""
-        vehicles = [*self._neigh, self._ego]
-        caps = inner_lane_speed_caps(vehicles, self.geo, self.cfg.inner_rule_lookahead)
-        speeds = {v.id: v.speed for v in vehicles}
-        present = set(speeds)
-        new: dict[str, float] = {}
-        for vid, cap in caps.items():
-            if cap < speeds[vid]:
-                new[vid] = cap
-                self.adapter.set_hdv_speed(vid, cap)
-        for vid in (self._hdv_caps.keys() - new.keys()) & present:
-            self.adapter.set_hdv_speed(vid, -1.0)
-        self._hdv_caps = new
-
     def _leader(self) -> tuple[float | None, float]:
         """(gap [m], speed [m/s]) of the vehicle ahead of the ego on its route, if any."""
         lead = self.adapter.ego_leader(self.cfg.obs_range)
@@ -927,55 +773,7 @@ class RoundaboutEnv(gym.Env):
         return lead[1], speed
 
     def _observe(self) -> np.ndarray:
-        cfg = self.cfg
-        ego = self._ego
-        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
-        if ego is None:
-            return obs
-        s = self._position_scale
-        target = self.geo.arm_angle(self.exit_arm)
-        remaining = self.geo.remaining_route(ego.x, ego.y, ego.road, ego.arm, self.exit_arm)
-        obs[0:EGO_FEATURES] = (
-            ego.x / s,
-            ego.y / s,
-            ego.speed / cfg.v_max,
-            math.cos(ego.heading),
-            math.sin(ego.heading),
-            remaining / cfg.route_scale,
-            math.cos(target),
-            math.sin(target),
-        )
-        ch, sh = math.cos(ego.heading), math.sin(ego.heading)
-        near = sorted(
-            ((ego.distance_to(n), n) for n in self._neigh),
-            key=lambda t: t[0],
-        )
-        if cfg.observe_lane:
-            obs[EGO_FEATURES] = _lane_feature(ego)
-        row = self._ego_features
-        for d, n in near[: cfg.n_neighbours]:
-            if d > cfg.obs_range:
-                break
-            dx, dy = n.x - ego.x, n.y - ego.y
-            obs[row : row + 5] = (
-                1.0,
-                (dx * ch + dy * sh) / cfg.obs_range,
-                (-dx * sh + dy * ch) / cfg.obs_range,
-                (n.speed - ego.speed) / cfg.v_max,
-                wrap_angle(n.heading - ego.heading) / math.pi,
-            )
-            row += 5
-        np.clip(obs, -1.0, 1.0, out=obs)
-        return obs
-
-
-def _lane_feature(ego: VehicleState) -> float:
-    """``observe_lane``: 0 on the right entrance / outlet lane or the outer ring lane, 1 on the
-    left / inner one (SUMO's lane index on the ring's junction lanes, where ``ring_lane`` is not
-    known)."""
-    if ego.road is Road.RING and ego.ring_lane is not None:
-        return float(ego.ring_lane)
-    return float(min(max(ego.lane_index, 0), 1))
+        return self._observer.observe(self._ego, self._neigh, self.exit_arm)
 
 
 __all__ = [

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,12 +31,16 @@ from kdqn_sumo.safety.planner import PlannerConfig, RoadGraph, plan_route, prefe
 from kdqn_sumo.safety.prediction import port_geometry
 from kdqn_sumo.safety.ttc import time_to_collision
 from kdqn_sumo.world.geometry import RoundaboutGeometry, ccw_delta
-from kdqn_sumo.world.records import Road, VehicleState
+from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.records import Action, Road, VehicleState
 from kdqn_sumo.world.scenario import ring_path
 from kdqn_sumo.world.sumo_adapter import VAR_LANE as _LANE
 
 if TYPE_CHECKING:
     from kdqn_sumo.world.sumo_adapter import SumoAdapter
+
+ACTION_NAMES = tuple(a.name for a in Action)
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (int(a) for a in Action)
 
 # What the layer calls when it needs the scene of this SUMO step: the ego's state and its
 # neighbours, read afresh (the env's, which also keeps them for its observation).
@@ -52,6 +56,34 @@ class Decision:
     follow_idm: bool = False  # the inspector's IDM following for this decision (Alg. 2)
     overridden: bool = False  # the inspector changed the policy's action
     min_ttc: float = math.inf  # [s] the scene's time to collision
+
+    def executed(self, dv: float, meta_action_dv: float) -> int:
+        """The action the learners record: the one applied (the inspector may have replaced
+        the policy's), or while following IDM the meta-action the decision amounts to: SLOWER
+        if the ego's speed changed by ``dv`` [m/s] <= -``meta_action_dv`` over the decision,
+        FASTER if by >= ``meta_action_dv``, else IDLE."""
+        if not self.follow_idm:
+            return self.applied
+        if dv <= -meta_action_dv:
+            return SLOWER
+        return FASTER if dv >= meta_action_dv else IDLE
+
+
+@dataclass(frozen=True, slots=True)
+class OverrideMark:
+    """Where and how the action inspector last replaced the policy's action (for drawing)."""
+
+    time_s: float  # [s] episode time of the decision
+    x: float  # [m] the ego's position when the inspector decided
+    y: float  # [m]
+    chosen: int  # the policy's action
+    applied: int  # the action executed instead (IDLE when following)
+    follow_idm: bool  # the replacement was IDM following (Alg. 2)
+
+    @property
+    def label(self) -> str:
+        applied = "IDM follow" if self.follow_idm else ACTION_NAMES[self.applied]
+        return f"{ACTION_NAMES[self.chosen]} -> {applied}"
 
 
 class SafetyLayer:
@@ -110,9 +142,56 @@ class SafetyLayer:
         self._route: list[str] | None = None  # the ego's planned edges
         self._target_outlet = ""
         self.planned_lane: int | None = None  # the planner's lane at the last decision
+        self.last_override: OverrideMark | None = None  # the inspector's last override (drawn)
         self.mpc_solves = 0  # the MPC's solves in this decision (held results not counted)
         self._follow_acc: float | None = None  # [m/s^2] the IDM following's held command
         self._mpc_held_path: PathSpec | None = None  # the lane of the MPC's last solve
+
+    @classmethod
+    def for_ego(
+        cls,
+        adapter: SumoAdapter,
+        geometry: RoundaboutGeometry,
+        graph: RoadGraph,
+        inspector_config: InspectorConfig,
+        planner_config: PlannerConfig,
+        mpc_config: MpcConfig | None,
+        *,
+        planner: bool,
+        inspector: bool,
+        horizon: int,
+        target_speeds: Sequence[float],
+        idm: IdmConfig,
+        v_max: float,
+        accel_max: float,
+        decel_max: float,
+        step_length: float,
+        follow_period: int,
+    ) -> SafetyLayer:
+        """The layer for an ego with these limits: the inspector's T_n (``horizon``), target
+        speeds, IDM and braking (``decel_max`` [m/s^2]), the MPC's step and limits (``v_max``
+        [m/s] at most, ``accel_max``, ``decel_max``), aligned with them; the rest as in
+        :class:`SafetyLayer`."""
+        inspector_config = replace(
+            inspector_config,
+            horizon_steps=horizon,
+            target_speeds=tuple(target_speeds),
+            idm=idm,
+            ego_brake_max=decel_max,
+        )
+        if mpc_config is not None:
+            mpc_config = replace(
+                mpc_config,
+                sim_step=step_length,
+                v_max=min(mpc_config.v_max, v_max),
+                a_min=-decel_max,
+                a_max=accel_max,
+            )
+        return cls(
+            adapter, geometry, graph, inspector_config, planner_config, mpc_config,
+            planner=planner, inspector=inspector, follow_period=follow_period,
+            accel_max=accel_max, decel_max=decel_max, step_length=step_length,
+        )  # fmt: skip
 
     @property
     def route(self) -> list[str] | None:
@@ -128,6 +207,7 @@ class SafetyLayer:
             self.mpc.reset()
         self._mpc_held_path = None
         self.planned_lane = None
+        self.last_override = None
 
     # --- once per decision ------------------------------------------------------------------
 
@@ -140,6 +220,7 @@ class SafetyLayer:
         preferences: np.ndarray | None,
         target_speed: float,
         entry_arm: int,
+        time_s: float = 0.0,
     ) -> Decision:
         """The route plan (eqs. 32-35) and the inspector's verdict on the policy's ``action``
         (Alg. 2), or, without the inspector, only the scene's time to collision.
@@ -151,6 +232,7 @@ class SafetyLayer:
             preferences: the policy's Q-values for this decision (P_t's order), or None.
             target_speed: [m/s] the target speed before the action.
             entry_arm: the arm the ego entered by (the planner's initial lane).
+            time_s: [s] the episode's time (recorded with an override, for drawing).
         """
         out = Decision(chosen=action, applied=action)
         if self.planner:
@@ -163,6 +245,10 @@ class SafetyLayer:
                 decision.overridden,
             )
             out.min_ttc = decision.min_ttc_s
+            if out.overridden:
+                self.last_override = OverrideMark(
+                    time_s, ego.x, ego.y, action, out.applied, out.follow_idm
+                )
         elif ego is not None:
             out.min_ttc = time_to_collision(ego, neighbours, self.geo, self.inspector_config)
         self._follow_acc = None
@@ -287,4 +373,4 @@ class SafetyLayer:
         return 0.0 if d > 1.5 * math.pi else self.geo.lane_radius(ego.ring_lane) * d
 
 
-__all__ = ["Decision", "SafetyLayer", "SceneReader"]
+__all__ = ["ACTION_NAMES", "Decision", "OverrideMark", "SafetyLayer", "SceneReader"]

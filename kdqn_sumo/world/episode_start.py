@@ -36,6 +36,34 @@ if TYPE_CHECKING:
 EGO_FOLLOWER_CHECK_M = 150.0  # [m] behind the ego at its start: followers that must brake for it
 
 
+def draw_trip(
+    rng: np.random.Generator,
+    n_arms: int,
+    entry: int | None,
+    exit_: int | None,
+    ego_lane: int | None,
+) -> tuple[int, int, int]:
+    """The ego's entry arm, exit arm (1 to ``n_arms - 1`` arms after the entry) and lane, each
+    drawn at random unless given. All three are drawn whatever is given, so that the episode's
+    later draws do not depend on it.
+
+    Raises:
+        ValueError: the exit is the entry.
+    """
+    n = n_arms
+    draw_entry, draw_exit, draw_lane = (
+        int(rng.integers(n)),
+        int(rng.integers(1, n)),
+        int(rng.integers(2)),
+    )
+    entry = draw_entry if entry is None else int(entry) % n
+    exit_ = (entry + draw_exit) % n if exit_ is None else int(exit_) % n
+    if exit_ == entry:
+        raise ValueError("exit_arm must differ from entry_arm")
+    ego_lane = draw_lane if ego_lane is None else int(ego_lane)
+    return entry, exit_, ego_lane
+
+
 class StartConfig(Protocol):
     """What the start reads of the environment's configuration (``kdqn_sumo.env.EnvConfig``)."""
 
@@ -150,4 +178,4 @@ def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float
     return lane_id, max(0.0, length - 0.1)
 
 
-__all__ = ["EGO_FOLLOWER_CHECK_M", "EpisodeStart", "StartConfig"]
+__all__ = ["EGO_FOLLOWER_CHECK_M", "EpisodeStart", "StartConfig", "draw_trip"]

@@ -6,7 +6,7 @@
 * Inner-lane following rule: an HDV on the inner lane matches the speed of the nearest vehicle
   ahead *even if that vehicle is on the outer lane*. SUMO's IDM only sees leaders on its own
   lane, so :func:`inner_lane_speed_caps` computes the speed each inner-lane HDV must not exceed,
-  and the environment applies it (within SUMO's safety checks).
+  and :class:`InnerLaneRule` has the environment apply it (within SUMO's safety checks).
 """
 
 from __future__ import annotations
@@ -51,3 +51,34 @@ def inner_lane_speed_caps(
         if best is not None and best.ring_lane == 0:
             caps[v.id] = best.speed
     return caps
+
+
+class InnerLaneRule:
+    """The inner-lane following rule applied once per decision: the caps of
+    :func:`inner_lane_speed_caps` that bind are set, and those no longer needed lifted (-1:
+    SUMO's own speed again), through the setter the caller passes (the adapter's)."""
+
+    def __init__(self, geo: RoundaboutGeometry, lookahead: float) -> None:
+        self.geo = geo
+        self.lookahead = lookahead  # [m]
+        self._hdv_caps: dict[str, float] = {}  # [m/s] the caps set, by vehicle id
+
+    def reset(self) -> None:
+        """A new episode: no cap set."""
+        self._hdv_caps = {}
+
+    def apply(
+        self, vehicles: Sequence[VehicleState], set_speed: Callable[[str, float], None]
+    ) -> None:
+        """Set and lift the caps for ``vehicles`` (every vehicle of interest, the ego too)."""
+        caps = inner_lane_speed_caps(vehicles, self.geo, self.lookahead)
+        speeds = {v.id: v.speed for v in vehicles}
+        present = set(speeds)
+        new: dict[str, float] = {}
+        for vid, cap in caps.items():
+            if cap < speeds[vid]:
+                new[vid] = cap
+                set_speed(vid, cap)
+        for vid in (self._hdv_caps.keys() - new.keys()) & present:
+            set_speed(vid, -1.0)
+        self._hdv_caps = new
