@@ -45,6 +45,13 @@ Rendering:
     inspector's last override); ``"human"`` shows the same drawing in a matplotlib window after
     every step. Rendering only reads the simulation: an episode is the same with or without it.
     ``gui=True`` runs the simulation in sumo-gui instead of headless libsumo (the same episode).
+
+Parts: this module is the gymnasium shell (the config, the spaces, reset / step / render /
+close, the reward, the episode's end, ``info``). The safety layer (the planner, the inspector,
+the MPC and the IDM following) is :class:`kdqn_sumo.safety.layer.SafetyLayer`; the start of an
+episode :mod:`kdqn_sumo.world.episode_start`; the observation :mod:`kdqn_sumo.world.observation`;
+the route file and SUMO's outputs :mod:`kdqn_sumo.world.episode_files`; the simulator itself
+:class:`kdqn_sumo.world.sumo_adapter.SumoAdapter`.
 """
 
 from __future__ import annotations
@@ -75,15 +82,10 @@ from kdqn_sumo.world.episode_start import EGO_FOLLOWER_CHECK_M, EpisodeStart, dr
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.hdv_rules import InnerLaneRule
 from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.lanes import lane_limited_speed
 from kdqn_sumo.world.observation import EGO_FEATURES, Observer  # noqa: F401
 from kdqn_sumo.world.records import Action, Road, VehicleState
-from kdqn_sumo.world.scenario import (
-    ScenarioConfig,
-    demand,
-    hdv_driver_attributes,
-    ring_capacity,
-    scenario_for,
-)
+from kdqn_sumo.world.scenario import ScenarioConfig, check_demand, demand, scenario_for
 from kdqn_sumo.world.sumo_adapter import EGO_ID, CommandError, SumoAdapter
 from kdqn_sumo.world.sumo_adapter import VAR_LANE as _LANE
 from kdqn_sumo.world.sumo_adapter import VAR_ROAD as _ROAD
@@ -92,6 +94,7 @@ if TYPE_CHECKING:
     from kdqn_sumo.world.drawing import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (int(a) for a in Action)
+
 
 @dataclass(frozen=True, slots=True)
 class RewardConfig:
@@ -204,28 +207,10 @@ class EnvConfig:
         scenario_for(self.mode)  # raises on an unknown mode
         if self.world not in ("paper", "physical"):
             raise ValueError(f"unknown world {self.world!r} (expected one of: paper, physical)")
-        hdv_driver_attributes(self.hdv_driver)  # raises on an unknown driver, naming the known
-        if self.hdv_driver != "paper" and self.route_file:
-            raise ValueError(
-                "hdv_driver and route_file exclude each other: the driver's vType is in the "
-                "route file (scenarios/<mode>_<driver>.rou.xml)"
-            )
-        if self.hdvs is not None:
-            cap = ring_capacity(self.geometry, scenario_for(self.mode).min_spacing)
-            if not 0 <= self.hdvs <= cap:
-                raise ValueError(
-                    f"hdvs must be in 0..{cap}: the ring holds at most {cap} circulating HDVs at "
-                    f"{scenario_for(self.mode).min_spacing:g} m spacing, got {self.hdvs}"
-                )
-        if self.merge_rate_veh_h is not None and not 0.0 <= self.merge_rate_veh_h <= 3600.0:
-            raise ValueError(
-                f"merge_rate_veh_h must be in 0..3600 veh/h per entrance, got {self.merge_rate_veh_h}"
-            )
-        if self.merge_rate_veh_h is not None and self.route_file:
-            raise ValueError(
-                "merge_rate_veh_h and route_file exclude each other: the rate is "
-                "written into a route file of its own"
-            )
+        check_demand(
+            self.mode, self.geometry, self.hdvs, self.merge_rate_veh_h, self.hdv_driver,
+            self.route_file,
+        )  # fmt: skip
         if self.step_length <= 0 or self.decision_period < 1:
             raise ValueError("step_length must be > 0 and decision_period >= 1")
         if self.max_episode_time_s <= 0:
@@ -338,10 +323,9 @@ class RoundaboutEnv(gym.Env):
         self._build_controllers()
         self._start = EpisodeStart(self.adapter, cfg)
         self._inner_rule = InnerLaneRule(self.geo, cfg.inner_rule_lookahead)  # (Sec. IV-A)
-        # What render() shows beyond the simulation's state (recorded, never fed back):
         self._viewer = None  # kdqn_sumo.world.drawing.SceneViewer, built at the first render()
 
-    # --- controllers (the safety layer and the MPC plug in here) ----------------------------
+    # --- the safety layer (the planner, the inspector and the MPC) --------------------------
 
     def _build_controllers(self) -> None:
         """The safety layer: the route planner (Sec. IV-B, when ``planner``), the action
@@ -525,7 +509,11 @@ class RoundaboutEnv(gym.Env):
                     sim.mpc_fallbacks += fell_back
                     self._v_ground = max(0.0, self._v_ground + a * self.dt)
                     if cfg.world == "physical":
-                        self._v_ground = self._within_lane_limit(self._v_ground)
+                        self._v_ground = lane_limited_speed(
+                            self._v_ground, self.adapter.lanes.get(self._ego_lane),
+                            self.adapter.ego_limits_ahead(self._ego_lane),
+                            cfg.ego_decel_max, self.dt,
+                        )  # fmt: skip
                     self.adapter.set_ego_speed(self._v_ground, self._ego_lane)
                 self.adapter.step()
                 self._sim_time += self.dt
@@ -678,32 +666,18 @@ class RoundaboutEnv(gym.Env):
                 poses = self.adapter.vehicle_poses()
             except (*CommandError, SimulationError):
                 poses = []  # nothing to draw from a failed simulation but the network
-        route = tuple(self._route) if getattr(self, "_route", None) else ()
-        lane = self._planned_lane
         cfg = self.cfg
         return Scene(
             time_s=getattr(self, "_sim_time", 0.0),
             vehicles=tuple(poses),
             ego_id=EGO_ID,
-            planned_edges=route,
-            planned_lane=lane,
+            planned_edges=tuple(self.layer.route or ()),
+            planned_lane=self.layer.planned_lane,
             override=self.layer.last_override,
             target_speed=cfg.target_speeds[self._target_idx] if not self._done else None,
             title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
             view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
         )
-
-    def _within_lane_limit(self, v: float) -> float:
-        """The physical world's speed limits for the ego: its lane's limit (over the ground),
-        and the next two lanes' ones anticipated, reached braking at half of ``ego_decel_max``
-        (v^2 <= v_next^2 + 2 b d, as SUMO's HDVs anticipate them); above that it brakes at up to
-        ``ego_decel_max``."""
-        info = self.adapter.lanes.get(self._ego_lane)
-        cap = info.max_ground_speed if info is not None else math.inf
-        b = 0.5 * self.cfg.ego_decel_max  # [m/s^2]
-        for dist, limit in self.adapter.ego_limits_ahead(self._ego_lane):
-            cap = min(cap, math.sqrt(limit * limit + 2.0 * b * dist))
-        return v if v <= cap else max(cap, v - self.cfg.ego_decel_max * self.dt)
 
     def close(self) -> None:
         self.adapter.close()

@@ -2,13 +2,15 @@
 
 :func:`lane_table` classifies every lane (approach, ring, outlet; internal junction lanes by the
 part they lead into) with its speed limit and the ratio of its ground length to SUMO's driving
-length (:class:`LaneInfo`); the SUMO adapter and the renderer read it.
+length (:class:`LaneInfo`); the SUMO adapter and the renderer read it. In the physical world,
+:func:`lane_limited_speed` holds the ego to the limits of its lane and the next ones.
 """
 
 from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -102,3 +104,22 @@ def lane_table(net_file: Path) -> dict[str, LaneInfo]:
                 max_speed=speeds.get(lane_id, math.inf),
             )
     return table
+
+
+def lane_limited_speed(
+    v: float,
+    lane: LaneInfo | None,
+    ahead: Iterable[tuple[float, float]],
+    decel_max: float,
+    dt: float,
+) -> float:
+    """The physical world's speed limits for the ego at ``v`` [m/s over the ground]: its
+    ``lane``'s limit (over the ground), and those of the next lanes ``ahead`` ((distance [m],
+    ground speed limit [m/s]), nearest first) anticipated, reached braking at half of
+    ``decel_max`` [m/s^2] (v^2 <= v_next^2 + 2 b d, as SUMO's HDVs anticipate them); above that
+    the ego brakes at up to ``decel_max`` over the step ``dt`` [s]."""
+    cap = lane.max_ground_speed if lane is not None else math.inf
+    b = 0.5 * decel_max  # [m/s^2]
+    for dist, limit in ahead:
+        cap = min(cap, math.sqrt(limit * limit + 2.0 * b * dist))
+    return v if v <= cap else max(cap, v - decel_max * dt)

@@ -112,6 +112,42 @@ def demand(
     return replace(base, **changes) if changes else base
 
 
+def check_demand(
+    mode: str,
+    geometry: RoundaboutGeometry,
+    hdvs: int | None,
+    merge_rate_veh_h: float | None,
+    hdv_driver: str,
+    route_file: str,
+) -> None:
+    """Raise ``ValueError`` naming the problem unless the demand options go together: a known
+    HDV driver, ``hdvs`` within the ring's capacity (:func:`ring_capacity` at the mode's
+    spacing), ``merge_rate_veh_h`` within 0..3600 veh/h per entrance, and neither a driver of
+    its own nor a merging rate with a ``route_file`` (theirs is a route file of its own)."""
+    hdv_driver_attributes(hdv_driver)  # raises on an unknown driver, naming the known
+    if hdv_driver != "paper" and route_file:
+        raise ValueError(
+            "hdv_driver and route_file exclude each other: the driver's vType is in the "
+            "route file (scenarios/<mode>_<driver>.rou.xml)"
+        )
+    if hdvs is not None:
+        cap = ring_capacity(geometry, scenario_for(mode).min_spacing)
+        if not 0 <= hdvs <= cap:
+            raise ValueError(
+                f"hdvs must be in 0..{cap}: the ring holds at most {cap} circulating HDVs at "
+                f"{scenario_for(mode).min_spacing:g} m spacing, got {hdvs}"
+            )
+    if merge_rate_veh_h is not None and not 0.0 <= merge_rate_veh_h <= 3600.0:
+        raise ValueError(
+            f"merge_rate_veh_h must be in 0..3600 veh/h per entrance, got {merge_rate_veh_h}"
+        )
+    if merge_rate_veh_h is not None and route_file:
+        raise ValueError(
+            "merge_rate_veh_h and route_file exclude each other: the rate is "
+            "written into a route file of its own"
+        )
+
+
 def scenario_for(mode: str) -> ScenarioConfig:
     try:
         return MODES[mode]
