@@ -45,6 +45,13 @@ Rendering:
     inspector's last override); ``"human"`` shows the same drawing in a matplotlib window after
     every step. Rendering only reads the simulation: an episode is the same with or without it.
     ``gui=True`` runs the simulation in sumo-gui instead of headless libsumo (the same episode).
+
+Parts: this module is the gymnasium shell (the config, the spaces, reset / step / render /
+close, the reward, the episode's end, ``info``). The safety layer (the planner, the inspector,
+the MPC and the IDM following) is :class:`kdqn_sumo.safety.layer.SafetyLayer`; the start of an
+episode :mod:`kdqn_sumo.world.episode_start`; the observation :mod:`kdqn_sumo.world.observation`;
+the route file and SUMO's outputs :mod:`kdqn_sumo.world.episode_files`; the simulator itself
+:class:`kdqn_sumo.world.sumo_adapter.SumoAdapter`.
 """
 
 from __future__ import annotations
@@ -60,78 +67,34 @@ from gymnasium import spaces
 
 from kdqn_sumo.config import HORIZON_STEPS
 from kdqn_sumo.errors import SimulationError, UserError
-from kdqn_sumo.safety.inspector import InspectorConfig
-from kdqn_sumo.safety.mpc import MpcConfig
-from kdqn_sumo.safety.planner import PlannerConfig
-from kdqn_sumo.world.geometry import RoundaboutGeometry, wrap_angle
-from kdqn_sumo.world.hdv_rules import inner_lane_speed_caps
-from kdqn_sumo.world.idm import IdmConfig, start_speed
-from kdqn_sumo.world.records import VEHICLE_LENGTH, Action, Road, VehicleState
-from kdqn_sumo.world.scenario import (
-    EGO_TYPE,
-    HDV_TYPE,
-    ScenarioConfig,
-    demand,
-    hdv_driver_attributes,
-    ring_capacity,
-    ring_path,
-    route_id,
-    route_xml,
-    sample_circulating,
-    scenario_for,
-    start_speeds,
+from kdqn_sumo.safety.config import InspectorConfig
+from kdqn_sumo.safety.layer import ACTION_NAMES, Decision, OverrideMark, SafetyLayer  # noqa: F401
+from kdqn_sumo.safety.mpc import MpcConfig, MpcController
+from kdqn_sumo.safety.planner import PlannerConfig, RoadGraph
+from kdqn_sumo.world.episode_files import (  # noqa: F401  (importable from here, as before)
+    DEFAULT_NET,
+    SUMO_LOG_SUFFIX,
+    SUMO_OUTPUT_KINDS,
+    EpisodeFiles,
+    default_route_file,
+    episode_output_prefix,
 )
+from kdqn_sumo.world.episode_start import EGO_FOLLOWER_CHECK_M, EpisodeStart, draw_trip  # noqa: F401
+from kdqn_sumo.world.geometry import RoundaboutGeometry
+from kdqn_sumo.world.hdv_rules import InnerLaneRule
+from kdqn_sumo.world.idm import IdmConfig
+from kdqn_sumo.world.lanes import lane_limited_speed
+from kdqn_sumo.world.observation import EGO_FEATURES, Observer  # noqa: F401
+from kdqn_sumo.world.records import Action, Road, VehicleState
+from kdqn_sumo.world.scenario import ScenarioConfig, check_demand, demand, scenario_for
 from kdqn_sumo.world.sumo_adapter import EGO_ID, CommandError, SumoAdapter
 from kdqn_sumo.world.sumo_adapter import VAR_LANE as _LANE
 from kdqn_sumo.world.sumo_adapter import VAR_ROAD as _ROAD
-from kdqn_sumo.world.sumo_adapter import VAR_SPEED as _SPEED
 
 if TYPE_CHECKING:
     from kdqn_sumo.world.drawing import Scene
 
 LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (int(a) for a in Action)
-EGO_FEATURES = 8  # x, y, speed, cos/sin heading, remaining route, cos/sin of the target arm
-ACTION_NAMES = tuple(a.name for a in Action)
-
-_PKG_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_NET = _PKG_ROOT / "sumo_net" / "roundabout.net.xml"
-
-
-SUMO_OUTPUT_KINDS = ("tripinfo", "fcd", "collision")  # SUMO's files kept per episode
-EGO_FOLLOWER_CHECK_M = 150.0  # [m] behind the ego at its start: followers that must brake for it
-SUMO_LOG_SUFFIX = "_log.txt"  # ... and SUMO's messages, warnings on: <prefix>_log.txt
-
-
-def default_route_file(mode: str, hdv_driver: str = "paper") -> Path:
-    """The committed route file of ``mode`` with the HDV driver ``hdv_driver``:
-    ``scenarios/<mode>.rou.xml`` for the paper's, ``scenarios/<mode>_<driver>.rou.xml`` else
-    (``scenarios/generate.py`` writes them)."""
-    stem = mode if hdv_driver == "paper" else f"{mode}_{hdv_driver}"
-    return _PKG_ROOT / "scenarios" / f"{stem}.rou.xml"
-
-
-def episode_output_prefix(output_dir: Path | str, episode: int) -> Path:
-    """The common prefix of one episode's files in a ``sumo_output_dir``: SUMO's are
-    ``<prefix>_<kind>.xml`` for each of :data:`SUMO_OUTPUT_KINDS`; the episode is the env's
-    reset count (0 for the first episode)."""
-    return Path(output_dir) / f"ep{int(episode):05d}"
-
-
-@dataclass(frozen=True, slots=True)
-class OverrideMark:
-    """Where and how the action inspector last replaced the policy's action (for drawing)."""
-
-    time_s: float  # [s] episode time of the decision
-    x: float  # [m] the ego's position when the inspector decided
-    y: float  # [m]
-    chosen: int  # the policy's action
-    applied: int  # the action executed instead (IDLE when following)
-    follow_idm: bool  # the replacement was IDM following (Alg. 2)
-
-    @property
-    def label(self) -> str:
-        applied = "IDM follow" if self.follow_idm else ACTION_NAMES[self.applied]
-        return f"{ACTION_NAMES[self.chosen]} -> {applied}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,28 +208,10 @@ class EnvConfig:
         scenario_for(self.mode)  # raises on an unknown mode
         if self.world not in ("paper", "physical"):
             raise ValueError(f"unknown world {self.world!r} (expected one of: paper, physical)")
-        hdv_driver_attributes(self.hdv_driver)  # raises on an unknown driver, naming the known
-        if self.hdv_driver != "paper" and self.route_file:
-            raise ValueError(
-                "hdv_driver and route_file exclude each other: the driver's vType is in the "
-                "route file (scenarios/<mode>_<driver>.rou.xml)"
-            )
-        if self.hdvs is not None:
-            cap = ring_capacity(self.geometry, scenario_for(self.mode).min_spacing)
-            if not 0 <= self.hdvs <= cap:
-                raise ValueError(
-                    f"hdvs must be in 0..{cap}: the ring holds at most {cap} circulating HDVs at "
-                    f"{scenario_for(self.mode).min_spacing:g} m spacing, got {self.hdvs}"
-                )
-        if self.merge_rate_veh_h is not None and not 0.0 <= self.merge_rate_veh_h <= 3600.0:
-            raise ValueError(
-                f"merge_rate_veh_h must be in 0..3600 veh/h per entrance, got {self.merge_rate_veh_h}"
-            )
-        if self.merge_rate_veh_h is not None and self.route_file:
-            raise ValueError(
-                "merge_rate_veh_h and route_file exclude each other: the rate is "
-                "written into a route file of its own"
-            )
+        check_demand(
+            self.mode, self.geometry, self.hdvs, self.merge_rate_veh_h, self.hdv_driver,
+            self.route_file,
+        )  # fmt: skip
         if self.step_length <= 0 or self.decision_period < 1:
             raise ValueError("step_length must be > 0 and decision_period >= 1")
         if self.max_episode_time_s <= 0:
@@ -306,17 +251,6 @@ class EnvConfig:
         if self.route_file:
             return Path(self.route_file)
         return default_route_file(self.mode, self.hdv_driver)
-
-
-@dataclass(slots=True)
-class _Decided:
-    """What the decision step of :meth:`RoundaboutEnv.step` settled."""
-
-    chosen: int  # the policy's action
-    applied: int  # the action executed (the inspector's replacement; IDLE while following)
-    follow_idm: bool = False  # the inspector's IDM following for this decision (Alg. 2)
-    overridden: bool = False  # the inspector changed the policy's action
-    min_ttc: float = math.inf  # [s] the scene's time to collision
 
 
 @dataclass(slots=True)
@@ -366,10 +300,8 @@ class RoundaboutEnv(gym.Env):
         cfg = self.cfg
         self.geo = cfg.geometry
         self.dt = cfg.step_length
-        self._ego_features = EGO_FEATURES + int(cfg.observe_lane)
-        self.observation_space = spaces.Box(
-            -1.0, 1.0, shape=(self._ego_features + 5 * cfg.n_neighbours,), dtype=np.float32
-        )
+        self._observer = Observer(cfg)
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=self._observer.shape, dtype=np.float32)
         self.action_space = spaces.Discrete(5)
         self.metadata = {
             **type(self).metadata,
@@ -383,71 +315,54 @@ class RoundaboutEnv(gym.Env):
             gui_delay_ms=cfg.gui_delay_ms,
             gui_view=(-view, -view, view, view),
         )
-        self._route_dir = None  # the env's own files (a route file, the edge data), if any
-        self._route_path = cfg.route_path
-        if cfg.custom_demand or cfg.traffic_measures:
-            import tempfile
-
-            self._route_dir = tempfile.TemporaryDirectory(prefix="kdqn_env_")
-        if cfg.custom_demand:  # this demand's merging flows, in a route file of this env's own
-            from kdqn_sumo.io import atomic_write_text
-
-            self._route_path = Path(self._route_dir.name) / f"{cfg.mode}_custom.rou.xml"
-            atomic_write_text(
-                self._route_path,
-                route_xml(
-                    cfg.scenario, cfg.geometry, cfg.idm, cfg.ego_accel_max, cfg.ego_decel_max,
-                    cfg.hdv_driver,
-                ),  # fmt: skip
-            )
-        if not self._route_path.is_file():
-            raise UserError(f"route file not found: {self._route_path}")
-        self._position_scale = self.geo.outer_radius + self.geo.arm_length
+        self._files = EpisodeFiles(cfg)  # the route file, SUMO's outputs, the edge data
+        self._route_path = self._files.route_path
         self._episode = -1
         self._needs_restart = False
         self._done = True
         self._preferences: np.ndarray | None = None
-        self._inspector = None
-        self._mpc = None
         self._build_controllers()
-        # What render() shows beyond the simulation's state (recorded, never fed back):
-        self._planned_lane: int | None = None  # the planner's lane at the last decision
-        self._last_override: OverrideMark | None = None  # the inspector's last override
+        self._start = EpisodeStart(self.adapter, cfg)
+        self._inner_rule = InnerLaneRule(self.geo, cfg.inner_rule_lookahead)  # (Sec. IV-A)
         self._viewer = None  # kdqn_sumo.world.drawing.SceneViewer, built at the first render()
 
-    # --- controllers (the safety layer and the MPC plug in here) ----------------------------
+    # --- the safety layer (the planner, the inspector and the MPC) --------------------------
 
     def _build_controllers(self) -> None:
-        """The route planner (always), the action inspector (Sec. IV, when ``inspector``) and the
-        MPC (Sec. V, when ``mpc``; without it the target speed is applied directly within the
-        ego's acceleration limits)."""
+        """The safety layer: the route planner (Sec. IV-B, when ``planner``), the action
+        inspector (Sec. IV-C, when ``inspector``) and the MPC (Sec. V, when ``mpc``; without it
+        the target speed is applied directly within the ego's acceleration limits), their
+        configurations aligned with this env's. All off when SUMO drives the ego."""
         import sumolib
 
-        from kdqn_sumo.safety.planner import RoadGraph
-
         cfg = self.cfg
-        self.graph = RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path)))
-        self.inspector_config = replace(
-            cfg.inspector_config,
-            horizon_steps=cfg.horizon,
-            target_speeds=tuple(cfg.target_speeds),
-            idm=cfg.idm,
-            ego_brake_max=cfg.ego_decel_max,
-        )
-        if cfg.inspector and cfg.ego_driver == "agent":
-            self._inspector = self._inspect_with_layer
-        if cfg.mpc and cfg.ego_driver == "agent":
-            from kdqn_sumo.safety.mpc import MpcController
+        agent = cfg.ego_driver == "agent"
+        self.layer = SafetyLayer.for_ego(
+            self.adapter, self.geo, RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path))),
+            cfg.inspector_config, cfg.planner_config, cfg.mpc_config if cfg.mpc and agent else None,
+            planner=cfg.planner and agent, inspector=cfg.inspector and agent,
+            horizon=cfg.horizon, target_speeds=cfg.target_speeds, idm=cfg.idm,
+            v_max=cfg.v_max, accel_max=cfg.ego_accel_max, decel_max=cfg.ego_decel_max,
+            step_length=cfg.step_length, follow_period=cfg.follow_period,
+        )  # fmt: skip
 
-            self.mpc_config = replace(
-                cfg.mpc_config,
-                sim_step=cfg.step_length,
-                v_max=min(cfg.mpc_config.v_max, cfg.v_max),
-                a_min=-cfg.ego_decel_max,
-                a_max=cfg.ego_accel_max,
-            )
-            # (its neighbour prediction is the inspector's path model, on this roundabout)
-            self._mpc = MpcController(self.mpc_config, self.geo, self.inspector_config)
+    @property
+    def inspector_config(self) -> InspectorConfig:
+        """The inspector's configuration as this env aligned it (T_n, target speeds, braking)."""
+        return self.layer.inspector_config
+
+    # (what tests and the benchmark read of the layer, by the names they had in the env)
+    @property
+    def _mpc(self) -> MpcController | None:
+        return self.layer.mpc
+
+    @property
+    def _route(self) -> list[str] | None:
+        return self.layer.route
+
+    @property
+    def _planned_lane(self) -> int | None:
+        return self.layer.planned_lane
 
     @property
     def ego_state(self) -> VehicleState | None:
@@ -469,22 +384,12 @@ class RoundaboutEnv(gym.Env):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
         rng = np.random.default_rng(episode_seed)
         cfg = self.cfg
-        n = self.geo.n_arms
         entry = options.pop("entry_arm", cfg.entry_arm)
         exit_ = options.pop("exit_arm", cfg.exit_arm)
         ego_lane = options.pop("ego_lane", None)
         if options:
             raise ValueError(f"unknown reset option(s): {', '.join(sorted(options))}")
-        draw_entry, draw_exit, draw_lane = (
-            int(rng.integers(n)),
-            int(rng.integers(1, n)),
-            int(rng.integers(2)),
-        )
-        entry = draw_entry if entry is None else int(entry) % n
-        exit_ = (entry + draw_exit) % n if exit_ is None else int(exit_) % n
-        if exit_ == entry:
-            raise ValueError("exit_arm must differ from entry_arm")
-        ego_lane = draw_lane if ego_lane is None else int(ego_lane)
+        entry, exit_, ego_lane = draw_trip(rng, self.geo.n_arms, entry, exit_, ego_lane)
         self._episode += 1
 
         if self._needs_restart:
@@ -493,11 +398,11 @@ class RoundaboutEnv(gym.Env):
         self.adapter.load(
             self._route_path,
             episode_seed,
-            self._sumo_outputs(),
-            self._measure_files(),
-            log_file=self._sumo_log(),
+            self._files.sumo_outputs(self._episode),
+            self._files.measure_files(self._episode),
+            log_file=self._files.sumo_log(self._episode),
         )
-        self._populate(rng, entry, exit_, ego_lane)
+        self._n_circulating_at_start = self._start.populate(rng, entry, exit_, ego_lane)
         self._measure_begin = self.adapter.time  # [s] SUMO time of the ego's start
 
         self.entry_arm, self.exit_arm = entry, exit_
@@ -509,16 +414,12 @@ class RoundaboutEnv(gym.Env):
         self._low_speed_time = 0.0
         self._done = False
         self._collision = ("", "", "")  # (role, type, lane) of the ego's collision
-        self._hdv_caps: dict[str, float] = {}
+        self._inner_rule.reset()
         self._step_count = 0
         self._preferences = None
-        self._follow_acc = None
-        self._route = ring_path(self.geo, entry, exit_, start_on_ring=False)
-        if self._mpc is not None:
-            self._mpc.reset()
+        self.layer.reset(entry, exit_)
         raw = self.adapter.ego_raw()
         self._pending_raw = None
-        self._mpc_held_path = None
         self._ego = self.adapter.ego_state(raw, exit_arm=exit_)
         self._ego_lane = raw[_LANE] if raw else ""
         # The ego's speed over the ground is the controller's own state: SUMO's speed differs
@@ -526,8 +427,6 @@ class RoundaboutEnv(gym.Env):
         # would show jumps of +-20 % at every junction that are not physics.
         self._v_ground = self._ego.speed if self._ego is not None else 0.0
         self._neigh = self.adapter.neighbours()
-        self._planned_lane = None
-        self._last_override = None
         obs = self._observe()
         info = {
             "entry_arm": entry,
@@ -573,44 +472,24 @@ class RoundaboutEnv(gym.Env):
 
     # --- the steps of step() ----------------------------------------------------------------
 
-    def _decide(self, action: int) -> _Decided:
-        """The route plan (eqs. 32-35) and the inspector's verdict on the policy's action (Alg.
-        2), or, without the inspector, only the scene's time to collision."""
-        cfg = self.cfg
-        agent = cfg.ego_driver == "agent"
-        out = _Decided(chosen=action, applied=action)
-        if agent and cfg.planner:
-            self._replan()
-        decision = self._inspect(action) if agent else None
-        if decision is not None:
-            out.applied, out.follow_idm, out.overridden = (
-                decision.action,
-                decision.follow_idm,
-                decision.overridden,
-            )
-            out.min_ttc = decision.min_ttc_s
-            if out.overridden:
-                ego = self._ego
-                self._last_override = OverrideMark(
-                    self._sim_time, ego.x, ego.y, action, out.applied, out.follow_idm
-                )
-        elif self._ego is not None:
-            from kdqn_sumo.safety.ttc import time_to_collision
-
-            out.min_ttc = time_to_collision(
-                self._ego_record(), self._neigh, self.geo, self.inspector_config
-            )
+    def _decide(self, action: int) -> Decision:
+        """The safety layer's decision (the route plan, the planner's lane and the inspector's
+        verdict on the policy's action, with the policy's preferences), or, without the
+        inspector, only the scene's time to collision."""
+        out = self.layer.decide(
+            action, self._ego, self._neigh, preferences=self._preferences,
+            target_speed=self.cfg.target_speeds[self._target_idx], entry_arm=self.entry_arm,
+            time_s=self._sim_time,
+        )  # fmt: skip
         self._preferences = None
-        self._follow_acc = None
         return out
 
-    def _simulate(self, decided: _Decided) -> _Simulated:
+    def _simulate(self, decided: Decision) -> _Simulated:
         """Apply the action, then ``decision_period`` SUMO steps with the low-level controller
         (the MPC, the IDM following or the target speed), until a collision, the arrival, or
         the ego's removal."""
         cfg = self.cfg
         agent = cfg.ego_driver == "agent"
-        self._mpc_solves = 0
         sim = _Simulated(v_target=cfg.target_speeds[self._target_idx], v_start=self._v_ground)
         speeds = sim.speeds
         try:
@@ -619,14 +498,23 @@ class RoundaboutEnv(gym.Env):
             if agent and not decided.follow_idm:
                 sim.lane_change = self._apply_action(decided.applied)
             sim.v_target = v_target = cfg.target_speeds[self._target_idx]
-            self._apply_inner_lane_rule()  # once per decision, on the states read at its start
+            # the HDVs' inner-lane rule, once per decision, on the states read at its start
+            self._inner_rule.apply([*self._neigh, self._ego], self.adapter.set_hdv_speed)
             for _ in range(cfg.decision_period):
                 if agent:
-                    a, fell_back = self._control(v_target, decided.follow_idm)
+                    a, fell_back = self.layer.command(
+                        v_target, decided.follow_idm, step=self._step_count, ego=self._ego,
+                        neighbours=self._neigh, v_ground=self._v_ground,
+                        read_scene=self._read_scene,
+                    )  # fmt: skip
                     sim.mpc_fallbacks += fell_back
                     self._v_ground = max(0.0, self._v_ground + a * self.dt)
                     if cfg.world == "physical":
-                        self._v_ground = self._within_lane_limit(self._v_ground)
+                        self._v_ground = lane_limited_speed(
+                            self._v_ground, self.adapter.lanes.get(self._ego_lane),
+                            self.adapter.ego_limits_ahead(self._ego_lane),
+                            cfg.ego_decel_max, self.dt,
+                        )  # fmt: skip
                     self.adapter.set_ego_speed(self._v_ground, self._ego_lane)
                 self.adapter.step()
                 self._sim_time += self.dt
@@ -703,7 +591,7 @@ class RoundaboutEnv(gym.Env):
         return terminated, truncated
 
     def _info(
-        self, decided: _Decided, sim: _Simulated, rewards: dict[str, float], v: float
+        self, decided: Decision, sim: _Simulated, rewards: dict[str, float], v: float
     ) -> dict[str, Any]:
         agent = self.cfg.ego_driver == "agent"
         speeds = sim.speeds
@@ -717,15 +605,15 @@ class RoundaboutEnv(gym.Env):
             "inspector_override": decided.overridden,
             "mpc_fallback": sim.mpc_fallbacks > 0,
             "mpc_fallbacks_step": sim.mpc_fallbacks,
-            "mpc_solves_step": self._mpc_solves,
+            "mpc_solves_step": self.layer.mpc_solves,
             "lane_change": sim.lane_change,
             "action_chosen": decided.chosen,
             "action_applied": decided.applied,
-            "action_executed": self._executed(
-                decided.chosen, decided.applied, decided.follow_idm, sim.v_start
-            )
-            if agent
-            else decided.chosen,
+            "action_executed": (
+                decided.executed(self._v_ground - sim.v_start, self.cfg.meta_action_dv)
+                if agent
+                else decided.chosen
+            ),
             "follow_idm": decided.follow_idm,
             "target_speed": sim.v_target,
             "min_ttc_s": decided.min_ttc if math.isfinite(decided.min_ttc) else None,
@@ -744,7 +632,8 @@ class RoundaboutEnv(gym.Env):
         if sim.arrived:
             info["travel_time_s"] = self._sim_time
         if self._done and self.cfg.traffic_measures and not sim.end_reason.startswith("sumo_error"):
-            info["traffic"] = self._traffic()  # SUMO's edge data of the episode
+            # SUMO's edge data of the episode
+            info["traffic"] = self._files.traffic(self.adapter, self._measure_begin)
         return info
 
     def render(self) -> np.ndarray | None:
@@ -778,100 +667,29 @@ class RoundaboutEnv(gym.Env):
                 poses = self.adapter.vehicle_poses()
             except (*CommandError, SimulationError):
                 poses = []  # nothing to draw from a failed simulation but the network
-        route = tuple(self._route) if getattr(self, "_route", None) else ()
-        lane = self._planned_lane
         cfg = self.cfg
         return Scene(
             time_s=getattr(self, "_sim_time", 0.0),
             vehicles=tuple(poses),
             ego_id=EGO_ID,
-            planned_edges=route,
-            planned_lane=lane,
-            override=self._last_override,
+            planned_edges=tuple(self.layer.route or ()),
+            planned_lane=self.layer.planned_lane,
+            override=self.layer.last_override,
             target_speed=cfg.target_speeds[self._target_idx] if not self._done else None,
             title=f"{cfg.mode} mode, episode {max(self._episode, 0)}",
             view=self.adapter.gui_view,  # the GUI's view: the ring and the ego's start
         )
 
-    def _within_lane_limit(self, v: float) -> float:
-        """The physical world's speed limits for the ego: its lane's limit (over the ground),
-        and the next two lanes' ones anticipated, reached braking at half of ``ego_decel_max``
-        (v^2 <= v_next^2 + 2 b d, as SUMO's HDVs anticipate them); above that it brakes at up to
-        ``ego_decel_max``."""
-        info = self.adapter.lanes.get(self._ego_lane)
-        cap = info.max_ground_speed if info is not None else math.inf
-        b = 0.5 * self.cfg.ego_decel_max  # [m/s^2]
-        for dist, limit in self.adapter.ego_limits_ahead(self._ego_lane):
-            cap = min(cap, math.sqrt(limit * limit + 2.0 * b * dist))
-        return v if v <= cap else max(cap, v - self.cfg.ego_decel_max * self.dt)
-
-    def _executed(self, chosen: int, applied: int, follow_idm: bool, v_start: float) -> int:
-        """The action the learners record: the one applied (the inspector may have replaced
-        the policy's), or while following IDM the meta-action the decision amounts to."""
-        if not follow_idm:
-            return applied
-        dv = self._v_ground - v_start  # [m/s] over the decision
-        if dv <= -self.cfg.meta_action_dv:
-            return SLOWER
-        return FASTER if dv >= self.cfg.meta_action_dv else IDLE
-
     def close(self) -> None:
         self.adapter.close()
         self._done = True
-        if getattr(self, "_route_dir", None) is not None:
-            self._route_dir.cleanup()
-            self._route_dir = None
+        if getattr(self, "_files", None) is not None:
+            self._files.cleanup()
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
 
     # --- internals --------------------------------------------------------------------------
-
-    def _measure_files(self) -> tuple[Path, ...]:
-        """The additional file of this episode's edge data (kept beside SUMO's outputs when they
-        are kept), or nothing without ``traffic_measures``."""
-        if not self.cfg.traffic_measures:
-            return ()
-        from kdqn_sumo.world import traffic
-
-        work = Path(self._route_dir.name)
-        if self.cfg.sumo_output_dir:
-            prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-            self._edge_data = Path(f"{prefix}_edgedata.xml")
-        else:
-            self._edge_data = work / "edgedata.xml"
-        add = work / "measures.add.xml"
-        period = self.cfg.decision_period * self.cfg.step_length  # [s] one interval a decision
-        edges = (*traffic.ring_edges(self.geo), *traffic.entry_edges(self.geo))
-        add.write_text(traffic.edge_data_additional(self._edge_data.resolve(), edges, period))
-        return (add,)
-
-    def _traffic(self) -> dict[str, float] | None:
-        """SUMO's measures of the episode so far (its whole intervals), or None."""
-        from kdqn_sumo.world import traffic
-
-        if not hasattr(self, "_ring_lengths"):
-            self._ring_lengths = {
-                e: self.adapter.lane_length(f"{e}_0") for e in traffic.ring_edges(self.geo)
-            }
-        m = traffic.read_measures(
-            self._edge_data, self._ring_lengths, traffic.entry_edges(self.geo),
-            begin_s=self._measure_begin,
-        )  # fmt: skip
-        return None if m is None else m.as_dict()
-
-    def _sumo_log(self) -> Path | None:
-        """SUMO's messages of this episode (warnings on) beside its outputs, or None (off)."""
-        if not self.cfg.sumo_output_dir:
-            return None
-        prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-        return Path(f"{prefix}{SUMO_LOG_SUFFIX}")
-
-    def _sumo_outputs(self) -> dict[str, Path] | None:
-        if not self.cfg.sumo_output_dir:
-            return None
-        prefix = episode_output_prefix(self.cfg.sumo_output_dir, self._episode)
-        return {kind: Path(f"{prefix}_{kind}.xml") for kind in SUMO_OUTPUT_KINDS}
 
     def _where(self) -> dict[str, Any]:
         """``ego_xy``: the ego's position [m] (SUMO's, its front bumper; the last known one once
@@ -883,89 +701,6 @@ class RoundaboutEnv(gym.Env):
             "sumo_time_s": round(self.adapter.output_time, 6),
         }
 
-    def _populate(self, rng: np.random.Generator, entry: int, exit_: int, ego_lane: int) -> None:
-        """Insert the circulating HDVs, warm up, then insert the ego on its entrance."""
-        cfg, ad = self.cfg, self.adapter
-        scen = cfg.scenario
-        if not hasattr(self, "_circuits"):
-            self._circuits = ad.ring_circuits(self.geo.n_arms)
-        lengths = {
-            lane: [sum(ln for _, ln in seg) for seg in segs]
-            for lane, segs in self._circuits.items()
-        }
-        spawns = sample_circulating(rng, scen, self.geo, lengths, scen.min_spacing)
-        # Each HDV's desired speed on the ring (SUMO's: its speed factor times the lane's limit,
-        # the lowest on its lane's circuit), and the speed its gap allows at the start.
-        limits = {
-            lane: min(ad.lane_info(lid).max_speed for seg in segs for lid, _ in seg)
-            for lane, segs in self._circuits.items()
-        }
-        desired = [sp.speed / self.geo.speed_limit * limits[sp.lane] for sp in spawns]
-        speeds = start_speeds(spawns, lengths, desired, cfg.idm)
-        # SUMO cannot insert vehicles into a busy ring at speed (its insertion checks need the
-        # braking distance of the follower free). So each HDV is inserted standing on its entrance,
-        # at a free spot, and then moved onto its sampled ring position at its start speed.
-        per_arm: dict[int, int] = {}
-        for k, sp in enumerate(spawns):
-            j = per_arm.get(sp.arm, 0)
-            per_arm[sp.arm] = j + 1
-            ad.add_route(f"circ{k}", sp.edges)
-            ad.add_vehicle(sp.id, f"circ{k}", HDV_TYPE, j % 2, 5.0 + 8.0 * (j // 2), 0.0)
-        ad.step()
-        for sp, v in zip(spawns, speeds, strict=True):
-            lane_id, pos = _locate(self._circuits[sp.lane][sp.arm], sp.offset)
-            ad.move_to(sp.id, lane_id, pos, v)
-            ad.set_speed_factor(sp.id, sp.speed / self.geo.speed_limit)
-        ids = {sp.id for sp in spawns}
-        extra = float(rng.uniform(scen.warmup_min, scen.warmup_max))
-        for _ in range(max(1, round(extra / self.dt))):
-            ad.step()
-        present = set(ad.vehicle_ids())
-        self._n_circulating_at_start = len(ids & present)
-        # The ego, ego_start_distance before the end of its entrance. HDVs in its way are
-        # removed: from 15 m ahead back to 60 m behind (a follower at 20 m/s needs that much room
-        # for SUMO to insert the ego in front of it).
-        in_edge = f"in{entry}"
-        pos = ad.lane_length(f"{in_edge}_0") - cfg.ego_start_distance
-        for vid, p in ad.vehicles_on(in_edge):
-            if pos - 60.0 < p < pos + 15.0:
-                ad.remove(vid)
-        # "max": the highest safe speed, so a queue ahead delays nothing; then capped at the
-        # configured initial speed (the ego starts at min(initial speed, safe speed)).
-        ad.add_vehicle(EGO_ID, route_id(entry, exit_), EGO_TYPE, ego_lane, pos, "max")
-        for _ in range(50):  # SUMO retries a pending insertion every step
-            ad.step()
-            if EGO_ID in ad.vehicle_ids():
-                break
-        else:
-            raise SimulationError("the ego could not be inserted within 5 s")
-        ad.setup_ego(agent_driven=cfg.ego_driver == "agent")
-        raw = ad.ego_raw()
-        # The HDVs behind the ego on its lane that could not brake comfortably for it at its
-        # start speed (the rule the circulating HDVs are placed by) were never there: removed,
-        # as those in its way are.
-        v_start = min(raw[_SPEED], cfg.ego_initial_speed) if raw is not None else 0.0
-        lead_v, extra = v_start, 0.0  # the nearest kept vehicle ahead: speed, gap added [m]
-        for vid, gap, v, v_desired in ad.followers(EGO_ID, EGO_FOLLOWER_CHECK_M):
-            if v > start_speed(gap + extra, lead_v, v_desired, cfg.idm) + 1e-6:
-                ad.remove(vid)  # the next one follows from further back
-                extra += gap + VEHICLE_LENGTH
-            else:
-                lead_v, extra = v, 0.0
-        if raw is not None and raw[_SPEED] > cfg.ego_initial_speed:
-            # Placed at the initial speed, as the HDVs are (no braking from SUMO's insertion
-            # speed in one step, which SUMO reads as 150 m/s^2 of emergency braking).
-            ad.set_current_speed(EGO_ID, cfg.ego_initial_speed)
-            if cfg.ego_driver == "agent":
-                ad.set_ego_speed(cfg.ego_initial_speed, raw[_LANE])
-            ad.step()
-
-    def _inspect(self, action: int):
-        """The safety-efficiency layer once per decision (Alg. 1 and 2), or None when it is off."""
-        if self._inspector is None:
-            return None
-        return self._inspector(action)
-
     def _fresh_ego(self) -> VehicleState:
         """The ego's state after the last SUMO step. Within a decision the agent-driven ego's
         state is only built when the controller needs it: its speed is ``_v_ground``, its
@@ -975,49 +710,6 @@ class RoundaboutEnv(gym.Env):
             self._pending_raw = None
             self._ego = self.adapter.ego_state(raw, speed=self._v_ground, exit_arm=self.exit_arm)
         return self._ego
-
-    def _ego_record(self) -> VehicleState:
-        """The ego as the decision logic sees it: with its target outlet (set by the adapter)."""
-        return self._ego
-
-    def _inspect_with_layer(self, action: int):
-        from kdqn_sumo.safety.inspector import inspect
-        from kdqn_sumo.safety.planner import preferred_lane
-
-        ego = self._ego_record()
-        lane = (
-            preferred_lane(
-                ego, self._neigh, self.geo, self.cfg.planner_config, entry_arm=self.entry_arm
-            )
-            if self.cfg.planner
-            else None
-        )
-        self._planned_lane = lane
-        here = self.adapter.lane_info(self._ego_lane_id())
-        return inspect(
-            ego,
-            self._neigh,
-            self.geo,
-            self.inspector_config,
-            policy_action=action,
-            target_speed=self.cfg.target_speeds[self._target_idx],
-            q_values=self._preferences,
-            planner_lane=lane,
-            lane_changes=here is not None and not here.internal,
-        )
-
-    def _replan(self) -> None:
-        """The modified BFS (eqs. 32-35) on live vehicle counts; SUMO's route follows the plan."""
-        from kdqn_sumo.safety.planner import plan_route
-
-        current = self.adapter.ego_road()
-        if current.startswith(":") or current == self._target_outlet:
-            return
-        counts = self.adapter.edge_vehicle_counts([e.id for e in self.graph.edges])
-        plan = plan_route(self.graph, current, self._target_outlet, counts, self.cfg.planner_config)
-        if plan != self._route:
-            self.adapter.set_ego_route(plan)
-            self._route = plan
 
     def _apply_action(self, action: int) -> bool:
         """Apply a high-level action; returns whether a lane change was commanded."""
@@ -1042,78 +734,10 @@ class RoundaboutEnv(gym.Env):
         raw = self.adapter.ego_raw()
         return raw[_LANE] if raw else ""
 
-    def _control(self, v_target: float, follow_idm: bool) -> tuple[float, int]:
-        """Longitudinal acceleration [m/s^2] for this SUMO step, and whether the MPC fell back
-        (once per solve)."""
-        cfg = self.cfg
-        fell_back = 0
-        if follow_idm:  # the inspector's IDM following mode (Alg. 2)
-            from kdqn_sumo.safety.control import idm_follow_command
-
-            if self._follow_acc is None or self._step_count % cfg.follow_period == 0:
-                self._neigh = self.adapter.neighbours()
-                self._follow_acc = idm_follow_command(
-                    self._fresh_ego(), self._neigh, self.geo, self.inspector_config
-                )
-            a = self._follow_acc
-        elif self._mpc is not None:
-            if self._mpc.will_solve(v_target):
-                self._neigh = self.adapter.neighbours()
-                ego = self._fresh_ego()
-                self._mpc_held_path = self._mpc_path(ego)
-            res = self._mpc.control(self._ego, v_target, self._neigh, self._mpc_held_path)
-            a = res.u
-            fell_back = int(res.fallback and not res.held)
-            self._mpc_solves += int(not res.held)
-        else:
-            a = (v_target - self._v_ground) / self.dt  # the ego's speed is _v_ground
-        return min(cfg.ego_accel_max, max(-cfg.ego_decel_max, float(a))), fell_back
-
-    def _mpc_path(self, ego: VehicleState):
-        """The lane the MPC's prediction follows: the ring lane, or the straight arm; on an
-        approach, the ring lane it feeds once the ego is within the MPC's look-ahead of it."""
-        from kdqn_sumo.safety.mpc import PathSpec
-
-        if ego.road is Road.RING and ego.ring_lane is not None:
-            return PathSpec.ring(
-                self.geo.lane_radius(ego.ring_lane), leave_s=self._ring_left_in(ego)
-            )
-        if ego.road is Road.APPROACH:
-            lane = min(max(ego.lane_index, 0), 1)
-            reach = ego.speed * self.mpc_config.n_p * self.mpc_config.dt
-            if ego.radius - self.geo.lane_radius(lane) < reach:
-                return PathSpec.ring(self.geo.lane_radius(lane))
-        return PathSpec.straight(ego.x, ego.y, ego.heading)
-
-    def _ring_left_in(self, ego: VehicleState) -> float:
-        """How far [m] along its ring lane the ego drives before its exit leaves that lane
-        (where the inspector's prediction starts its exit connection)."""
-        from kdqn_sumo.safety.prediction import port_geometry
-        from kdqn_sumo.world.geometry import ccw_delta
-
-        if ego.exit_arm is None or ego.ring_lane is None:
-            return math.inf
-        icfg = self.inspector_config
-        ports = port_geometry(
-            self.geo, icfg.port_end_distance, icfg.entry_join_deg, icfg.exit_split_deg
-        )
-        d = ccw_delta(math.atan2(ego.y, ego.x), ports.split[ego.exit_arm][ego.ring_lane])
-        return 0.0 if d > 1.5 * math.pi else self.geo.lane_radius(ego.ring_lane) * d
-
-    def _apply_inner_lane_rule(self) -> None:
-        """The paper's inner-lane following rule for the HDVs (Sec. IV-A)."""
-        vehicles = [*self._neigh, self._ego]
-        caps = inner_lane_speed_caps(vehicles, self.geo, self.cfg.inner_rule_lookahead)
-        speeds = {v.id: v.speed for v in vehicles}
-        present = set(speeds)
-        new: dict[str, float] = {}
-        for vid, cap in caps.items():
-            if cap < speeds[vid]:
-                new[vid] = cap
-                self.adapter.set_hdv_speed(vid, cap)
-        for vid in (self._hdv_caps.keys() - new.keys()) & present:
-            self.adapter.set_hdv_speed(vid, -1.0)
-        self._hdv_caps = new
+    def _read_scene(self) -> tuple[VehicleState, list[VehicleState]]:
+        """The ego and its neighbours read afresh (for the layer's new command)."""
+        self._neigh = self.adapter.neighbours()
+        return self._fresh_ego(), self._neigh
 
     def _leader(self) -> tuple[float | None, float]:
         """(gap [m], speed [m/s]) of the vehicle ahead of the ego on its route, if any."""
@@ -1124,65 +748,7 @@ class RoundaboutEnv(gym.Env):
         return lead[1], speed
 
     def _observe(self) -> np.ndarray:
-        cfg = self.cfg
-        ego = self._ego
-        obs = np.zeros(self.observation_space.shape, dtype=np.float32)
-        if ego is None:
-            return obs
-        s = self._position_scale
-        target = self.geo.arm_angle(self.exit_arm)
-        remaining = self.geo.remaining_route(ego.x, ego.y, ego.road, ego.arm, self.exit_arm)
-        obs[0:EGO_FEATURES] = (
-            ego.x / s,
-            ego.y / s,
-            ego.speed / cfg.v_max,
-            math.cos(ego.heading),
-            math.sin(ego.heading),
-            remaining / cfg.route_scale,
-            math.cos(target),
-            math.sin(target),
-        )
-        ch, sh = math.cos(ego.heading), math.sin(ego.heading)
-        near = sorted(
-            ((ego.distance_to(n), n) for n in self._neigh),
-            key=lambda t: t[0],
-        )
-        if cfg.observe_lane:
-            obs[EGO_FEATURES] = _lane_feature(ego)
-        row = self._ego_features
-        for d, n in near[: cfg.n_neighbours]:
-            if d > cfg.obs_range:
-                break
-            dx, dy = n.x - ego.x, n.y - ego.y
-            obs[row : row + 5] = (
-                1.0,
-                (dx * ch + dy * sh) / cfg.obs_range,
-                (-dx * sh + dy * ch) / cfg.obs_range,
-                (n.speed - ego.speed) / cfg.v_max,
-                wrap_angle(n.heading - ego.heading) / math.pi,
-            )
-            row += 5
-        np.clip(obs, -1.0, 1.0, out=obs)
-        return obs
-
-
-def _lane_feature(ego: VehicleState) -> float:
-    """``observe_lane``: 0 on the right entrance / outlet lane or the outer ring lane, 1 on the
-    left / inner one (SUMO's lane index on the ring's junction lanes, where ``ring_lane`` is not
-    known)."""
-    if ego.road is Road.RING and ego.ring_lane is not None:
-        return float(ego.ring_lane)
-    return float(min(max(ego.lane_index, 0), 1))
-
-
-def _locate(segment: list[tuple[str, float]], offset: float) -> tuple[str, float]:
-    """(lane id, position) at ``offset`` [m] along a ring segment's lanes."""
-    for lane_id, length in segment:
-        if offset < length:
-            return lane_id, offset
-        offset -= length
-    lane_id, length = segment[-1]
-    return lane_id, max(0.0, length - 0.1)
+        return self._observer.observe(self._ego, self._neigh, self.exit_arm)
 
 
 __all__ = [

@@ -110,8 +110,7 @@ from itertools import chain
 
 import numpy as np
 
-from kdqn_sumo.safety.control import PidSpeedController, target_speed_acceleration
-from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.mpc_casadi import (
     N_PATH,
     N_VEH,
@@ -134,6 +133,7 @@ from kdqn_sumo.safety.mpc_problem import (
     select_neighbours,
 )
 from kdqn_sumo.safety.prediction import Forecast, path_of, port_geometry, positions
+from kdqn_sumo.safety.speed_control import PidSpeedController, target_speed_acceleration
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
 from kdqn_sumo.world.records import Road, VehicleState
@@ -314,9 +314,9 @@ class MpcController:
 
         Warm start: the previous solution shifted by one MPC period (primal and dual), when it
         still keeps D_safe (see :meth:`_initial_guess`). ``forecast``: the layer's prediction of
-        the same instant (:class:`~kdqn_sumo.safety.prediction.Forecast` built with this
-        controller's geometry and prediction config), whose neighbour paths are then read
-        instead of made again.
+        the same instant (:class:`~kdqn_sumo.safety.prediction.Forecast`), whose neighbour paths
+        are then read instead of made again (used only if it has this controller's geometry and
+        prediction configuration).
         """
         t0 = time.perf_counter()
         cfg = self.cfg
@@ -479,6 +479,8 @@ class MpcController:
         # (predict: a neighbour leaving by the ego's outlet is predicted on round the ring)
         same_exit = ego.exit_arm if is_ring else None
         geo, pc, ports, road = self.geometry, self.prediction, self._ports, ROAD_CODE
+        if forecast is not None and not (forecast.cfg == pc and forecast.geometry == geo):
+            forecast = None  # (another model's paths)
         found: list[tuple[float, int]] = []  # (distance now, index) of those that matter
         tracks: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # (copied when several calls)
         several = len(neighbours) > SLOTS

@@ -13,7 +13,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from kdqn_sumo.safety.inspector import InspectorConfig
+from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.prediction import Forecast, Paths, evaluate_paths, overlaps
 from kdqn_sumo.world.geometry import RoundaboutGeometry
 from kdqn_sumo.world.records import VehicleState
