@@ -28,7 +28,7 @@ from kdqn_sumo.safety.control import idm_follow_command
 from kdqn_sumo.safety.inspector import InspectorDecision, inspect
 from kdqn_sumo.safety.mpc import MpcConfig, MpcController, PathSpec
 from kdqn_sumo.safety.planner import PlannerConfig, RoadGraph, plan_route, preferred_lane
-from kdqn_sumo.safety.prediction import port_geometry
+from kdqn_sumo.safety.prediction import Forecast, port_geometry
 from kdqn_sumo.safety.ttc import time_to_collision
 from kdqn_sumo.world.geometry import RoundaboutGeometry, ccw_delta
 from kdqn_sumo.world.idm import IdmConfig
@@ -146,6 +146,9 @@ class SafetyLayer:
         self.mpc_solves = 0  # the MPC's solves in this decision (held results not counted)
         self._follow_acc: float | None = None  # [m/s^2] the IDM following's held command
         self._mpc_held_path: PathSpec | None = None  # the lane of the MPC's last solve
+        # The prediction of the scene last read (ego, neighbours, its Forecast): made once and
+        # read by the inspector, the min-TTC metric, the IDM following and the MPC alike.
+        self._forecast: tuple[VehicleState, Sequence[VehicleState], Forecast] | None = None
 
     @classmethod
     def for_ego(
@@ -206,8 +209,21 @@ class SafetyLayer:
         if self.mpc is not None:
             self.mpc.reset()
         self._mpc_held_path = None
+        self._forecast = None
         self.planned_lane = None
         self.last_override = None
+
+    def forecast(self, ego: VehicleState, neighbours: Sequence[VehicleState]) -> Forecast:
+        """The prediction of this scene (:class:`~kdqn_sumo.safety.prediction.Forecast`),
+        made once per scene read: the same ``ego`` and ``neighbours`` objects (the adapter's
+        of one SUMO step) get the same forecast, e.g. the inspector's at the decision and the
+        IDM following's or the MPC's first command after it."""
+        held = self._forecast
+        if held is not None and held[0] is ego and held[1] is neighbours:
+            return held[2]
+        fc = Forecast(ego, neighbours, self.geo, self.inspector_config)
+        self._forecast = (ego, neighbours, fc)
+        return fc
 
     # --- once per decision ------------------------------------------------------------------
 
@@ -250,7 +266,10 @@ class SafetyLayer:
                     time_s, ego.x, ego.y, action, out.applied, out.follow_idm
                 )
         elif ego is not None:
-            out.min_ttc = time_to_collision(ego, neighbours, self.geo, self.inspector_config)
+            out.min_ttc = time_to_collision(
+                ego, neighbours, self.geo, self.inspector_config,
+                forecast=self.forecast(ego, neighbours),
+            )  # fmt: skip
         self._follow_acc = None
         self.mpc_solves = 0
         return out
@@ -285,6 +304,7 @@ class SafetyLayer:
             q_values=preferences,
             planner_lane=lane,
             lane_changes=here is not None and not here.internal,
+            forecast=self.forecast(ego, neighbours),
         )
 
     def _replan(self) -> None:
@@ -331,14 +351,17 @@ class SafetyLayer:
             if self._follow_acc is None or step % self.follow_period == 0:
                 ego, neighbours = read_scene()
                 self._follow_acc = idm_follow_command(
-                    ego, neighbours, self.geo, self.inspector_config
-                )
+                    ego, neighbours, self.geo, self.inspector_config,
+                    forecast=self.forecast(ego, neighbours),
+                )  # fmt: skip
             a = self._follow_acc
         elif self.mpc is not None:
+            forecast = None
             if self.mpc.will_solve(v_target):
                 ego, neighbours = read_scene()
                 self._mpc_held_path = self._mpc_path(ego)
-            res = self.mpc.control(ego, v_target, neighbours, self._mpc_held_path)
+                forecast = self.forecast(ego, neighbours)
+            res = self.mpc.control(ego, v_target, neighbours, self._mpc_held_path, forecast)
             a = res.u
             fell_back = int(res.fallback and not res.held)
             self.mpc_solves += int(not res.held)

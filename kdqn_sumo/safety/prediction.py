@@ -532,7 +532,10 @@ class Forecast:
     first read. A forecast belongs to one snapshot: build a new one after a SUMO step.
     """
 
-    __slots__ = ("ego", "geometry", "cfg", "ports", "nbs", "t", "_hyps", "_paths", "_samples")
+    __slots__ = (
+        "ego", "geometry", "cfg", "ports", "t", "_neighbours", "_nbs", "_hyps", "_paths",
+        "_samples",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -545,11 +548,19 @@ class Forecast:
         self.ports = port_geometry(
             geometry, cfg.port_end_distance, cfg.entry_join_deg, cfg.exit_split_deg
         )
-        self.nbs = near(ego, neighbours, cfg.d_safe)  # those within D_safe
         self.t = sample_times(cfg)  # (K,) [s]
+        self._neighbours = neighbours
+        self._nbs: list[VehicleState] | None = None
         self._hyps: list[Hypothesis] | None = None
         self._paths: dict[tuple[str, int, int | None], tuple[float, ...]] = {}
         self._samples: NeighbourSamples | None = None
+
+    @property
+    def nbs(self) -> list[VehicleState]:
+        """The neighbours within ``d_safe`` of the ego (those the inspector predicts)."""
+        if self._nbs is None:
+            self._nbs = near(self.ego, self._neighbours, self.cfg.d_safe)
+        return self._nbs
 
     @property
     def hyps(self) -> list[Hypothesis]:

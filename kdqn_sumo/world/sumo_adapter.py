@@ -50,7 +50,8 @@ log = logging.getLogger(__name__)
 EGO_ID = "ego"
 SPEED_MODE_EGO = 32  # all of SUMO's speed checks off: the agent's commands are applied as given
 LANE_CHANGE_MODE_EGO = 0  # no own lane changes; requested ones executed without safety checks
-MOVE_REASON = libsumo.MOVE_NORMAL  # moveTo as driving: SUMO's detectors (edge data) count the moved vehicle
+# moveTo as driving: SUMO's detectors (edge data) count the moved vehicle
+MOVE_REASON = libsumo.MOVE_NORMAL
 
 _EGO_VARS = (
     libsumo.VAR_POSITION,
