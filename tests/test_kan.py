@@ -6,6 +6,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -18,6 +19,8 @@ from kdqn_sumo.learning.kan import (
     KANLinear,
     _change_of_basis,
     _KANFunction,
+    _rank_weight,
+    _ranks,
     cox_de_boor,
     pairwise_abs_diff_sum,
     share_groups,
@@ -264,6 +267,75 @@ def test_regularizer_value_and_gradient_match_eq8() -> None:
     (g_fast,) = torch.autograd.grad(r, theta)
     (g_naive,) = torch.autograd.grad(naive, theta)
     assert torch.allclose(g_fast, g_naive)
+
+
+def _ranks_by_numpy_scatter(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """The ranks as the regularizer computed them before (numpy scatter of np.argsort)."""
+    a = np.moveaxis(x.detach().numpy(), dim, -1)
+    n = a.shape[-1]
+    order = np.argsort(a, axis=-1).reshape(-1, n)
+    rows = order.shape[0]
+    ranks = np.empty(rows * n, dtype=np.float32)
+    ranks[(order + n * np.arange(rows)[:, None]).ravel()] = np.tile(
+        np.arange(n, dtype=np.float32), rows
+    )
+    ranks = np.moveaxis(ranks.reshape(a.shape), -1, dim)
+    return torch.from_numpy(np.ascontiguousarray(ranks)).to(x.dtype)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_ranks_keep_numpys_order_of_ties(dtype: torch.dtype) -> None:
+    """Shared neurons are tied; their ranks (numpy's order of equal elements) reach the last
+    bits of R and of its gradient, so they must not change."""
+    g = torch.Generator().manual_seed(9)
+    tied = share_groups(torch.randn(8, 35, 64, generator=g, dtype=dtype), 4)
+    for x, dim in ((tied, -1), (torch.randn(8, 64, 5, generator=g, dtype=dtype), -1), (tied, 1)):
+        ref = _ranks_by_numpy_scatter(x, dim)
+        assert torch.equal(_ranks(x, dim), ref)
+        n = x.shape[dim]
+        assert torch.equal(_rank_weight(x, dim), 2.0 * (2.0 * ref - (n - 1)))
+        assert _rank_weight(x, dim).dtype == dtype
+
+
+@pytest.mark.parametrize(
+    ("widths", "share", "lambdas", "dtype"),
+    [
+        ((35, 64, 5), 4, (1e-5, 1e-6), torch.float32),
+        ((35, 64, 5), 4, (1e-5, 1e-6), torch.float64),
+        ((5, 12, 6, 3), 3, (1e-2, 1e-3), torch.float32),
+        ((5, 8, 3), 1, (0.0, 1e-3), torch.float32),
+        ((5, 8, 3), 2, (1e-3, 0.0), torch.float64),
+    ],
+)
+def test_closed_form_regularization_gradient_equals_autograd_bit_for_bit(
+    widths: tuple[int, ...], share: int, lambdas: tuple[float, float], dtype: torch.dtype
+) -> None:
+    cfg = KanConfig(lambda1=lambdas[0], lambda2=lambdas[1], share_group_size=share)
+    nets = [KAN(widths, cfg, generator=torch.Generator().manual_seed(2)).to(dtype) for _ in "ab"]
+    with torch.no_grad():  # unshared, spread coefficients (sharing is applied in the forward)
+        for layer_a, layer_b in zip(nets[0].layers, nets[1].layers, strict=True):
+            noise = torch.randn(layer_a.flat.shape, generator=torch.Generator().manual_seed(3))
+            layer_a.flat.add_(noise.to(dtype))
+            layer_b.flat.copy_(layer_a.flat)
+    x = torch.randn(16, widths[0], generator=torch.Generator().manual_seed(4), dtype=dtype)
+    ref, fast = nets
+    r_ref = ref(x).square().mean() + ref.regularization()
+    r_ref.backward()
+    loss = fast(x).square().mean()
+    loss.backward()
+    r_fast = loss.detach() + fast.add_regularization_grad_()
+    assert torch.equal(r_ref.detach(), r_fast)
+    for p_ref, p_fast in zip(ref.parameters(), fast.parameters(), strict=True):
+        assert torch.equal(p_ref.grad, p_fast.grad)
+    # without the training forward before it (no shared theta to reuse), and into no gradient
+    for net in nets:
+        net.zero_grad(set_to_none=True)
+    ref.regularization().backward()
+    with torch.no_grad():
+        fast.layers[0].flat.add_(0.0)  # a new version: the forward's shared theta is stale
+    assert torch.equal(ref.regularization().detach(), fast.add_regularization_grad_())
+    for p_ref, p_fast in zip(ref.parameters(), fast.parameters(), strict=True):
+        assert torch.equal(p_ref.grad, p_fast.grad)
 
 
 def test_network_regularization_sums_layers() -> None:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from kdqn_sumo.learning.kan import KAN
+from kdqn_sumo.learning.kan import KAN, KanConfig
 from kdqn_sumo.learning.learner import (
     MLP,
     DQNAgent,
@@ -190,6 +190,67 @@ def test_kan_regularization_enters_the_loss() -> None:
     assert float(with_r.gradient_step(batch)) == pytest.approx(
         float(plain.gradient_step(batch)) + expected_r, rel=1e-5
     )
+
+
+def _same_agent_in(dtype: torch.dtype, agent: DQNAgent) -> DQNAgent:
+    """``agent`` with its networks (and a fresh optimizer) in ``dtype``."""
+    agent.q_net.to(dtype)
+    agent.target_net.to(dtype)
+    agent._params = list(agent.q_net.parameters())
+    agent.optimizer = torch.optim.Adam(agent._params, lr=agent.cfg.lr, fused=True)
+    return agent
+
+
+@pytest.mark.parametrize(
+    ("cfg", "dtype", "obs_dim", "n_actions"),
+    [
+        (preset("paper", "kdqn"), torch.float32, 35, 5),
+        (preset("paper", "kdqn"), torch.float64, 35, 5),
+        (  # a group size that is not a power of two (mean's backward divides by 3)
+            LearnerConfig(
+                hidden=(12, 6),
+                lr=1e-2,
+                kan=KanConfig(lambda1=1e-3, lambda2=1e-4, share_group_size=3, spline_order=2),
+            ),
+            torch.float32,
+            7,
+            4,
+        ),
+    ],
+    ids=["paper-float32", "paper-float64", "group3-float32"],
+)
+def test_closed_form_regularization_gradient_is_bit_identical_to_autograd(
+    cfg: LearnerConfig, dtype: torch.dtype, obs_dim: int, n_actions: int
+) -> None:
+    """The gradient step adds R(theta)'s closed-form gradient after the loss's backward; the
+    reference backpropagates R(theta) (``KAN.regularization``). Losses, (clipped) gradients
+    and parameters after every Adam step are equal bit for bit, not only close."""
+    agents = [
+        _same_agent_in(dtype, DQNAgent(obs_dim, n_actions, "kdqn", cfg, seed=7)) for _ in range(2)
+    ]
+    reference, fast = agents
+    reference._autograd_regularization = True
+    assert fast._regularized and not fast._autograd_regularization
+    start = fast._params[0].detach().clone()
+    g = torch.Generator().manual_seed(11)
+    b = 32
+    for step in range(20):
+        batch = ReplayBatch(
+            torch.randn(b, obs_dim, generator=g, dtype=dtype),
+            torch.randint(0, n_actions, (b,), generator=g),
+            torch.randn(b, generator=g, dtype=dtype),
+            torch.randn(b, obs_dim, generator=g, dtype=dtype),
+            (torch.rand(b, generator=g) < 0.1).to(dtype),
+        )
+        losses = [agent.gradient_step(batch) for agent in agents]
+        assert torch.equal(losses[0], losses[1]), step
+        for p_ref, p_fast in zip(reference._params, fast._params, strict=True):
+            assert torch.equal(p_ref.grad, p_fast.grad), step
+            assert torch.equal(p_ref, p_fast), step
+        if step % 5 == 4:
+            for agent in agents:
+                hard_update(agent.target_net, agent.q_net)
+    assert not torch.equal(fast._params[0], start)  # the parameters did move
 
 
 class _PreferenceEnv(gym.Env):

@@ -47,8 +47,11 @@ bookkeeping than in arithmetic, so the code is organised to issue few of them:
   backward). The first layer's input needs no gradient, so none of that is computed there.
   The node is once differentiable; :meth:`KAN.forward_autograd` is the same function from
   plain differentiable ops (the tests' reference, gradchecked against the node). Sharing
-  (eq. 9) runs inside the node (the group mean is its own adjoint); the regularizer (eq. 8)
-  is ordinary autograd on ``theta``.
+  (eq. 9) runs inside the node (the group mean is its own adjoint). The regularizer (eq. 8)
+  has a closed-form gradient (``lambda1 sign(th) + lambda2 w``, ``w`` its constant rank
+  weights, through the sharing's adjoint), which :meth:`KAN.add_regularization_grad_` adds
+  into the gradient after the loss's backward, without autograd, reusing the forward's shared
+  theta; :meth:`KAN.regularization` is the same R as ordinary autograd (the tests' reference).
 * Parameters: each layer's ``theta, beta, alpha, bias`` are views of *one* packed parameter
   ``flat``, so Adam, gradient clipping, ``zero_grad`` and gradient accumulation handle two
   tensors for the Q-network instead of eight (fewer Python iterations and kernel launches;
@@ -251,32 +254,55 @@ def _change_of_basis(grid_size: int, spline_order: int) -> tuple[np.ndarray, np.
 # Regularization (eq. 8) and sharing (eq. 9)
 
 
-def _ranks(x: Tensor, dim: int) -> Tensor:
-    """Position of every element in the ascending order of its row along ``dim`` (no grad).
+def _argsort_rows(x: Tensor, dim: int) -> Tensor:
+    """``argsort`` of every row along ``dim``, moved to the last dim: ``(..., n)`` int64.
 
-    numpy's argsort: an order of magnitude faster than ``torch.sort`` on many short rows.
+    numpy's argsort (quicksort): an order of magnitude faster than ``torch.sort`` on many short
+    rows. Its order of *equal* elements is the one the regularizer has always used (shared
+    neurons are tied), and their ranks reach the last bits of R and of its gradient: keep it.
     """
     a = np.moveaxis(x.detach().cpu().numpy(), dim, -1)
-    n = a.shape[-1]
-    order = np.argsort(a, axis=-1).reshape(-1, n)  # (rows, n)
-    rows = order.shape[0]
-    ranks = np.empty(rows * n, dtype=np.float32)
-    ranks[(order + n * np.arange(rows)[:, None]).ravel()] = np.tile(
-        np.arange(n, dtype=np.float32), rows
-    )
-    ranks = np.moveaxis(ranks.reshape(a.shape), -1, dim)
-    return torch.from_numpy(np.ascontiguousarray(ranks)).to(device=x.device, dtype=x.dtype)
+    return torch.from_numpy(np.argsort(a, axis=-1))
 
 
-def pairwise_abs_diff_sum(x: Tensor, dim: int = -1) -> Tensor:
+@functools.cache
+def _scatter_table(n: int, dtype: torch.dtype, weights: bool) -> Tensor:
+    """``0 .. n-1`` (``weights=False``) or ``2 (2k - n + 1)`` (``weights=True``), k = 0 .. n-1:
+    the rank, resp. the pairwise weight, of the element at sorted position k (exact integers)."""
+    k = torch.arange(n, dtype=torch.float32).to(dtype)
+    return 2.0 * (2.0 * k - (n - 1)) if weights else k
+
+
+def _scatter_ranked(x: Tensor, dim: int, weights: bool) -> Tensor:
+    order = _argsort_rows(x, dim)
+    table = _scatter_table(order.shape[-1], x.dtype, weights).expand(order.shape)
+    out = torch.empty(order.shape, dtype=x.dtype).scatter_(-1, order, table)
+    if dim not in (-1, x.dim() - 1):
+        out = out.movedim(-1, dim).contiguous()
+    return out.to(device=x.device)
+
+
+def _ranks(x: Tensor, dim: int) -> Tensor:
+    """Position of every element in the ascending order of its row along ``dim`` (no grad)."""
+    return _scatter_ranked(x, dim, weights=False)
+
+
+def _rank_weight(x: Tensor, dim: int) -> Tensor:
+    """``2 (2 r_i - n + 1)``, r_i the rank of x_i along ``dim`` (no grad): the weight of x_i in
+    :func:`pairwise_abs_diff_sum` (the same values as from :func:`_ranks`, exact integers)."""
+    return _scatter_ranked(x, dim, weights=True)
+
+
+def pairwise_abs_diff_sum(x: Tensor, dim: int = -1, weight: Tensor | None = None) -> Tensor:
     """sum over the other dims of sum_i sum_{j != i} |x_i - x_j| along ``dim``, in O(n log n).
 
     For sorted values s_0 <= ... <= s_{n-1}, each pair counts twice and
     sum_{i<j} (s_j - s_i) = sum_k (2k - n + 1) s_k; with r_i the rank of x_i that is
     2 sum_i (2 r_i - n + 1) x_i, whose gradient 2 (2 r_i - n + 1) autograd gets for free.
+    ``weight``: :func:`_rank_weight` of ``x`` if already computed.
     """
-    n = x.shape[dim]
-    weight = 2.0 * (2.0 * _ranks(x, dim) - (n - 1))  # same shape as x, constant
+    if weight is None:
+        weight = _rank_weight(x, dim)  # same shape as x, constant
     return (x * weight).sum()
 
 
@@ -446,6 +472,7 @@ class KANLinear(nn.Module):
         self._cache: tuple[tuple[int, ...], tuple[Tensor, ...]] | None = None
         self._views: tuple[tuple[int, ...], tuple[Tensor, ...]] | None = None
         self._features: dict[int, tuple[Tensor, Tensor, Tensor]] = {}
+        self._shared: tuple[tuple[int, ...], Tensor] | None = None  # (key, shared theta)
         self.reset_parameters(generator)
 
     # -- parameters -----------------------------------------------------------------------------
@@ -545,7 +572,7 @@ class KANLinear(nn.Module):
         k, d = self.kappa, self.basis_change
         self.kappa = torch.tensor(self._kappa64, dtype=k.dtype, device=k.device)
         self.basis_change = torch.tensor(self._d64, dtype=d.dtype, device=d.device)
-        self._cache = self._views = None
+        self._cache = self._views = self._shared = None
         self._features = {}
         return self
 
@@ -615,6 +642,7 @@ class KANLinear(nn.Module):
         theta, alpha, beta, bias, beta_t = self._param_views(flat)
         if self.group_size > 1:
             theta = share_groups(theta, self.group_size)
+            self._shared = (self._param_key(flat), theta)  # for the regularizer of this step
         nb, n_in, n_out = theta.shape
         b = x.shape[0]
         u = torch.tanh((x - self._centre) * self._inv_half_width if self._affine else x)
@@ -658,14 +686,20 @@ class KANLinear(nn.Module):
         """Drop the cached fused weight. Needed only after editing parameters through ``.data``
         (which bypasses version counting); optimizers, ``copy_`` and ``load_state_dict`` are
         detected."""
-        self._cache = None
+        self._cache = self._shared = None
+
+    @staticmethod
+    def _param_key(flat: Tensor) -> tuple[int, ...]:
+        """What changes whenever the values of ``flat`` may have: optimizer steps, in-place
+        edits (version counter), a new storage."""
+        return (flat.__dict__.get(_STEPS, 0), flat._version, flat.data_ptr())
 
     def _fast_state(self) -> tuple[Tensor, Tensor, Tensor]:
         """(``[W; beta]`` (nb*in + in, out), kappa, bias), rebuilt when the parameters may have
         changed: after an optimizer step on them, an in-place edit (version counter) or a new
         storage."""
         flat = self._parameters["flat"]  # dict access: cheaper than Module.__getattr__
-        key = (flat.__dict__.get(_STEPS, 0), flat._version, flat.data_ptr())
+        key = self._param_key(flat)
         cache = self._cache
         if cache is None or cache[0] != key:
             with torch.no_grad():
@@ -705,9 +739,52 @@ class KANLinear(nn.Module):
         return torch.addmm(bias, feats, w)  # (B, out) = bias + [P | SiLU(x)] @ [W; beta]
 
     def regularization(self) -> Tensor:
-        """R(theta) of eq. (8) for this layer, the neurons being its outputs."""
+        """R(theta) of eq. (8) for this layer, the neurons being its outputs (differentiable:
+        the reference for :meth:`add_regularization_grad_`)."""
         c = self.cfg
         return spline_regularization(self.effective_theta(), c.lambda1, c.lambda2, dim=-1)
+
+    @torch.no_grad()
+    def add_regularization_grad_(self) -> Tensor:
+        """:meth:`regularization` without autograd: add dR/dflat into ``flat.grad`` and return
+        R. Bit for bit what backpropagating :meth:`regularization` adds and returns.
+
+        With ``th = share_groups(theta)`` and the constant rank weights ``w``, ``R = lambda1
+        sum |th| + lambda2 sum th w``, so ``dR/dth = lambda1 sign(th) + lambda2 w``; dR/dtheta
+        is the adjoint of the sharing applied to it, in autograd's order of operations: the sum
+        over each group (expand's backward), divided by the group size (mean's backward),
+        broadcast over the group. Only the theta rows of ``flat.grad`` change.
+        """
+        c = self.cfg
+        flat = self._parameters["flat"]
+        theta = self._param_views(flat)[0]
+        gs = self.group_size
+        if gs == 1:
+            th = theta
+        else:
+            shared = self._shared  # the training forward's, if the parameters are unchanged
+            if shared is not None and shared[0] == self._param_key(flat):
+                th = shared[1]
+            else:
+                th = share_groups(theta, gs)
+            self._shared = None
+        w = _rank_weight(th, -1)
+        l1, l2 = c.lambda1, c.lambda2
+        value = l1 * th.abs().sum() + l2 * pairwise_abs_diff_sum(th, -1, weight=w)
+        grad = flat.grad
+        if grad is None:
+            grad = flat.grad = torch.zeros_like(flat)
+        nb, n_in, n_out = th.shape
+        gtheta = grad[: nb * n_in].view(nb, n_in, n_out)  # the theta rows of flat.grad
+        # dR/dth = lambda2 w + lambda1 sign(th), each product rounded as autograd's: lambda1
+        # sign(th) is exact, so the fused multiply-add rounds once, as the sum of the two does
+        g = w.mul_(l2).add_(torch.sign(th), alpha=l1)  # (w is not needed any more)
+        if gs == 1:
+            gtheta.add_(g)
+        else:
+            groups = (nb, n_in, n_out // gs, gs)
+            gtheta.view(groups).add_(g.view(groups).sum(-1, keepdim=True).div_(gs))
+        return value
 
 
 class KAN(nn.Module):
@@ -752,8 +829,20 @@ class KAN(nn.Module):
         return x
 
     def regularization(self) -> Tensor:
-        """R(theta) of eq. (8) summed over the layers."""
+        """R(theta) of eq. (8) summed over the layers (differentiable: the reference for
+        :meth:`add_regularization_grad_`)."""
         total = self.layers[0].regularization()
         for layer in self.layers[1:]:
             total = total + layer.regularization()
+        return total
+
+    def add_regularization_grad_(self) -> Tensor:
+        """R(theta) of eq. (8) without autograd: adds dR/dtheta into the parameters' ``.grad``
+        and returns R, bit for bit what ``regularization().backward()`` would add and what
+        :meth:`regularization` returns. Call it after the loss's backward and before the
+        parameters change (the training forward's shared theta is reused)."""
+        layers = self._layer_tuple
+        total = layers[0].add_regularization_grad_()
+        for layer in layers[1:]:
+            total = total + layer.add_regularization_grad_()
         return total

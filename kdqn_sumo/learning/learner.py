@@ -417,6 +417,9 @@ class DQNAgent:
         self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, fused=True)
         self.replay = ReplayMemory(cfg.buffer_size, obs_dim)
         self._regularized = bool(getattr(self.q_net, "has_regularization", False))
+        # R(theta) of eq. 8 through autograd instead of its closed-form gradient (the tests'
+        # reference: the same numbers bit for bit, a slower step)
+        self._autograd_regularization = False
         self.env_steps = 0  # transitions observed
         self.grad_steps = 0  # gradient steps taken
         self.episodes_done = 0
@@ -507,10 +510,16 @@ class DQNAgent:
             )
         q = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)  # (B,)
         loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
-        if self._regularized:
+        for p in self._params:  # optimizer.zero_grad(set_to_none=True), without its profiler scope
+            p.grad = None
+        if not self._regularized:
+            loss.backward()
+        elif self._autograd_regularization:  # the reference: R(theta) through autograd
             loss = loss + self.q_net.regularization()
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+            loss.backward()
+        else:  # the same gradient and loss, bit for bit, from R's closed-form gradient
+            loss.backward()
+            loss = loss.detach() + self.q_net.add_regularization_grad_()
         if self.cfg.max_grad_norm is not None:
             nn.utils.clip_grad_norm_(self._params, self.cfg.max_grad_norm, foreach=True)
         self.optimizer.step()
