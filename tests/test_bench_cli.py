@@ -107,6 +107,18 @@ def test_bench_takes_several_parts_and_measures_only_those(cli, tmp_path):
 
 def test_bench_networks_reports_the_interface_keys() -> None:
     out = bench_networks(obs_dim=8, n_actions=3, hidden=(16,), batch=16, repeats=20)
-    for key in ("kan.train_step_ms", "kan.inference_us", "mlp.train_step_ms", "mlp.inference_us"):
+    for key in ("kan.train_step_ms", "kan.inference_us", "mlp.train_step_ms", "mlp.inference_us",
+                "kan_paper.train_step_ms"):  # fmt: skip
         assert out[key] > 0
     assert out["torch_threads"] == 1
+
+
+def test_record_mpc_scenes_keeps_the_inputs_of_every_solve(tmp_path) -> None:
+    from kdqn_sumo.cli.bench import record_mpc_scenes
+    from kdqn_sumo.safety.mpc_scenes import load_scenes
+
+    path = tmp_path / "scenes.json"
+    assert record_mpc_scenes(path, 4, seed=0) == 4
+    scenes = load_scenes(path)
+    assert len(scenes) == 4 and {s.episode for s in scenes} <= {0, 1}
+    assert all(s.v_target >= 0.0 for s in scenes)

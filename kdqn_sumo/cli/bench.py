@@ -8,7 +8,9 @@ Every number is measured in the run that prints it; nothing is cached or typed i
   (``core_*``: no inspector, no MPC), against bare libsumo stepping the same scenario (the same
   reset, then plain ``simulationStep`` calls with SUMO driving the ego) and, where highway-env is
   installed, its ``roundabout-v0`` with a random policy. Resets are timed in all of ours.
-* ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP.
+* ``kan``: training step and one-state inference of the K-DQN Q-network and the same-width MLP
+  (default learner config), and ``kan_paper.*``: the KAN with the ``paper`` preset that
+  ``train --algo kdqn`` uses (the regularization of eq. 8 and the sharing of eq. 9 on).
 * ``mpc``: solve times and success rate of the MPC on recorded scenes.
 * ``train``: decisions per second of the training loop of ``train --algo kdqn`` and
   ``--algo dqn`` (normal mode, the full stack, the ``paper`` preset) on the same episodes, the two
@@ -250,7 +252,7 @@ def bench_networks(
     import torch
     from torch import nn
 
-    from kdqn_sumo.learning.learner import DQNAgent, LearnerConfig, ReplayBatch
+    from kdqn_sumo.learning.learner import DQNAgent, LearnerConfig, ReplayBatch, preset
 
     cfg = dataclasses.replace(cfg or LearnerConfig(), hidden=tuple(hidden), batch_size=batch)
     old_threads = torch.get_num_threads()
@@ -272,6 +274,10 @@ def bench_networks(
             key: DQNAgent(obs_dim, n_actions, algo, cfg, seed=0)
             for algo, key in (("kdqn", "kan"), ("dqn", "mlp"))
         }
+        # ... and the KAN as `train --algo kdqn` trains it: the paper preset's regularization
+        # (eq. 8) and sharing (eq. 9) on, the same widths and batch
+        paper = dataclasses.replace(preset("paper", "kdqn"), hidden=cfg.hidden, batch_size=batch)
+        agents["kan_paper"] = DQNAgent(obs_dim, n_actions, "kdqn", paper, seed=0)
         figures = ("train_step_ms", "train_step_ms_cold", "inference_us")
         # The two networks are timed alternately, in rounds, so that a change of machine load
         # (other processes) hits both: a figure is the median over the rounds, a ratio the
@@ -319,12 +325,12 @@ class _SceneRecorder:
         self.real_control = controller.control
         self.episode = 0
 
-    def __call__(self, ego, v_target, neighbours, path_spec):
+    def __call__(self, ego, v_target, neighbours, path_spec, forecast=None):
         from kdqn_sumo.safety.mpc_scenes import MpcScene
 
         if self.controller.will_solve(v_target) and len(self.scenes) < self.quota:
             self.scenes.append(MpcScene(ego, v_target, tuple(neighbours), path_spec, self.episode))
-        return self.real_control(ego, v_target, neighbours, path_spec)
+        return self.real_control(ego, v_target, neighbours, path_spec, forecast)
 
 
 def record_mpc_scenes(
