@@ -3,7 +3,8 @@
 Each part owns one frozen dataclass with units beside every field (``EnvConfig`` in ``env.py``,
 ``KanConfig`` in ``kan.py``, ...). Variants are made with ``dataclasses.replace``; a dictionary
 is turned into a config with :func:`config_from_dict`, where an unknown key is an error; every run
-writes its resolved config with :func:`config_to_dict`.
+writes its resolved config with :func:`config_to_dict`. The constants several parts share live
+here too (:data:`HORIZON_STEPS`, the paper's T_n).
 """
 
 from __future__ import annotations
