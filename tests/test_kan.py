@@ -13,19 +13,17 @@ import torch.nn.functional as F
 
 from kdqn_sumo.config import config_from_dict
 from kdqn_sumo.errors import UserError
+from kdqn_sumo.learning.bspline import change_of_basis, cox_de_boor, uniform_knots
 from kdqn_sumo.learning.kan import (
     KAN,
     KanConfig,
     KANLinear,
-    _change_of_basis,
     _KANFunction,
     _rank_weight,
     _ranks,
-    cox_de_boor,
     pairwise_abs_diff_sum,
     share_groups,
     spline_regularization,
-    uniform_knots,
 )
 from kdqn_sumo.learning.learner import MLP
 
@@ -391,7 +389,7 @@ def test_change_of_basis_is_bit_identical_whatever_the_memory_holds() -> None:
     """The constants of the fast bases must not depend on the process state. LAPACK's lstsq,
     used at first, returned a different last bit depending on what the heap held (18 distinct
     results in 200 calls here), which made training runs, and resumed runs, diverge."""
-    solve = _change_of_basis.__wrapped__  # bypass the per-process cache
+    solve = change_of_basis.__wrapped__  # bypass the per-process cache
     ref = solve(5, 3)[1].tobytes()
     gen = torch.Generator().manual_seed(0)
     junk: list[torch.Tensor] = []
@@ -399,7 +397,7 @@ def test_change_of_basis_is_bit_identical_whatever_the_memory_holds() -> None:
         junk.append(torch.randn(int(torch.randint(1, 100_000, (1,), generator=gen)), generator=gen))
         del junk[: max(0, len(junk) - 5)]
         assert solve(5, 3)[1].tobytes() == ref
-    code = "from kdqn_sumo.learning.kan import _change_of_basis as c; print(c(5, 3)[1].tobytes().hex())"
+    code = "from kdqn_sumo.learning.bspline import change_of_basis as c; print(c(5, 3)[1].tobytes().hex())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert bytes.fromhex(out.stdout.strip()) == ref
 
