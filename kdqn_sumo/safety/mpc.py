@@ -479,7 +479,10 @@ class MpcController:
         # (predict: a neighbour leaving by the ego's outlet is predicted on round the ring)
         same_exit = ego.exit_arm if is_ring else None
         geo, pc, ports, road = self.geometry, self.prediction, self._ports, ROAD_CODE
-        if forecast is not None and not (forecast.cfg == pc and forecast.geometry == geo):
+        if forecast is not None and not (
+            (forecast.cfg is pc or forecast.cfg == pc)
+            and (forecast.geometry is geo or forecast.geometry == geo)
+        ):  # (the layer's own: the same objects, no field-by-field comparison per solve)
             forecast = None  # (another model's paths)
         found: list[tuple[float, int]] = []  # (distance now, index) of those that matter
         tracks: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # (copied when several calls)
