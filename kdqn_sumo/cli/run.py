@@ -35,6 +35,7 @@ from kdqn_sumo.cli.options import DEMAND_FLAGS, add_env_flags, env_kwargs
 from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
+from kdqn_sumo.policies import ROLLOUT_POLICIES, LookaheadConfig, keep_right
 from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
 
 # run's env flags (options.ENV_FLAGS), in the order of its --help
@@ -50,7 +51,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy",
         default="idm",
-        help="idm, random, faster, idle, keep-right, or a checkpoint path (default idm)",
+        help="idm, random, faster, idle, keep-right, lookahead (tries every action on a copy of "
+        "the simulation), or a checkpoint path (default idm)",
+    )
+    p.add_argument(
+        "--lookahead-horizon",
+        type=float,
+        default=None,
+        metavar="S",
+        help="--policy lookahead: seconds each copy runs ahead, its first decision included "
+        f"(default {LookaheadConfig.horizon_s:g})",
+    )
+    p.add_argument(
+        "--lookahead-rollout",
+        default=None,
+        choices=ROLLOUT_POLICIES,
+        help=f"--policy lookahead: the copies' policy after their first action "
+        f"(default {LookaheadConfig.rollout})",
     )
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument(
@@ -116,20 +133,9 @@ class Summary:
 # make_policy: the env module is not imported to build the command line).
 CONSTANT_POLICIES: tuple[str, ...] = ("faster", "idle")
 RULE_POLICIES: tuple[str, ...] = ("keep-right",)
-NAMED_POLICIES: tuple[str, ...] = ("idm", "random", *CONSTANT_POLICIES, *RULE_POLICIES)
-
-
-def keep_right(obs: object, env: object) -> int:
-    """``keep-right``: LANE_RIGHT while the ego is on an entrance lane left of the rightmost,
-    else FASTER. The right entrance lane joins the outer ring lane and yields only to it; the
-    left one crosses the outer lane onto the inner and must wait for a gap in both."""
-    from kdqn_sumo.env import FASTER, LANE_RIGHT
-    from kdqn_sumo.world.records import Road
-
-    ego = env.unwrapped.ego_state
-    if ego is not None and ego.road is Road.APPROACH and ego.lane_index > 0:
-        return LANE_RIGHT
-    return FASTER
+NAMED_POLICIES: tuple[str, ...] = (
+    "idm", "random", *CONSTANT_POLICIES, *RULE_POLICIES, "lookahead",
+)  # fmt: skip
 
 
 def _needs_roundabout(env: object) -> None:
@@ -146,13 +152,18 @@ def check_policy(name: str) -> None:
 
 
 def make_policy(
-    name: str, seed: int, n_actions: int = 5, steps_done: int = 0
+    name: str,
+    seed: int,
+    n_actions: int = 5,
+    steps_done: int = 0,
+    lookahead: LookaheadConfig | None = None,
 ) -> tuple[str, Callable | None, dict, Callable[[object], None]]:
     """(label, act(obs, env) -> action or None, extra env kwargs, check(env)) for a policy name
     or checkpoint; ``check(env)`` refuses a checkpoint that does not fit the environment.
 
     ``steps_done``: actions already taken by the episodes a resumed run keeps; the ``random``
     policy draws them from its generator first, so that it continues the same sequence.
+    ``lookahead``: the lookahead policy's settings (default :class:`LookaheadConfig`).
     """
     check_policy(name)
 
@@ -173,6 +184,10 @@ def make_policy(
         return name, lambda obs, env: action, {}, fits_any
     if name == "keep-right":
         return name, keep_right, {}, _needs_roundabout
+    if name == "lookahead":
+        from kdqn_sumo.policies import Lookahead
+
+        return name, Lookahead(lookahead).act, {}, _needs_roundabout
     path = Path(name)
     if path.is_dir():
         raise UserError(f"--policy {name}: is a directory, expected a checkpoint file")
@@ -206,10 +221,12 @@ def run_episodes(
     progress: bool = True,
     phase: str = "eval",
     resume: bool = False,
+    lookahead: LookaheadConfig | None = None,
 ) -> tuple[Summary, GracefulStop]:
     """Run ``episodes`` episodes and write the CSV (atomically after each episode).
 
     With ``resume`` the episodes already in the CSV are kept and the run continues after them.
+    ``lookahead``: the settings of ``policy="lookahead"``.
     Returns the summary of all rows and the stop flag (set if a signal ended the run early).
     """
     import gymnasium as gym
@@ -234,7 +251,9 @@ def run_episodes(
                 f"--episodes {episodes}"
             )
     steps_done = sum(int(r["steps"]) for r in rows)
-    label, act, extra, check = make_policy(policy, seed, steps_done=steps_done)
+    if policy == "lookahead" and env_kw.get("gui"):
+        raise UserError("--policy lookahead cannot run in sumo-gui: its copies fork libsumo")
+    label, act, extra, check = make_policy(policy, seed, steps_done=steps_done, lookahead=lookahead)
     env = gym.make(ENV_ID, **{**env_kw, **extra})
     summary = Summary()
     stop = GracefulStop("run", "writing the CSV")
@@ -295,8 +314,27 @@ def run_episodes(
     return summary, stop
 
 
+def lookahead_config(args: argparse.Namespace) -> LookaheadConfig | None:
+    """The lookahead's settings from ``--lookahead-*`` (None for another policy; a
+    ``--lookahead-*`` flag given with another policy is an error)."""
+    given = {
+        k: v
+        for k, v in (("horizon_s", args.lookahead_horizon), ("rollout", args.lookahead_rollout))
+        if v is not None
+    }
+    if args.policy != "lookahead":
+        if given:
+            raise UserError("--lookahead-horizon and --lookahead-rollout need --policy lookahead")
+        return None
+    try:
+        return LookaheadConfig(**given)
+    except ValueError as exc:
+        raise UserError(f"--{exc}") from None
+
+
 def main(args: argparse.Namespace) -> int:
     kw = env_kwargs(args)
+    lookahead = lookahead_config(args)
     if args.sumo_output is not None:
         kw["sumo_output_dir"] = str(ensure_writable_dir(args.sumo_output))
     if args.gui:
@@ -311,10 +349,14 @@ def main(args: argparse.Namespace) -> int:
         args.csv,
         not args.no_progress,
         resume=args.resume,
+        lookahead=lookahead,
     )
-    meta = record_run(
-        args.csv, kw, {"policy": args.policy, "episodes": args.episodes, "seed": args.seed}
-    )
+    run = {"policy": args.policy, "episodes": args.episodes, "seed": args.seed}
+    if lookahead is not None:
+        from kdqn_sumo.config import config_to_dict
+
+        run["lookahead"] = config_to_dict(lookahead)
+    meta = record_run(args.csv, kw, run)
     print(f"{args.policy} {args.mode}: {summary.line()}")
     print(f"wrote {args.csv} and {meta}")
     if stop:
