@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,3 +115,33 @@ def test_floors_table_has_every_floor_and_the_ceiling():
                     & (floors.variant == "layer") & (floors.metric == "eval_speed_mps")]  # fmt: skip
     row = next(r for r in rows if r[:3] == ["hard", "faster", "layer"])
     assert row[5].startswith(f"{faster['mean'].iloc[0]:.1f} [")
+
+
+@pytest.mark.slow
+def test_policy_diff_tables_where_a_policy_leaves_the_reference_and_renders_both(cli, tmp_path):
+    """keep-right against always-FASTER on two normal-mode episodes that start on the left
+    entrance lane: its only other action, LANE_RIGHT, is on the approach, and the table counts
+    every decision of the log."""
+    for policy in ("keep-right", "faster"):
+        argv = ["run", "--policy", policy, "--mode", "normal", "--seed", "0", "--episodes", "4"]
+        argv += ["--csv", tmp_path / f"{policy}.csv", "--sumo-output", tmp_path / policy]
+        assert cli(*argv, "--no-progress")[0] == 0
+    out = _script("policy_diff.py", str(tmp_path / "keep-right"), str(tmp_path / "faster"),
+                  "--out", str(tmp_path / "diff"), "--pictures", "1")  # fmt: skip
+    rows = [line for line in out.splitlines() if line.startswith("| approach") or
+            line.startswith("| ring") or line.startswith("| exit")]  # fmt: skip
+    header = next(line for line in out.splitlines() if line.startswith("| where"))
+    columns = [c.strip() for c in header.strip("|").split("|")][1:]
+    counts = {r.split("|")[1].strip(): dict(zip(columns, map(int, r.strip("|").split("|")[1:]), strict=True)) for r in rows}  # fmt: skip
+    logs = sum(len(pd.read_csv(p)) for p in (tmp_path / "keep-right").glob("*_decisions.csv"))
+    assert sum(sum(c.values()) for c in counts.values()) == logs
+    right = {w: c.get("LANE_RIGHT", 0) for w, c in counts.items()}
+    assert all(n == 0 for w, n in right.items() if not w.startswith("approach"))
+    assert set(columns) <= {"LANE_RIGHT", "FASTER"}
+    assert (tmp_path / "diff" / "README.md").read_text() in out + "\n"
+    for line in out.splitlines():
+        if line.startswith(("| gain", "| loss")):  # each rendered, the policy's and the reference's
+            ep = line.split("|")[2].strip()
+            kind = line.split("|")[1].strip()
+            for name in ("keep-right", "faster"):
+                assert (tmp_path / "diff" / f"{kind}_{ep}_{name}.png").stat().st_size > 1000
