@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("kdqn_sumo", "sumo_net", "scenarios")
 SUBPACKAGES = ("world", "safety", "learning", "cli")
 BASE = ("errors", "io", "config")  # top-level helpers that every layer may use
-ENV = ("env", "env_factory")  # the environment: the world and the safety layer put together
+ENV = ("env", "env_factory", "policies")  # the environment (the world and the safety layer put
+# together) and the policies that need no training, which drive it
 
 # layer -> the layers it may import (itself included)
 ALLOWED: dict[str, set[str]] = {
