@@ -371,6 +371,12 @@ class RoundaboutEnv(gym.Env):
         keep-right``)."""
         return self._ego
 
+    @property
+    def neighbour_states(self) -> list[VehicleState]:
+        """The other vehicles at the last decision, as the safety layer's next ``decide`` gets
+        them (read only: for measurements such as ``scripts/prediction_coverage.py``)."""
+        return self._neigh
+
     def set_action_preferences(self, q_values: np.ndarray | None) -> None:
         """The policy's preference over actions for the next step (e.g. K-DQN's Q-values); the
         action inspector orders its priority list P_t by it (Alg. 1)."""
