@@ -60,7 +60,7 @@ from kdqn_sumo.world.sumo_adapter import EGO_ID  # noqa: E402
 
 POLICIES = ("faster", "keep-right", "random")
 FIELDS = (
-    "mode", "episode", "episode_seed", "decision", "time_s", "vehicle", "part", "lane", "road",
+    "mode", "episode", "episode_seed", "decision", "time_s", "n_neighbours", "vehicle", "part", "lane", "road",
     "speed", "accel", "exit_known", "n_hyps", "kinds", "dist_m", "min_dist_m", "n_instants",
     "complete", "covered", "excess_m", "err_max_m", "err0_m", "worst_t_s", "worst_kind",
     "along_m", "across_m", "first_out_s", "end_reason",
@@ -89,7 +89,7 @@ def run_mode(mode: str, episodes: int, seed: int, policy: str, tmp: Path) -> lis
             while not done:
                 ego = u.ego_state
                 fc = Forecast(ego, u.neighbour_states, u.geo, cfg)  # the layer's, made again
-                decisions.append((d, u.adapter.output_time, ego, fc.t, predicted(fc)))
+                decisions.append((d, u.adapter.output_time, ego, fc.t, len(fc.nbs), predicted(fc)))
                 obs, _, terminated, truncated, step_info = env.step(act(obs, env))
                 done = terminated or truncated
                 d += 1
@@ -104,7 +104,7 @@ def run_mode(mode: str, episodes: int, seed: int, policy: str, tmp: Path) -> lis
         ids = {vid for *_, preds in decisions for vid in preds} | {EGO_ID}
         tracks = read_tracks(fcd, ids)
         ego_track = tracks[EGO_ID]
-        for d, t0, ego, t, preds in decisions:
+        for d, t0, ego, t, n_nbs, preds in decisions:
             tq = t0 + t
             ego_u = headings(ego_track, tq)
             ego_c = actual_centres(ego_track, tq, ego, cfg)
@@ -119,7 +119,7 @@ def run_mode(mode: str, episodes: int, seed: int, policy: str, tmp: Path) -> lis
                 rows.append(
                     {
                         "mode": mode, "episode": i, "episode_seed": s, "decision": d,
-                        "time_s": round(t0, 2), "vehicle": vid,
+                        "time_s": round(t0, 2), "n_neighbours": n_nbs, "vehicle": vid,
                         "part": road_part(track.lane_at(t0)), "lane": track.lane_at(t0),
                         "road": str(nb.road), "speed": round(nb.speed, 3),
                         "accel": round(nb.accel, 3), "exit_known": nb.exit_arm is not None,
