@@ -1,6 +1,6 @@
 """The table of results/start: one row per folder of scripts/start_check.py, from its summary.json.
 
-    python scripts/start_table.py results/start > results/start/summary.md
+python scripts/start_table.py results/start > results/start/summary.md
 """
 
 from __future__ import annotations

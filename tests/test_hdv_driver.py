@@ -52,7 +52,10 @@ def test_the_drivers_vtype_carries_its_attributes_and_nothing_else_changes(mode,
 
 
 def test_an_unknown_driver_is_a_clear_error():
-    with pytest.raises(ValueError, match=re.escape("unknown HDV driver 'bogus' (expected one of: paper, calibrated")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape("unknown HDV driver 'bogus' (expected one of: paper, calibrated"),
+    ):
         EnvConfig(hdv_driver="bogus")
     with pytest.raises(ValueError, match="hdv_driver and route_file exclude each other"):
         EnvConfig(hdv_driver="calibrated", route_file="x.rou.xml")

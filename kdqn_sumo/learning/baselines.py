@@ -482,7 +482,9 @@ def train_episodes(
                 prefs(probs)  # the action inspector orders its priority list by them
             next_obs, reward, terminated, truncated, info = env.step(action)
             rec.step(float(reward), bool(terminated), bool(truncated), info)
-            executed = int(info.get("action_executed", action))  # see safety.layer.Decision.executed
+            executed = int(
+                info.get("action_executed", action)
+            )  # see safety.layer.Decision.executed
             agent.observe(
                 obs, executed, float(reward), next_obs, bool(terminated), bool(truncated), start
             )
