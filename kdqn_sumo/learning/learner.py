@@ -12,6 +12,10 @@ the squared loss of eq. (3) (or its Huber variant) plus, for the KAN, R(theta) o
 target y = sum_{i<k} gamma^i r_{t+i} + gamma^k (1 - done) max_a' Q(s_{t+k}, a'; theta'), k = n
 (or what is left of the episode): a lane change that pays off many decisions later is credited
 in fewer backups (Sutton and Barto, Sec. 7.1).
+``double`` (an option, off by default and in every preset) takes Double DQN's target (van
+Hasselt, Guez and Silver 2016): the bootstrap is Q(s', argmax_a' Q(s', a'; theta); theta'), the
+Q-network choosing and the target network valuing, which removes max's overestimation; with
+n-step returns the same at s_{t+k}, discounted by gamma^k.
 Exploration is epsilon-greedy, epsilon decaying linearly from 0.9 to 0.1 (Sec. III-A; presets may
 change the floor).
 
@@ -70,6 +74,7 @@ class LearnerConfig:
     eps_decay_steps: int = 20_000  # [steps] of the linear decay from eps_start to eps_end
     n_step: int = 1  # [steps] summed in the TD target before it bootstraps (1: eq. 2)
     huber: bool = True  # Huber (smooth L1) instead of the squared loss of eq. (3)
+    double: bool = False  # Double DQN: Q-network picks argmax_a' Q(s', a'), target net values it
     max_grad_norm: float | None = 10.0  # gradient-norm clip (None: no clipping)
     kan: KanConfig = field(default_factory=KanConfig)  # the KAN of algo "kdqn"
 
@@ -156,6 +161,21 @@ def td_target(
     bootstrap is discounted by gamma^steps."""
     discount = gamma if steps is None else torch.pow(gamma, steps)
     return rewards + discount * (1.0 - dones) * next_q.max(dim=1).values
+
+
+def double_td_target(
+    rewards: Tensor,
+    dones: Tensor,
+    next_q_target: Tensor,
+    next_q_online: Tensor,
+    gamma: float,
+    steps: Tensor | None = None,
+) -> Tensor:
+    """Double DQN (van Hasselt et al. 2016, eq. 4): y = r + gamma^k (1 - done) *
+    Q_target(s', argmax_a' Q_online(s', a')); both (B, A), ``steps`` as in :func:`td_target`."""
+    discount = gamma if steps is None else torch.pow(gamma, steps)
+    chosen = next_q_online.argmax(dim=1, keepdim=True)
+    return rewards + discount * (1.0 - dones) * next_q_target.gather(1, chosen).squeeze(1)
 
 
 def hard_update(target: nn.Module, source: nn.Module) -> None:
@@ -401,15 +421,18 @@ class DQNAgent:
         self.gradient_step(self.replay.sample(self.cfg.batch_size, self.rng))
 
     def gradient_step(self, batch: ReplayBatch) -> Tensor:
-        """TD target (eq. 2), loss (eq. 3, + R(theta) of eq. 8 for the KAN), Adam; the loss."""
+        """TD target (eq. 2; Double DQN's with ``double``), loss (eq. 3, + R(theta) of eq. 8
+        for the KAN), Adam; the loss."""
+        steps = None if self.cfg.n_step == 1 else batch.steps
         with torch.no_grad():
-            y = td_target(
-                batch.rewards,
-                batch.dones,
-                self.target_net(batch.next_obs),
-                self.cfg.gamma,
-                None if self.cfg.n_step == 1 else batch.steps,
-            )
+            next_q = self.target_net(batch.next_obs)
+            if self.cfg.double:
+                online = self.q_net(batch.next_obs)
+                y = double_td_target(
+                    batch.rewards, batch.dones, next_q, online, self.cfg.gamma, steps
+                )
+            else:
+                y = td_target(batch.rewards, batch.dones, next_q, self.cfg.gamma, steps)
         q = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)  # (B,)
         loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
         for p in self._params:  # optimizer.zero_grad(set_to_none=True), without its profiler scope
