@@ -1,5 +1,5 @@
-"""The learner's DQN-family options (each off by default): Double DQN, on its own, with n-step
-returns, in checkpoints and through ``kdqn-sumo train``."""
+"""The learner's DQN-family options (each off by default): Double DQN, the dueling head, on their
+own, with n-step returns, in checkpoints and through ``kdqn-sumo train``."""
 
 from __future__ import annotations
 
@@ -10,15 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from torch import nn
 
 from kdqn_sumo.cli.evaluate import load_policy
+from kdqn_sumo.learning.heads import DuelingHead
+from kdqn_sumo.learning.kan import KAN, KanConfig
 from kdqn_sumo.learning.learner import (
+    MLP,
     DQNAgent,
     LearnerConfig,
     ReplayBatch,
     double_td_target,
     load_checkpoint,
+    make_q_network,
     td_target,
 )
 
@@ -47,7 +53,8 @@ def _params_equal(a: nn.Module, b: nn.Module) -> bool:
 
 def test_the_options_are_off_by_default() -> None:
     cfg = LearnerConfig()
-    assert cfg.double is False
+    assert (cfg.double, cfg.dueling) == (False, False)
+    assert isinstance(make_q_network("kdqn", 3, 2, cfg), KAN)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -109,6 +116,76 @@ def test_double_dqn_learns_with_the_kan_and_n_step() -> None:
 
 
 # ------------------------------------------------------------------------------------------------
+# Dueling head
+
+
+@pytest.mark.parametrize("algo", ["kdqn", "dqn", "dqn-wide"])
+def test_dueling_q_is_v_plus_a_minus_mean_a(algo: str) -> None:
+    cfg = dataclasses.replace(LearnerConfig(hidden=(8,)), dueling=True)
+    net = make_q_network(algo, 6, 4, cfg, generator=torch.Generator().manual_seed(0))
+    assert isinstance(net, DuelingHead)
+    assert isinstance(net.body, KAN if algo == "kdqn" else MLP)
+    assert net.body.widths[-1] == 5  # V and four advantages
+    x = torch.randn(7, 6, generator=torch.Generator().manual_seed(1))
+    q = net(x)  # with autograd (the KAN's training node)
+    value, adv = net.value_and_advantages(x)
+    assert q.shape == (7, 4)
+    assert torch.allclose(q, value + adv - adv.mean(dim=1, keepdim=True))
+    assert torch.allclose(q.mean(dim=1), value.squeeze(1), atol=1e-6)  # the mean advantage is 0
+    with torch.no_grad():  # and the inference path (the KAN's cached one) agrees
+        assert torch.allclose(net(x), q, atol=1e-5)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.integers(1, 6).flatmap(
+        lambda a: st.lists(
+            st.lists(st.floats(-1e3, 1e3), min_size=a + 1, max_size=a + 1), min_size=1, max_size=5
+        )
+    )
+)
+def test_dueling_head_identities(rows: list[list[float]]) -> None:
+    out = torch.tensor(rows, dtype=torch.float64)
+    head = DuelingHead(nn.Identity(), out.shape[1] - 1)
+    q = head(out)
+    adv = out[:, 1:]
+    assert torch.allclose(q.mean(dim=1), out[:, 0], atol=1e-9)  # V is the mean of Q
+    assert torch.allclose(q - q.mean(dim=1, keepdim=True), adv - adv.mean(dim=1, keepdim=True))
+    # argmax Q is argmax A: the greedy action does not depend on V
+    assert torch.equal(q.argmax(dim=1), adv.argmax(dim=1)) or torch.allclose(
+        q.gather(1, q.argmax(dim=1, keepdim=True)), q.gather(1, adv.argmax(dim=1, keepdim=True))
+    )
+
+
+def test_dueling_dqn_wide_keeps_about_the_dueling_kans_parameter_count() -> None:
+    cfg = dataclasses.replace(LearnerConfig(), dueling=True)
+    count = {
+        algo: sum(p.numel() for p in make_q_network(algo, 35, 5, cfg).parameters())
+        for algo in ("kdqn", "dqn-wide")
+    }
+    assert abs(count["dqn-wide"] - count["kdqn"]) <= 0.01 * count["kdqn"]
+
+
+def test_dueling_kan_regularization_closed_form_equals_autograd() -> None:
+    cfg = dataclasses.replace(
+        LearnerConfig(hidden=(8,), lr=1e-2),
+        dueling=True,
+        kan=KanConfig(lambda1=1e-3, lambda2=1e-4, share_group_size=4),
+    )
+    ref, fast = (DQNAgent(5, 3, "kdqn", cfg, seed=4) for _ in range(2))
+    ref._autograd_regularization = True
+    assert fast._regularized and float(fast.q_net.regularization()) > 0
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        batch = ReplayBatch(
+            torch.randn(16, 5, generator=g), torch.randint(0, 3, (16,), generator=g),
+            torch.randn(16, generator=g), torch.randn(16, 5, generator=g), torch.zeros(16),
+        )  # fmt: skip
+        assert torch.equal(ref.gradient_step(batch), fast.gradient_step(batch))
+    assert _params_equal(ref.q_net, fast.q_net)
+
+
+# ------------------------------------------------------------------------------------------------
 # Through the command line (CartPole, a few episodes)
 
 FAST = {  # the cartpole preset, but updates from the first episodes on
@@ -122,6 +199,8 @@ FAST = {  # the cartpole preset, but updates from the first episodes on
 OPTIONS = {
     "double": {"double": True},
     "double-n-step": {"double": True, "n_step": 3},
+    "dueling": {"dueling": True},
+    "dueling-double": {"dueling": True, "double": True},
 }
 
 
@@ -136,7 +215,7 @@ def _train(cli, out: Path, algo: str, episodes: int, config: dict | None, *extra
 @pytest.mark.parametrize("option", sorted(OPTIONS))
 def test_train_with_each_option_completes_and_its_checkpoint_loads(cli, tmp_path, option):
     out = tmp_path / "run"
-    algo = "kdqn" if option == "double-n-step" else "dqn"
+    algo = "kdqn" if option in ("double-n-step", "dueling") else "dqn"
     code, stdout, err = _train(cli, out, algo, 4, {**FAST, **OPTIONS[option]})
     assert code == 0, err
     assert "4/4 episodes" in stdout
@@ -145,8 +224,10 @@ def test_train_with_each_option_completes_and_its_checkpoint_loads(cli, tmp_path
     ckpt = load_checkpoint(out / "checkpoint.pt")
     assert ckpt["agent"]["grad_steps"] > 0
     q_state = ckpt["agent"]["q_net"]
-    # the greedy policy of the checkpoint is the trained network
+    assert all(k.startswith("body.") for k in q_state) == ("dueling" in OPTIONS[option])
+    # the greedy policy of the checkpoint is the trained network, dueling head and all
     policy = load_policy(out / "checkpoint.pt")
+    assert isinstance(policy.q_net, DuelingHead) == ("dueling" in OPTIONS[option])
     agent = DQNAgent(4, 2, algo, LearnerConfig(**{**FAST, **OPTIONS[option]}), seed=0)
     agent.q_net.load_state_dict(q_state)
     obs = np.array([0.01, -0.2, 0.03, 0.1], np.float32)

@@ -15,7 +15,9 @@ in fewer backups (Sutton and Barto, Sec. 7.1).
 ``double`` (an option, off by default and in every preset) takes Double DQN's target (van
 Hasselt, Guez and Silver 2016): the bootstrap is Q(s', argmax_a' Q(s', a'; theta); theta'), the
 Q-network choosing and the target network valuing, which removes max's overestimation; with
-n-step returns the same at s_{t+k}, discounted by gamma^k.
+n-step returns the same at s_{t+k}, discounted by gamma^k. ``dueling`` (also an option) puts
+Wang et al.'s (2016) dueling head on the network: Q = V + A - mean(A)
+(:mod:`kdqn_sumo.learning.heads`).
 Exploration is epsilon-greedy, epsilon decaying linearly from 0.9 to 0.1 (Sec. III-A; presets may
 change the floor).
 
@@ -44,6 +46,7 @@ from torch import Tensor, nn
 
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_bytes
+from kdqn_sumo.learning.heads import DuelingHead
 from kdqn_sumo.learning.kan import KAN, KanConfig
 from kdqn_sumo.learning.replay import ReplayBatch, ReplayMemory  # re-exported: they lived here
 from kdqn_sumo.world.metrics import EpisodeRecorder
@@ -75,6 +78,7 @@ class LearnerConfig:
     n_step: int = 1  # [steps] summed in the TD target before it bootstraps (1: eq. 2)
     huber: bool = True  # Huber (smooth L1) instead of the squared loss of eq. (3)
     double: bool = False  # Double DQN: Q-network picks argmax_a' Q(s', a'), target net values it
+    dueling: bool = False  # dueling head Q = V + A - mean(A): one more output, V (heads.py)
     max_grad_norm: float | None = 10.0  # gradient-norm clip (None: no clipping)
     kan: KanConfig = field(default_factory=KanConfig)  # the KAN of algo "kdqn"
 
@@ -229,17 +233,19 @@ def make_q_network(
     generator: torch.Generator | None = None,
 ) -> nn.Module:
     """The Q-network of ``algo``: ``kdqn`` -> KAN, ``dqn`` -> MLP, both obs_dim -> hidden -> A;
-    ``dqn-wide`` -> MLP with the hidden widths of :func:`wide_hidden`."""
-    widths = (int(obs_dim), *cfg.hidden, int(n_actions))
+    ``dqn-wide`` -> MLP with the hidden widths of :func:`wide_hidden`. With ``cfg.dueling`` the
+    network emits A + 1 outputs (V and the advantages) under a :class:`DuelingHead`."""
+    out = int(n_actions) + 1 if cfg.dueling else int(n_actions)
+    widths = (int(obs_dim), *cfg.hidden, out)
     if algo == "kdqn":
-        return KAN(widths, cfg.kan, generator=generator)
-    if algo == "dqn":
-        return MLP(widths, generator=generator)
-    if algo == "dqn-wide":
-        return MLP(
-            (widths[0], *wide_hidden(obs_dim, n_actions, cfg), widths[-1]), generator=generator
-        )
-    raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(ALGOS)})")
+        body: nn.Module = KAN(widths, cfg.kan, generator=generator)
+    elif algo == "dqn":
+        body = MLP(widths, generator=generator)
+    elif algo == "dqn-wide":
+        body = MLP((widths[0], *wide_hidden(obs_dim, out, cfg), out), generator=generator)
+    else:
+        raise ValueError(f"unknown algorithm {algo!r} (expected one of {', '.join(ALGOS)})")
+    return DuelingHead(body, n_actions) if cfg.dueling else body
 
 
 def mlp_parameter_count(widths: Sequence[int]) -> int:
