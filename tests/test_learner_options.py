@@ -1,8 +1,10 @@
-"""The learner's DQN-family options (each off by default): Double DQN, the dueling head, on their
-own, with n-step returns, in checkpoints and through ``kdqn-sumo train``."""
+"""The learner's DQN-family options (each off by default): Double DQN, the dueling head,
+prioritized replay, on their own, with n-step returns, in checkpoints and through
+``kdqn-sumo train``."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 from pathlib import Path
@@ -10,24 +12,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch import nn
 
 from kdqn_sumo.cli.evaluate import load_policy
+from kdqn_sumo.config import config_from_dict, config_to_dict
 from kdqn_sumo.learning.heads import DuelingHead
 from kdqn_sumo.learning.kan import KAN, KanConfig
 from kdqn_sumo.learning.learner import (
     MLP,
     DQNAgent,
     LearnerConfig,
+    PrioritizedReplayMemory,
     ReplayBatch,
+    ReplayMemory,
     double_td_target,
     load_checkpoint,
     make_q_network,
     td_target,
 )
 
+NEW_KEYS = ("double", "dueling", "prioritized", "per_alpha", "per_beta_start", "per_beta_steps",
+            "per_eps")  # fmt: skip
 SMALL = dataclasses.replace(
     LearnerConfig(), buffer_size=300, learning_starts=40, train_freq=2, target_update_interval=25
 )
@@ -51,10 +59,25 @@ def _params_equal(a: nn.Module, b: nn.Module) -> bool:
     return sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
-def test_the_options_are_off_by_default() -> None:
+def test_the_options_are_off_by_default_and_checked() -> None:
     cfg = LearnerConfig()
-    assert (cfg.double, cfg.dueling) == (False, False)
-    assert isinstance(make_q_network("kdqn", 3, 2, cfg), KAN)
+    assert (cfg.double, cfg.dueling, cfg.prioritized) == (False, False, False)
+    assert (cfg.per_alpha, cfg.per_beta_start, cfg.per_eps) == (0.6, 0.4, 1e-6)
+    assert cfg.per_beta_steps == cfg.eps_decay_steps == 20_000
+    agent = DQNAgent(3, 2, "kdqn", cfg, seed=0)
+    assert type(agent.replay) is ReplayMemory and isinstance(agent.q_net, KAN)
+    for bad in ({"per_alpha": -0.1}, {"per_beta_start": 1.5}, {"per_eps": 0.0},
+                {"per_beta_steps": -1}):  # fmt: skip
+        with pytest.raises(ValueError):
+            LearnerConfig(**bad)
+
+
+def test_a_config_saved_before_the_options_loads_with_them_off() -> None:
+    """Checkpoints and config.json files written before the options lack their keys."""
+    saved = config_to_dict(LearnerConfig(lr=1e-3))
+    for key in NEW_KEYS:
+        del saved[key]
+    assert config_from_dict(LearnerConfig, saved) == LearnerConfig(lr=1e-3)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -186,6 +209,86 @@ def test_dueling_kan_regularization_closed_form_equals_autograd() -> None:
 
 
 # ------------------------------------------------------------------------------------------------
+# Prioritized replay
+
+
+def test_weighted_huber_loss_is_the_mean_of_weighted_per_sample_losses() -> None:
+    cfg = dataclasses.replace(LearnerConfig(hidden=(4,)), max_grad_norm=None)
+    a, b = (DQNAgent(3, 2, "dqn", cfg, seed=0) for _ in range(2))
+    g = torch.Generator().manual_seed(3)
+    batch = ReplayBatch(
+        3 * torch.randn(8, 3, generator=g), torch.randint(0, 2, (8,), generator=g),
+        5 * torch.randn(8, generator=g), torch.randn(8, 3, generator=g), torch.zeros(8),
+    )  # fmt: skip
+    w = torch.rand(8, generator=g)
+    with torch.no_grad():
+        y = td_target(batch.rewards, batch.dones, a.target_net(batch.next_obs), cfg.gamma)
+        q = a.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    per_sample = F.smooth_l1_loss(q, y, reduction="none")
+    assert (per_sample != 0.5 * (q - y) ** 2).any()  # some errors past 1: Huber's linear part
+    assert float(a.gradient_step(batch, w)) == pytest.approx(float((w * per_sample).mean()))
+    assert torch.allclose(a.last_td_errors, y - q)
+    # weights of 1 are the plain loss
+    assert float(b.gradient_step(batch, torch.ones(8))) == pytest.approx(
+        float(F.smooth_l1_loss(q, y))
+    )
+
+
+def test_an_update_sets_the_batch_priorities_to_its_td_errors() -> None:
+    cfg = dataclasses.replace(SMALL, prioritized=True, learning_starts=10**6, per_alpha=0.7)
+    agent = DQNAgent(4, 2, "dqn", cfg, seed=1)
+    _fill(agent, 50)
+    assert isinstance(agent.replay, PrioritizedReplayMemory)
+    assert np.all(agent.replay.tree.values(slice(0, 50)) == 1.0)  # all new, at priority 1
+    rng = copy.deepcopy(agent.rng)
+    expected = agent.replay.sample_prioritized(cfg.batch_size, rng, agent.per_beta)
+    agent.update()
+    assert agent.grad_steps == 1
+    td = agent.last_td_errors.numpy()
+    leaves = agent.replay.tree.values(expected.indices)
+    assert np.allclose(leaves, (np.abs(td) + cfg.per_eps) ** 0.7)
+    untouched = np.setdiff1d(np.arange(50), expected.indices)
+    assert np.all(agent.replay.tree.values(untouched) == 1.0)
+    assert agent.replay.max_priority == max(1.0, float(np.abs(td).max()) + cfg.per_eps)
+
+
+def test_beta_anneals_linearly_to_one() -> None:
+    agent = DQNAgent(2, 2, "dqn", dataclasses.replace(LearnerConfig(), per_beta_steps=100), 0)
+    assert agent.per_beta == pytest.approx(0.4)
+    agent.env_steps = 50
+    assert agent.per_beta == pytest.approx(0.7)
+    agent.env_steps = 500
+    assert agent.per_beta == 1.0
+
+
+@pytest.mark.parametrize("algo", ["kdqn", "dqn"])
+def test_prioritized_with_n_step_same_seed_same_run_and_checkpoint(algo: str) -> None:
+    cfg = dataclasses.replace(SMALL, prioritized=True, n_step=3, double=True, dueling=True)
+    a, b = (DQNAgent(4, 2, algo, cfg, seed=3) for _ in range(2))
+    _fill(a, 120)
+    _fill(b, 120)
+    assert a.grad_steps == b.grad_steps > 0
+    assert 3.0 in a.replay.steps[: len(a.replay)]  # n-step transitions stored
+    assert not np.all(a.replay.tree.values(slice(0, len(a.replay))) == 1.0)  # priorities moved
+    assert _params_equal(a.q_net, b.q_net)
+    assert np.array_equal(a.replay.tree.nodes, b.replay.tree.nodes)
+    # another seed draws other batches
+    other = DQNAgent(4, 2, algo, cfg, seed=4)
+    _fill(other, 120)
+    assert not np.array_equal(a.replay.tree.nodes, other.replay.tree.nodes)
+    # a copy restored from the state (priorities included) continues exactly like the original
+    c = DQNAgent(4, 2, algo, cfg, seed=99)
+    c.load_state_dict(a.state_dict())
+    assert np.array_equal(c.replay.tree.nodes, a.replay.tree.nodes)
+    assert c.replay.max_priority == a.replay.max_priority
+    _fill(a, 60, seed=1)
+    _fill(c, 60, seed=1)
+    assert a.last_loss == c.last_loss
+    assert _params_equal(a.q_net, c.q_net)
+    assert np.array_equal(a.replay.tree.nodes, c.replay.tree.nodes)
+
+
+# ------------------------------------------------------------------------------------------------
 # Through the command line (CartPole, a few episodes)
 
 FAST = {  # the cartpole preset, but updates from the first episodes on
@@ -195,12 +298,16 @@ FAST = {  # the cartpole preset, but updates from the first episodes on
     "target_update_interval": 20,
     "buffer_size": 400,
     "eps_decay_steps": 300,
+    "per_beta_steps": 300,
 }
 OPTIONS = {
     "double": {"double": True},
     "double-n-step": {"double": True, "n_step": 3},
     "dueling": {"dueling": True},
     "dueling-double": {"dueling": True, "double": True},
+    "prioritized": {"prioritized": True},
+    "prioritized-mse": {"prioritized": True, "huber": False},
+    "all": {"double": True, "dueling": True, "prioritized": True, "n_step": 3},
 }
 
 
@@ -215,7 +322,7 @@ def _train(cli, out: Path, algo: str, episodes: int, config: dict | None, *extra
 @pytest.mark.parametrize("option", sorted(OPTIONS))
 def test_train_with_each_option_completes_and_its_checkpoint_loads(cli, tmp_path, option):
     out = tmp_path / "run"
-    algo = "kdqn" if option in ("double-n-step", "dueling") else "dqn"
+    algo = "kdqn" if option in ("double-n-step", "dueling", "all") else "dqn"
     code, stdout, err = _train(cli, out, algo, 4, {**FAST, **OPTIONS[option]})
     assert code == 0, err
     assert "4/4 episodes" in stdout
@@ -223,6 +330,7 @@ def test_train_with_each_option_completes_and_its_checkpoint_loads(cli, tmp_path
     assert all(learner[k] == v for k, v in OPTIONS[option].items())
     ckpt = load_checkpoint(out / "checkpoint.pt")
     assert ckpt["agent"]["grad_steps"] > 0
+    assert ("priorities" in ckpt["agent"]["replay"]) == ("prioritized" in OPTIONS[option])
     q_state = ckpt["agent"]["q_net"]
     assert all(k.startswith("body.") for k in q_state) == ("dueling" in OPTIONS[option])
     # the greedy policy of the checkpoint is the trained network, dueling head and all
@@ -232,3 +340,17 @@ def test_train_with_each_option_completes_and_its_checkpoint_loads(cli, tmp_path
     agent.q_net.load_state_dict(q_state)
     obs = np.array([0.01, -0.2, 0.03, 0.1], np.float32)
     assert np.array_equal(policy.q_values(obs), agent.q_values(obs))
+
+
+@pytest.mark.slow
+def test_resumed_run_with_every_option_writes_the_same_rows(cli, tmp_path) -> None:
+    config = {**FAST, **OPTIONS["all"], "gradient_steps": 4}
+    assert _train(cli, tmp_path / "a", "kdqn", 8, config)[0] == 0
+    assert _train(cli, tmp_path / "b", "kdqn", 4, config)[0] == 0
+    code, _, err = _train(cli, tmp_path / "b", "kdqn", 8, None, "--resume")
+    assert code == 0, err
+    a, b = (tmp_path / d / "episodes.csv" for d in "ab")
+    assert a.read_text() == b.read_text()
+    ca, cb = (load_checkpoint(tmp_path / d / "checkpoint.pt")["agent"] for d in "ab")
+    assert all(torch.equal(ca["q_net"][k], cb["q_net"][k]) for k in ca["q_net"])
+    assert torch.equal(ca["replay"]["priorities"], cb["replay"]["priorities"])

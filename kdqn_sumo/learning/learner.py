@@ -12,12 +12,15 @@ the squared loss of eq. (3) (or its Huber variant) plus, for the KAN, R(theta) o
 target y = sum_{i<k} gamma^i r_{t+i} + gamma^k (1 - done) max_a' Q(s_{t+k}, a'; theta'), k = n
 (or what is left of the episode): a lane change that pays off many decisions later is credited
 in fewer backups (Sutton and Barto, Sec. 7.1).
-``double`` (an option, off by default and in every preset) takes Double DQN's target (van
-Hasselt, Guez and Silver 2016): the bootstrap is Q(s', argmax_a' Q(s', a'; theta); theta'), the
-Q-network choosing and the target network valuing, which removes max's overestimation; with
-n-step returns the same at s_{t+k}, discounted by gamma^k. ``dueling`` (also an option) puts
-Wang et al.'s (2016) dueling head on the network: Q = V + A - mean(A)
-(:mod:`kdqn_sumo.learning.heads`).
+Three more options of the DQN family, each off by default and in every preset: ``double``
+(Double DQN, van Hasselt, Guez and Silver 2016: the bootstrap is Q(s', argmax_a' Q(s', a';
+theta); theta'), the Q-network choosing and the target network valuing, which removes max's
+overestimation; with n-step returns the same at s_{t+k}, discounted by gamma^k), ``dueling``
+(Wang et al. 2016: Q = V + A - mean(A), :mod:`kdqn_sumo.learning.heads`) and ``prioritized``
+(proportional prioritized replay, Schaul et al. 2016, :mod:`kdqn_sumo.learning.replay`: the
+per-sample loss weighted by the importance-sampling weights, beta annealed linearly from
+``per_beta_start`` to 1 over ``per_beta_steps``, the priorities of a mini-batch set to its
+|TD errors| + ``per_eps`` after the step).
 Exploration is epsilon-greedy, epsilon decaying linearly from 0.9 to 0.1 (Sec. III-A; presets may
 change the floor).
 
@@ -48,7 +51,11 @@ from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import atomic_write_bytes
 from kdqn_sumo.learning.heads import DuelingHead
 from kdqn_sumo.learning.kan import KAN, KanConfig
-from kdqn_sumo.learning.replay import ReplayBatch, ReplayMemory  # re-exported: they lived here
+from kdqn_sumo.learning.replay import (  # re-exported: the replay memories lived here
+    PrioritizedReplayMemory,
+    ReplayBatch,
+    ReplayMemory,
+)
 from kdqn_sumo.world.metrics import EpisodeRecorder
 
 # kdqn: the KAN Q-network; dqn: the MLP of the same layer widths (the paper's baseline);
@@ -79,6 +86,11 @@ class LearnerConfig:
     huber: bool = True  # Huber (smooth L1) instead of the squared loss of eq. (3)
     double: bool = False  # Double DQN: Q-network picks argmax_a' Q(s', a'), target net values it
     dueling: bool = False  # dueling head Q = V + A - mean(A): one more output, V (heads.py)
+    prioritized: bool = False  # proportional prioritized replay (replay.py), not uniform
+    per_alpha: float = 0.6  # priority exponent: P(i) ~ p_i^alpha (0: uniform)
+    per_beta_start: float = 0.4  # importance-sampling exponent at step 0, linearly to 1
+    per_beta_steps: int = 20_000  # [steps] of beta's anneal to 1 (as eps_decay_steps)
+    per_eps: float = 1e-6  # [|TD error|] added to a priority, so that none is 0
     max_grad_norm: float | None = 10.0  # gradient-norm clip (None: no clipping)
     kan: KanConfig = field(default_factory=KanConfig)  # the KAN of algo "kdqn"
 
@@ -102,6 +114,10 @@ class LearnerConfig:
             raise ValueError("max_grad_norm must be > 0 or None")
         if not isinstance(self.kan, KanConfig):
             raise ValueError("kan must be a KanConfig")
+        if self.per_alpha < 0 or not 0.0 <= self.per_beta_start <= 1.0:
+            raise ValueError("per_alpha must be >= 0 and per_beta_start in [0, 1]")
+        if self.per_beta_steps < 0 or not self.per_eps > 0:
+            raise ValueError("per_beta_steps must be >= 0 and per_eps > 0")
 
 
 # Hyper-parameter presets, per algorithm; the learner code is the same for all of them.
@@ -343,7 +359,11 @@ class DQNAgent:
         self.target_net.requires_grad_(False)
         self._params = [p for p in self.q_net.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, fused=True)
-        self.replay = ReplayMemory(cfg.buffer_size, obs_dim)
+        self.replay: ReplayMemory = (
+            PrioritizedReplayMemory(cfg.buffer_size, obs_dim, cfg.per_alpha, cfg.per_eps)
+            if cfg.prioritized
+            else ReplayMemory(cfg.buffer_size, obs_dim)
+        )
         self._regularized = bool(getattr(self.q_net, "has_regularization", False))
         # R(theta) of eq. 8 through autograd instead of its closed-form gradient (the tests'
         # reference: the same numbers bit for bit, a slower step)
@@ -352,6 +372,7 @@ class DQNAgent:
         self.grad_steps = 0  # gradient steps taken
         self.episodes_done = 0
         self._last_loss: Tensor | None = None
+        self.last_td_errors = torch.zeros(0)  # y - Q(s, a) of the last weighted step (PER)
         # n-step returns: the episode's last n - 1 (obs, action, reward), not yet stored
         self._window: collections.deque[tuple[np.ndarray, int, float]] = collections.deque()
 
@@ -422,13 +443,27 @@ class DQNAgent:
         obs, action, _ = self._window.popleft()
         self.replay.add(obs, action, ret, next_obs, terminated, steps=len(self._window) + 1)
 
-    def update(self) -> None:
-        """One gradient step on a uniformly sampled mini-batch."""
-        self.gradient_step(self.replay.sample(self.cfg.batch_size, self.rng))
+    @property
+    def per_beta(self) -> float:
+        """The importance-sampling exponent of prioritized replay at this step."""
+        c = self.cfg
+        return linear_schedule(c.per_beta_start, 1.0, c.per_beta_steps, self.env_steps)
 
-    def gradient_step(self, batch: ReplayBatch) -> Tensor:
+    def update(self) -> None:
+        """One gradient step on a sampled mini-batch: uniform, or prioritized (then the
+        mini-batch's priorities are set to its new |TD errors|)."""
+        if not isinstance(self.replay, PrioritizedReplayMemory):
+            self.gradient_step(self.replay.sample(self.cfg.batch_size, self.rng))
+            return
+        sample = self.replay.sample_prioritized(self.cfg.batch_size, self.rng, self.per_beta)
+        self.gradient_step(sample.batch, sample.weights)
+        self.replay.update_priorities(sample.indices, self.last_td_errors.numpy())
+
+    def gradient_step(self, batch: ReplayBatch, weights: Tensor | None = None) -> Tensor:
         """TD target (eq. 2; Double DQN's with ``double``), loss (eq. 3, + R(theta) of eq. 8
-        for the KAN), Adam; the loss."""
+        for the KAN), Adam; the loss. ``weights`` (B,), prioritized replay's importance-sampling
+        weights, multiply the per-sample losses before their mean; the TD errors y - Q(s, a)
+        are then kept in ``last_td_errors``."""
         steps = None if self.cfg.n_step == 1 else batch.steps
         with torch.no_grad():
             next_q = self.target_net(batch.next_obs)
@@ -440,7 +475,12 @@ class DQNAgent:
             else:
                 y = td_target(batch.rewards, batch.dones, next_q, self.cfg.gamma, steps)
         q = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)  # (B,)
-        loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
+        if weights is None:
+            loss = F.smooth_l1_loss(q, y) if self.cfg.huber else F.mse_loss(q, y)
+        else:
+            per = F.smooth_l1_loss if self.cfg.huber else F.mse_loss
+            loss = (weights * per(q, y, reduction="none")).mean()
+            self.last_td_errors = (y - q).detach()
         for p in self._params:  # optimizer.zero_grad(set_to_none=True), without its profiler scope
             p.grad = None
         if not self._regularized:
