@@ -12,6 +12,16 @@ Writes into ``--out DIR``:
   buffer (PPO/A2C/ACKTR), step counters, RNG states and the CSV rows so far; written atomically
   every ``--checkpoint-every`` episodes and at the end.
 
+With ``--eval-every K`` (off by default) the greedy policy is validated every K episodes on
+validation seeds (:mod:`kdqn_sumo.learning.validation`; ``--validation-episodes``,
+``--select-by``, ``--patience``), in this process and without changing the training episodes,
+and the run folder also gets ``validation.csv`` (one row per validation) and ``best.pt`` (the
+checkpoint at the best validation score, in ``checkpoint.pt``'s format, written atomically;
+``eval --checkpoint DIR/best.pt`` takes it). With ``--patience P`` training stops once P
+validations in a row did not beat the best; ``--episodes`` is then the most it trains. The
+validation state (its rows, the best score, the patience counter) is in every checkpoint, so
+``--resume`` continues it as an uninterrupted run would, and a run stopped early stays stopped.
+
 ``--resume`` continues from ``checkpoint.pt`` with the checkpoint's learner config (``--episodes``
 may raise the total): episode ``e`` is always seeded from (seed, e) and the learner state is
 restored exactly, so an interrupted-and-resumed run writes the same CSV rows as an
@@ -61,6 +71,7 @@ from kdqn_sumo.config import HORIZON_STEPS, config_from_dict, config_to_dict, wr
 from kdqn_sumo.env_factory import make_env, space_dims
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_creatable_dir, ensure_writable_dir, exclusive_dir
+from kdqn_sumo.learning.validation import SELECT_BY, ValidationConfig, Validator
 from kdqn_sumo.world.metrics import EpisodeCsv
 from kdqn_sumo.world.scenario import MODES
 
@@ -76,6 +87,9 @@ ALL_ALGOS: tuple[str, ...] = ("kdqn", "dqn", "dqn-wide", "ppo", "a2c", "acktr")
 CONFIG_NAME = "config.json"
 CSV_NAME = "episodes.csv"
 CHECKPOINT_NAME = "checkpoint.pt"
+BEST_NAME = "best.pt"  # --eval-every: the checkpoint at the best validation score
+VALIDATION_NAME = "validation.csv"  # --eval-every: one row per validation
+VALIDATION_EPISODES = 20  # --validation-episodes' default
 CSV_INTERVAL_S = 5.0  # [s] the training CSV is rewritten at most this often (and at checkpoints)
 
 
@@ -169,6 +183,63 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         'their config, e.g. {"n_steps": 64})',
     )
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
+    parser.add_argument(
+        "--eval-every",
+        type=non_negative_int,
+        default=0,
+        metavar="K",
+        help="every K training episodes, run the greedy policy on validation seeds (disjoint "
+        "from the training and held-out ones) and write DIR/validation.csv and, at each new "
+        "best score, DIR/best.pt (default 0: no validation)",
+    )
+    parser.add_argument(
+        "--validation-episodes",
+        type=positive_int,
+        metavar="V",
+        help=f"episodes per validation: validation episodes 0..V-1 of the run seed, the same "
+        f"each time (default {VALIDATION_EPISODES})",
+    )
+    parser.add_argument(
+        "--select-by",
+        choices=SELECT_BY,
+        help="the validation score: reward (mean episode reward, the default) or speed (mean "
+        "avg_speed_mps, a collided episode counting as 0 m/s)",
+    )
+    parser.add_argument(
+        "--patience",
+        type=non_negative_int,
+        metavar="P",
+        help="stop when P validations in a row did not improve the best score; --episodes is "
+        "then the maximum (default 0: never stop early)",
+    )
+
+
+def resolve_validation(args: argparse.Namespace) -> ValidationConfig | None:
+    """The validation of ``--eval-every`` (None when it is 0, the default).
+
+    Raises:
+        UserError: ``--validation-episodes``, ``--select-by`` or ``--patience`` without
+            ``--eval-every``.
+    """
+    if not args.eval_every:
+        given = [
+            flag
+            for flag, value in (
+                ("--validation-episodes", args.validation_episodes),
+                ("--select-by", args.select_by),
+                ("--patience", args.patience),
+            )
+            if value is not None
+        ]
+        if given:
+            raise UserError(f"{', '.join(given)}: needs --eval-every K (K >= 1)")
+        return None
+    return ValidationConfig(
+        eval_every=args.eval_every,
+        episodes=args.validation_episodes or VALIDATION_EPISODES,
+        select_by=args.select_by or "reward",
+        patience=args.patience or 0,
+    )
 
 
 def resolve_run(args: argparse.Namespace) -> tuple[RunConfig, Any]:
@@ -309,6 +380,7 @@ def main(args: argparse.Namespace) -> int:
     # Everything that can be checked without writing is checked first: a bad argument leaves
     # no run folder behind.
     run, learner_cfg = resolve_run(args)
+    validation = resolve_validation(args)
     if args.resume and (args.config is not None or args.preset != "auto"):
         raise UserError(
             "--resume continues with the checkpoint's learner config; drop --config/--preset"
@@ -321,7 +393,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         ensure_writable_dir(out)
         with exclusive_dir(out, "train"):
-            return _start(args, run, learner_cfg, env, out, ckpt_path, csv_path)
+            return _start(args, run, learner_cfg, validation, env, out, ckpt_path, csv_path)
     finally:
         env.close()
 
@@ -330,6 +402,7 @@ def _start(
     args: argparse.Namespace,
     run: RunConfig,
     learner_cfg: Any,
+    validation: ValidationConfig | None,
     env: gym.Env,
     out: Path,
     ckpt_path: Path,
@@ -337,28 +410,37 @@ def _start(
 ) -> int:
     """A new or resumed run in ``out``, which this process holds (checked again under the lock:
     another process may have written it meanwhile)."""
-    for name in (CHECKPOINT_NAME, CSV_NAME, CONFIG_NAME):  # left by a process killed mid-write
+    names = (CHECKPOINT_NAME, CSV_NAME, CONFIG_NAME, BEST_NAME, VALIDATION_NAME)
+    for name in names:  # left by a process killed mid-write
         for tmp in out.glob(f".{name}.*.tmp"):
             tmp.unlink(missing_ok=True)
     import torch
 
     from kdqn_sumo.learning import baselines
     from kdqn_sumo.learning.learner import DQNAgent, load_checkpoint
+    from kdqn_sumo.learning.validation import check_resumable
 
     rows: list[dict[str, Any]] = []
     agent_state: dict[str, Any] | None = None
+    validator = None if validation is None else Validator(validation, run.seed, run.algo, run.mode)
     if args.resume:
         ckpt = load_checkpoint(ckpt_path)
         _check_resumable(ckpt, run, ckpt_path)
+        check_resumable(ckpt.get("validation"), validation, ckpt_path)
         try:
             learner_cfg = config_from_dict(type(learner_cfg), ckpt["learner"])
             run = dataclasses.replace(run, preset=ckpt["run"]["preset"])
             rows = [dict(r) for r in ckpt["rows"]]
             agent_state = ckpt["agent"]
+            if validator is not None:
+                validator.load_state_dict(ckpt["validation"])
         except (KeyError, TypeError) as exc:
             raise UserError(f"{ckpt_path} is not a complete kdqn_sumo checkpoint ({exc})") from None
     elif ckpt_path.exists() or csv_path.exists():
         raise UserError(f"{out} already holds a run; use --resume to continue it or another --out")
+    else:  # a run killed before its first checkpoint may have left these
+        for name in (BEST_NAME, VALIDATION_NAME):
+            (out / name).unlink(missing_ok=True)
 
     torch.set_num_threads(run.torch_threads)
     torch.manual_seed(run.seed)
@@ -373,10 +455,15 @@ def _start(
             agent.load_state_dict(agent_state)
         except (KeyError, ValueError, RuntimeError) as exc:
             raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
-    write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
+    if validation is None:
+        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
+    else:
+        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg, validation=validation)
     csv = EpisodeCsv(csv_path, rows, min_interval_s=CSV_INTERVAL_S)
     csv.flush()
-    return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions)
+    if validator is not None:
+        validator.write_csv(out / VALIDATION_NAME)
+    return _train(env, agent, run, learner_cfg, csv, ckpt_path, obs_dim, n_actions, validator)
 
 
 def _train(
@@ -388,25 +475,39 @@ def _train(
     ckpt_path: Path,
     obs_dim: int,
     n_actions: int,
+    validator: Validator | None = None,
 ) -> int:
     from tqdm import tqdm
 
     from kdqn_sumo.learning import baselines
     from kdqn_sumo.learning.learner import DQNAgent, save_checkpoint, train_episodes
 
+    def payload() -> dict[str, Any]:
+        return {
+            "run": config_to_dict(run),
+            "learner": config_to_dict(learner_cfg),
+            "obs_dim": obs_dim,
+            "n_actions": n_actions,
+            "agent": agent.state_dict(),
+            "rows": csv.rows,
+            **({} if validator is None else {"validation": validator.state_dict()}),
+        }
+
     def checkpoint() -> None:
         csv.flush()  # the CSV on disk has the rows the checkpoint has
-        save_checkpoint(
-            ckpt_path,
-            {
-                "run": config_to_dict(run),
-                "learner": config_to_dict(learner_cfg),
-                "obs_dim": obs_dim,
-                "n_actions": n_actions,
-                "agent": agent.state_dict(),
-                "rows": csv.rows,
-            },
-        )
+        save_checkpoint(ckpt_path, payload())
+
+    def validate(done: int) -> bool:
+        """Validate after ``done`` episodes (best.pt at a new best); False if a signal cut it
+        short (a resumed run validates again)."""
+        assert validator is not None
+        row = validator.run(env, agent, done, stop=lambda: bool(stop))
+        if row is None:
+            return False
+        if row["best"]:
+            save_checkpoint(ckpt_path.parent / BEST_NAME, payload())  # atomic, as checkpoint.pt
+        validator.write_csv(ckpt_path.parent / VALIDATION_NAME)
+        return True
 
     start = len(csv.rows)
     collisions: deque[int] = deque((int(r["collision"]) for r in csv.rows[-100:]), maxlen=100)
@@ -417,9 +518,13 @@ def _train(
     episodes = train_episodes if isinstance(agent, DQNAgent) else baselines.train_episodes
     stop = GracefulStop("train", "saving a checkpoint")
     with bar, stop.installed():
-        for row in episodes(
+        if validator is not None and validator.due(start):  # resumed before a due validation
+            validate(start)
+        training = episodes(
             env, agent, episodes=run.episodes, run_seed=run.seed, mode=run.mode, start_episode=start
-        ):
+        )
+        over = bool(stop) or (validator is not None and validator.stopped)
+        for row in () if over else training:
             csv.append(row)
             collisions.append(int(row["collision"]))
             bar.update(1)
@@ -438,6 +543,9 @@ def _train(
             done = row["episode"] + 1
             if stop:
                 break
+            if validator is not None and validator.due(done):
+                if not validate(done) or validator.stopped or stop:
+                    break  # a signal during the validation, or the patience ran out
             if done % run.checkpoint_every == 0 and done < run.episodes:
                 checkpoint()
     checkpoint()
@@ -453,8 +561,15 @@ def _train(
     sumo_errors = sum(str(r.get("end_reason", "")).startswith("sumo_error") for r in csv.rows)
     if sumo_errors:
         summary += f"; {sumo_errors} episode(s) ended by a SUMO error (end_reason in the CSV)"
+    if validator is not None:
+        summary += f"; {validator.summary()}"
     print(summary)
     print(f"wrote {csv.path}, {ckpt_path}, {ckpt_path.parent / CONFIG_NAME}")
+    if validator is not None:
+        best = ckpt_path.parent / BEST_NAME
+        print(
+            f"wrote {ckpt_path.parent / VALIDATION_NAME}" + (f", {best}" if best.is_file() else "")
+        )
     if stop:
         print(
             f"interrupted by {stop.name}: resume with --resume --out {ckpt_path.parent}",
