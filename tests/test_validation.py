@@ -297,3 +297,65 @@ def test_bad_validation_flags_are_one_line_exit_2(cli, tmp_path, argv, message) 
                        "--out", tmp_path / "run")  # fmt: skip
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# Studies: select = "best"
+
+STUDY = """kind = "train"
+episodes = 6
+eval_episodes = 2
+select = "best"
+[grid]
+algo = ["dqn"]
+env = ["CartPole-v1"]
+seed = [0]
+eval-every = [2]
+validation-episodes = [2]
+"""
+
+
+@pytest.mark.slow  # two subprocesses that import torch: ~10 s alone, more on a busy machine
+def test_a_study_cell_with_select_best_evaluates_best_pt(tmp_path, cli) -> None:
+    from kdqn_sumo.cli.study_spec import load_spec
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(STUDY, encoding="utf-8")
+    (cell,) = load_spec(spec).cells()
+    train, evaluate = cell.commands()
+    assert train[train.index("--eval-every") + 1] == "2"  # train flags pass through the grid
+    assert evaluate[evaluate.index("--checkpoint") + 1] == "best.pt"
+    last = load_spec(_write_text(tmp_path, STUDY.replace('select = "best"\n', ""))).cells()[0]
+    assert last.commands()[1][last.commands()[1].index("--checkpoint") + 1] == "checkpoint.pt"
+    out = tmp_path / "study"
+    code, _, err = cli("study", spec, "--out", out, "--no-progress", "--workers", "1")
+    assert code == 0, err
+    folder = out / "cells" / cell.id
+    assert (folder / "validation.csv").is_file() and (folder / "eval.csv").is_file()
+    # policy.pt is best.pt's policy: evaluated again, it gives the cell's eval.csv
+    best = load_checkpoint(folder / "best.pt")["agent"]["q_net"]
+    policy = load_checkpoint(folder / "policy.pt")["agent"]["q_net"]
+    assert all(torch.equal(best[k], policy[k]) for k in best)
+
+
+def _write_text(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "other.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (STUDY.replace("eval-every = [2]\n", "").replace("validation-episodes = [2]\n", ""),
+         '"best" needs eval-every >= 1'),
+        (STUDY.replace('select = "best"', 'select = "newest"'), 'must be "last" or "best"'),
+        (STUDY.replace("eval-every = [2]", "eval-every = [0]"), "--validation-episodes: needs"),
+        ('kind = "run"\nepisodes = 2\nselect = "best"\n[grid]\nseed = [0]\n', "only for kind"),
+    ],
+)  # fmt: skip
+def test_a_bad_select_is_one_line_naming_the_key(tmp_path, cli, text, message) -> None:
+    spec = _write_text(tmp_path, text)
+    code, _, err = cli("study", spec, "--out", tmp_path / "study")
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "study").exists()

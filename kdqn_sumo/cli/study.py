@@ -262,7 +262,7 @@ def run_study(
     todo = [c for c in state.cells.values() if not state.finished(c.id)]
     for cell in state.cells.values():  # cells finished by a version that kept no policy.pt
         if cell.kind == "train" and state.finished(cell.id):
-            export_policy(state.cell_dir(cell.id))
+            export_policy(state.cell_dir(cell.id), cell.checkpoint)
     total = len(state.cells)
     print(
         f"study {state.out}: {total} cells, {total - len(todo)} finished, {len(todo)} to run "

@@ -68,7 +68,7 @@ def execute_cell(
     commit = code_version()
     resume = cell.kind == "train" and (folder / "checkpoint.pt").is_file()
     if cell.kind == "train" and not resume:  # a half-started run without its checkpoint
-        for name in ("episodes.csv", "config.json"):
+        for name in ("episodes.csv", "config.json", "validation.csv", "best.pt"):
             with contextlib.suppress(FileNotFoundError):
                 (folder / name).unlink()
     env = child_env()
@@ -94,14 +94,15 @@ def execute_cell(
                 return CellResult(cell.id, "pending", seconds, commit, "interrupted")
             return CellResult(cell.id, "failed", seconds, commit, _error_line(stderr, proc))
     if cell.kind == "train":
-        export_policy(folder)
+        export_policy(folder, cell.checkpoint)
     return CellResult(cell.id, "done", time.monotonic() - t0, commit)
 
 
-def export_policy(folder: Path) -> Path | None:
-    """Write ``folder/policy.pt`` from ``folder/checkpoint.pt`` unless it is there (or there is
-    no checkpoint to take it from, as for a cell finished on a machine since wiped)."""
-    target, source = folder / POLICY_NAME, folder / "checkpoint.pt"
+def export_policy(folder: Path, checkpoint: str = "checkpoint.pt") -> Path | None:
+    """Write ``folder/policy.pt`` from ``folder/checkpoint`` (the checkpoint the cell evaluates:
+    ``checkpoint.pt``, or ``best.pt`` for a spec's ``select = "best"``) unless it is there (or
+    there is no checkpoint to take it from, as for a cell finished on a machine since wiped)."""
+    target, source = folder / POLICY_NAME, folder / checkpoint
     if target.is_file() or not source.is_file():
         return None
     from kdqn_sumo.learning.learner import export_policy as write

@@ -23,7 +23,12 @@ from typing import Any
 from kdqn_sumo.errors import UserError
 
 KINDS = ("run", "train")
-TOP_KEYS = ("kind", "episodes", "eval_episodes", "name", "description", "grid", "variant")
+TOP_KEYS = (
+    "kind", "episodes", "eval_episodes", "select", "name", "description", "grid", "variant",
+)  # fmt: skip
+# select: the checkpoint a train cell's eval takes: "last" (checkpoint.pt, the end of training)
+# or "best" (best.pt, the best validation score of `train --eval-every`)
+SELECT = {"last": "checkpoint.pt", "best": "best.pt"}
 # Flags a cell sets itself: a spec may not sweep them.
 RESERVED = {
     "run": {"csv", "episodes", "no-progress", "sumo-output"},
@@ -44,6 +49,12 @@ class Cell:
     variant: str  # "" without [[variant]] tables
     episodes: int
     eval_episodes: int
+    select: str = "last"  # SELECT: the checkpoint that eval (and policy.pt) takes
+
+    @property
+    def checkpoint(self) -> str:
+        """The training run's file that the cell evaluates (and keeps as ``policy.pt``)."""
+        return SELECT[self.select]
 
     @property
     def seed(self) -> int:
@@ -72,7 +83,7 @@ class Cell:
         if resume:
             train = [*_without_learner_choice(train), "--resume"]
         evaluate = [
-            "eval", "--checkpoint", "checkpoint.pt", "--episodes", str(self.eval_episodes),
+            "eval", "--checkpoint", self.checkpoint, "--episodes", str(self.eval_episodes),
             "--seed", str(self.seed), "--csv", "eval.csv",
         ]  # fmt: skip
         return [train, evaluate]
@@ -86,6 +97,7 @@ class Spec:
     grid: dict[str, list[Any]]
     variants: tuple[dict[str, Any], ...]
     raw: dict[str, Any] = field(repr=False)  # the parsed TOML, paths made absolute
+    select: str = "last"
 
     def cells(self) -> list[Cell]:
         keys = list(self.grid)
@@ -100,12 +112,20 @@ class Spec:
                 name = str(variant["name"])
                 cells.append(
                     Cell(_cell_id(grid_flags, name), self.kind, flags, name, self.episodes,
-                         self.eval_episodes)
+                         self.eval_episodes, self.select)
                 )  # fmt: skip
         ids = [c.id for c in cells]
         if len(set(ids)) != len(ids):  # two values that read the same once made a file name
             cells = [
-                Cell(f"{c.id}__{i:03d}", c.kind, c.flags, c.variant, c.episodes, c.eval_episodes)
+                Cell(
+                    f"{c.id}__{i:03d}",
+                    c.kind,
+                    c.flags,
+                    c.variant,
+                    c.episodes,
+                    c.eval_episodes,
+                    c.select,
+                )  # fmt: skip
                 for i, c in enumerate(cells)
             ]
         return cells
@@ -201,6 +221,11 @@ def spec_from_dict(raw: dict[str, Any], where: str = "spec", cwd: Path | None = 
     if kind == "run" and "eval_episodes" in raw:
         raise bad("eval_episodes", 'only for kind = "train"')
     eval_episodes = _count(raw, "eval_episodes", bad, default=100) if kind == "train" else 0
+    select = raw.get("select", "last")
+    if kind == "run" and "select" in raw:
+        raise bad("select", 'only for kind = "train"')
+    if select not in SELECT:
+        raise bad("select", f'must be "last" or "best", got {select!r}')
     grid = raw.get("grid")
     if not isinstance(grid, dict) or not grid:
         raise bad("grid", "a non-empty table of flag = [values] is required")
@@ -248,7 +273,7 @@ def spec_from_dict(raw: dict[str, Any], where: str = "spec", cwd: Path | None = 
         "grid": clean_grid,
         "variant": clean_variants,
     }
-    spec = Spec(kind, episodes, eval_episodes, clean_grid, tuple(clean_variants), normal)
+    spec = Spec(kind, episodes, eval_episodes, clean_grid, tuple(clean_variants), normal, select)
     try:
         cells = spec.cells()
     except KeyError as exc:
@@ -257,6 +282,10 @@ def spec_from_dict(raw: dict[str, Any], where: str = "spec", cwd: Path | None = 
         ) from None
     for cell in cells:  # each command line as its command would parse it
         _check_cell(cell, where)
+        if select == "best" and not int(cell.flags.get("eval-every", 0)):
+            raise bad(
+                "select", f'"best" needs eval-every >= 1 in every cell (cell {cell.id} has none)'
+            )
     return spec
 
 
@@ -326,5 +355,6 @@ def _check_cell(cell: Cell, where: str) -> None:
             run.check_policy(args.policy)
         else:
             train.resolve_run(args)
+            train.resolve_validation(args)
     except UserError as exc:
         raise UserError(f"{where}: cell {cell.id}: {exc}") from None

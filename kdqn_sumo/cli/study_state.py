@@ -90,10 +90,11 @@ class StudyState:
 
 
 def _run_key(cell: Cell) -> str:
-    """What makes two cells the same run: the kind, the episode counts and the flags (in any
-    order; the variant's name is only a label)."""
+    """What makes two cells the same run: the kind, the episode counts, the flags (in any
+    order; the variant's name is only a label) and the checkpoint evaluated (``select``)."""
     flags = sorted((k, str(v)) for k, v in cell.flags.items())
-    return json.dumps([cell.kind, cell.episodes, cell.eval_episodes, flags])
+    best = ["best"] if cell.select == "best" else []  # the keys of "last" cells as before
+    return json.dumps([cell.kind, cell.episodes, cell.eval_episodes, flags, *best])
 
 
 def reuse_finished(state: StudyState, sources: list[Path], fresh: Sequence[str] = ()) -> list[str]:
