@@ -165,11 +165,18 @@ def test_validation_leaves_the_training_episodes_unchanged(cli, tmp_path: Path, 
     assert "best validation reward" in stdout
 
 
-def test_roundabout_training_episode_after_a_validation_is_unchanged(cli, tmp_path) -> None:
+@pytest.mark.parametrize(
+    "stack",
+    [
+        ("--algo", "dqn", "--mode", "normal", "--no-mpc"),
+        pytest.param(("--algo", "kdqn", "--mode", "hard"), marks=pytest.mark.slow),  # with MPC
+    ],
+)
+def test_roundabout_training_episode_after_a_validation_is_unchanged(cli, tmp_path, stack) -> None:
     """The one env instance (libsumo: one simulation per process) is reset with validation
-    seeds between training episodes: the next training episode is the one without them."""
-    argv = ("train", "--algo", "dqn", "--mode", "normal", "--episodes", "3", "--no-mpc",
-            "--config", json.dumps(FAST))  # fmt: skip
+    seeds between training episodes: the next training episode is the one without them (no
+    state of the env, the safety layer or the MPC carries over from a validation)."""
+    argv = ("train", *stack, "--episodes", "3", "--config", json.dumps(FAST))
     assert cli(*argv, "--out", tmp_path / "a")[0] == 0
     code, _, err = cli(
         *argv, "--out", tmp_path / "b", "--eval-every", "1", "--validation-episodes", "1"
