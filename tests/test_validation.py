@@ -10,7 +10,6 @@ import signal
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 
@@ -114,10 +113,12 @@ def test_a_colliding_draw_is_drawn_again(run_seed: int, episode: int) -> None:
 
 
 def test_existing_seeds_are_unchanged() -> None:
-    """The training and held-out seeds every committed result depends on."""
-    ss = np.random.SeedSequence([0, 0, 0]).generate_state(1, dtype=np.uint32)[0]
-    assert episode_seed(0, 0) == int(ss) & (2**30 - 1)
-    assert episode_seed(0, 0, held_out=True) >= 2**30
+    """The training and held-out seeds every committed result depends on (known values)."""
+    assert [episode_seed(0, 0), episode_seed(1, 5)] == [821328062, 877555841]
+    assert [episode_seed(0, 0, held_out=True), episode_seed(2, 99, held_out=True)] == [
+        1683718082,
+        1964301537,
+    ]
 
 
 def test_speed_score_counts_a_collided_episode_as_zero() -> None:
@@ -200,7 +201,6 @@ def test_patience_stops_early_best_pt_is_the_best_and_eval_takes_it(cli, tmp_pat
     episodes = len(_rows(out / "episodes.csv"))
     assert episodes < 40 and "stopped early" in stdout
     assert [r["best"] for r in rows[-2:]] == ["0", "0"]  # two in a row without a new best
-    assert all(r["best"] == "0" for r in rows[-2:])
     scores = [float(r["score"]) for r in rows]
     best_i = max(i for i, r in enumerate(rows) if r["best"] == "1")
     assert scores[best_i] == max(scores)
