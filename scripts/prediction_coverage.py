@@ -69,11 +69,15 @@ N_WORST = 12
 HORIZONS = (0.5, 1.0, 2.0, 3.0, 4.0)  # [s] coverage up to these instants
 
 
-def run_mode(mode: str, episodes: int, seed: int, policy: str, tmp: Path) -> list[dict]:
+def run_mode(
+    mode: str, episodes: int, seed: int, policy: str, tmp: Path, leader_reach: float = 0.0
+) -> list[dict]:
     """Every (decision, neighbour) pair of ``episodes`` held-out episodes in ``mode``."""
     out_dir = tmp / mode
     out_dir.mkdir()
     _, act, extra, check = make_policy(policy, seed)
+    if leader_reach:
+        extra = {**extra, "inspector_config": InspectorConfig(leader_reach=leader_reach)}
     env = gym.make(kdqn_sumo.ENV_ID, mode=mode, sumo_output_dir=str(out_dir), **extra)
     check(env)
     u = env.unwrapped
@@ -242,6 +246,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--policy", choices=POLICIES, default="faster")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument(
+        "--leader-reach",
+        type=float,
+        default=0.0,
+        help="[m] InspectorConfig.leader_reach: HDV hypotheses behind their leader (default 0: off)",
+    )
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
@@ -250,7 +260,9 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="coverage.") as tmp:
         for mode in args.modes:
-            rows += run_mode(mode, args.episodes, args.seed, args.policy, Path(tmp))
+            rows += run_mode(
+                mode, args.episodes, args.seed, args.policy, Path(tmp), args.leader_reach
+            )
     cfg = InspectorConfig()  # (the margins: the env aligns only T_n, speeds and braking)
     margin = (cfg.margin_longitudinal, cfg.margin_lateral)
     buf = io.StringIO()

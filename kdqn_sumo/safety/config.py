@@ -95,6 +95,12 @@ class InspectorConfig:
     # [m/s] desired speed of the HDVs in the prediction (IDM, Sec. IV-A): the paper's mean HDV
     # speed.
     hdv_desired_speed: float = 20.0
+    # [m] an HDV's prediction sees the vehicle ahead of it in its lane up to this far (bumper to
+    # bumper): its hypotheses that keep the lane and do not speed up get a twin capped by IDM
+    # behind that leader (the HDVs' own model, the leader at constant speed), so that a queue
+    # ahead is foreseen (issue 30, item 2). 0: off, the default until issue 30's changes are
+    # measured together on its test bed; 50 m is the value measured so far (README).
+    leader_reach: float = 0.0
     # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
     # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
     # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
@@ -154,7 +160,7 @@ class InspectorConfig:
         for name in ("margin_lateral", "margin_longitudinal",
                      "follower_min_gap", "margin_radius", "alpha_policy", "alpha_lane",
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
-                     "stop_line_tolerance", "exit_change_reach_deg"):  # fmt: skip
+                     "stop_line_tolerance", "exit_change_reach_deg", "leader_reach"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 

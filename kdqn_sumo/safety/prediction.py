@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from kdqn_sumo.safety.leaders import behind_leaders, can_bind, leaders
 from kdqn_sumo.safety.planner import ring_lane_of
 from kdqn_sumo.world.geometry import TWO_PI, RoundaboutGeometry
 from kdqn_sumo.world.idm import idm_acceleration
@@ -454,6 +455,9 @@ class Hypothesis(NamedTuple):
     accel: float  # [m/s^2] held until ``v_end``
     v_end: float  # [m/s]
     lane_shift: int = 0  # ring lanes it changes by at once (-1: inner to outer)
+    # behind its leader: (s [m], v [m/s]) at the instants of sample_times, IDM's interaction
+    # with the leader capping (accel, v_end) (leaders.behind_leaders); None: (accel, v_end)
+    profile: tuple[tuple[float, ...], tuple[float, ...]] | None = None
 
 
 def hypotheses(
@@ -501,7 +505,51 @@ def hypotheses(
             and (split[n.exit_arm][0] - math.atan2(n.y, n.x)) % TWO_PI <= reach
         ):
             out.append(Hypothesis(n, 0.0, v, -1))  # to the outer lane, then out
-    return out
+    return out + behind_their_leaders(out, nbs, geometry, cfg)
+
+
+def behind_their_leaders(
+    hyps: Sequence[Hypothesis],
+    nbs: Sequence[VehicleState],
+    geometry: RoundaboutGeometry,
+    cfg: InspectorConfig,
+) -> list[Hypothesis]:
+    """One more hypothesis for each of ``hyps`` that keeps its lane and does not speed up (the
+    constant speed, a braking held) whose vehicle has a leader within ``leader_reach``
+    (:func:`~kdqn_sumo.safety.leaders.leaders`) and would close on it inside IDM's desired gap:
+    the same, capped by IDM behind that leader (its leader at constant speed), so that a queue
+    ahead is foreseen. The hypothesis it caps stays: both must be clear (the leader may yet
+    move on, the follower may yet brake)."""
+    found = leaders(nbs, geometry, cfg.leader_reach)
+    if not found:
+        return []
+    index = {n.id: i for i, n in enumerate(nbs)}
+    t = sample_times(cfg)
+    rows = []
+    for h in hyps:  # keeping its lane, not speeding up (a queue ahead means braking)
+        i = index.get(h.vehicle.id)
+        if h.lane_shift != 0 or h.accel > 0.0 or i not in found:
+            continue
+        j, gap = found[i]
+        v0 = max(h.vehicle.speed, 0.0)
+        if can_bind(v0, h.accel, h.v_end, gap, max(nbs[j].speed, 0.0), float(t[-1]), cfg.idm):
+            rows.append(h)
+    if not rows:
+        return []
+    v0 = np.array([max(h.vehicle.speed, 0.0) for h in rows], dtype=float)
+    acc = np.array([h.accel for h in rows], dtype=float)
+    v_end = np.array([h.v_end for h in rows], dtype=float)
+    rate = np.maximum(np.abs(acc), 1e-6)
+    s, v = speed_profile(v0, v_end, rate, rate, t)
+    lead = [found[index[h.vehicle.id]] for h in rows]
+    gap0 = np.array([g for _, g in lead], dtype=float)
+    v_lead = np.array([max(nbs[j].speed, 0.0) for j, _ in lead], dtype=float)
+    s, v, bound = behind_leaders(s, v, acc, v_end, gap0, v_lead, t, cfg.idm)
+    return [
+        h._replace(profile=(tuple(s[r].tolist()), tuple(v[r].tolist())))
+        for r, h in enumerate(rows)
+        if bound[r]
+    ]
 
 
 class NeighbourSamples(NamedTuple):
@@ -606,6 +654,9 @@ class Forecast:
         v_end = np.array([h.v_end for h in hyps], dtype=float)
         rate = np.maximum(np.abs(acc), 1e-6)
         s_n, v_n = speed_profile(v0, v_end, rate, rate, self.t)
+        for r, h in enumerate(hyps):  # behind a leader: the profile hypotheses() made
+            if h.profile is not None:
+                s_n[r], v_n[r] = h.profile
         rows = [*ego_rows, *(self.path(h.vehicle, h.lane_shift) for h in hyps)]
         n_a = len(ego_rows)
         z, u, code = evaluate_paths(
