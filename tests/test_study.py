@@ -739,3 +739,15 @@ def test_a_cells_commands_import_the_package_whose_commit_the_study_records(tmp_
     ).stdout.strip()  # fmt: skip
     assert Path(out) == REPO_ROOT / "kdqn_sumo" / "__init__.py"
     assert child_env()["PYTHONPATH"].split(os.pathsep) == [str(REPO_ROOT), str(other.parent)]
+
+
+@pytest.mark.parametrize(
+    "spec", sorted((REPO_ROOT / "studies").glob("*.toml")), ids=lambda p: p.stem
+)
+def test_every_committed_spec_parses_into_cells(spec: Path) -> None:
+    """Each spec in studies/ is checked as `kdqn-sumo study` would check it (every cell's
+    command line parsed by its command), so a flag renamed in the code breaks here, not hours
+    into a re-make."""
+    cells = load_spec(spec, cwd=REPO_ROOT).cells()
+    assert cells and len({c.id for c in cells}) == len(cells)
+    assert all(c.commands() for c in cells)
