@@ -220,6 +220,34 @@ def test_patience_stops_early_best_pt_is_the_best_and_eval_takes_it(cli, tmp_pat
     assert len(_rows(out / "episodes.csv")) == episodes and _rows(out / "validation.csv") == rows
 
 
+def test_min_steps_holds_the_patience_until_enough_training(cli, tmp_path) -> None:
+    """With --min-steps N the same patience stops no earlier than N training steps: the run
+    without it stops early; the run with it trains on past that point, its validations there
+    equal the first run's (the same agent), and it stops at the first validation that has
+    both the patience used up and N steps behind it."""
+    flags = ("--eval-every", "1", "--validation-episodes", "2", "--patience", "2")
+    code, _, err = _train(cli, tmp_path / "a", *flags, episodes=60)
+    assert code == 0, err
+    first = _rows(tmp_path / "a" / "validation.csv")
+    stopped_at = int(first[-1]["steps"])
+    assert len(_rows(tmp_path / "a" / "episodes.csv")) < 60  # stopped early without the floor
+    floor = stopped_at + 200
+    code, stdout, err = _train(cli, tmp_path / "b", *flags, "--min-steps", str(floor), episodes=60)
+    assert code == 0, err
+    rows = _rows(tmp_path / "b" / "validation.csv")
+    assert rows[: len(first)] == first  # the same validations up to where the first run stopped
+    assert len(rows) > len(first)
+    steps = [int(r["steps"]) for r in rows]
+    if len(_rows(tmp_path / "b" / "episodes.csv")) < 60:  # stopped early: only past the floor
+        assert steps[-1] >= floor and "after at least" in stdout
+        assert [r["best"] for r in rows[-2:]] == ["0", "0"]
+    # every validation before the last had the patience unused or fewer than N steps behind it
+    since = 0
+    for r, s in zip(rows[:-1], steps[:-1], strict=True):
+        since = 0 if r["best"] == "1" else since + 1
+        assert since < 2 or s < floor
+
+
 VALIDATE = ("--eval-every", "2", "--validation-episodes", "3", "--patience", "3")
 
 
@@ -295,6 +323,8 @@ def test_resume_refuses_other_validation_flags(cli, tmp_path) -> None:
         (("--eval-every", "2", "--patience", "-3"), "must be >= 0"),
         (("--eval-every", "2", "--select-by", "collisions"), "invalid choice"),
         (("--patience", "3"), "--patience: needs --eval-every"),
+        (("--min-steps", "100"), "--min-steps: needs --eval-every"),
+        (("--eval-every", "2", "--min-steps", "-1"), "must be >= 0"),
         (("--select-by", "speed"), "--select-by: needs --eval-every"),
         (("--validation-episodes", "5", "--eval-every", "0"), "--validation-episodes: needs"),
     ],

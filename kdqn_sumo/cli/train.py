@@ -14,11 +14,12 @@ Writes into ``--out DIR``:
 
 With ``--eval-every K`` (off by default) the greedy policy is validated every K episodes on
 validation seeds (:mod:`kdqn_sumo.learning.validation`; ``--validation-episodes``,
-``--select-by``, ``--patience``), in this process and without changing the training episodes,
+``--select-by``, ``--patience``, ``--min-steps``), in this process and without changing the training episodes,
 and the run folder also gets ``validation.csv`` (one row per validation) and ``best.pt`` (the
 checkpoint at the best validation score, in ``checkpoint.pt``'s format, written atomically;
 ``eval --checkpoint DIR/best.pt`` takes it). With ``--patience P`` training stops once P
-validations in a row did not beat the best; ``--episodes`` is then the most it trains. The
+validations in a row did not beat the best, but not before ``--min-steps`` training steps;
+``--episodes`` is then the most it trains. The
 validation state (its rows, the best score, the patience counter) is in every checkpoint, so
 ``--resume`` continues it as an uninterrupted run would, and a run stopped early stays stopped.
 
@@ -212,14 +213,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop when P validations in a row did not improve the best score; --episodes is "
         "then the maximum (default 0: never stop early)",
     )
+    parser.add_argument(
+        "--min-steps",
+        type=non_negative_int,
+        metavar="N",
+        help="--patience stops no run before N training environment steps, e.g. the epsilon "
+        "decay's 20000, so that a run is not judged before it has explored (default 0)",
+    )
 
 
 def resolve_validation(args: argparse.Namespace) -> ValidationConfig | None:
     """The validation of ``--eval-every`` (None when it is 0, the default).
 
     Raises:
-        UserError: ``--validation-episodes``, ``--select-by`` or ``--patience`` without
-            ``--eval-every``.
+        UserError: ``--validation-episodes``, ``--select-by``, ``--patience`` or
+            ``--min-steps`` without ``--eval-every``.
     """
     if not args.eval_every:
         given = [
@@ -228,6 +236,7 @@ def resolve_validation(args: argparse.Namespace) -> ValidationConfig | None:
                 ("--validation-episodes", args.validation_episodes),
                 ("--select-by", args.select_by),
                 ("--patience", args.patience),
+                ("--min-steps", args.min_steps),
             )
             if value is not None
         ]
@@ -239,6 +248,7 @@ def resolve_validation(args: argparse.Namespace) -> ValidationConfig | None:
         episodes=args.validation_episodes or VALIDATION_EPISODES,
         select_by=args.select_by or "reward",
         patience=args.patience or 0,
+        min_steps=args.min_steps or 0,
     )
 
 

@@ -1,5 +1,6 @@
 """Validation during training (``train --eval-every K``): the greedy policy on validation seeds,
-a score, the best checkpoint so far and a patience counter for stopping early.
+a score, the best checkpoint so far and a patience counter for stopping early (not before a
+minimum number of training steps, ``--min-steps``).
 
 **Seeds.** A validation episode is a third kind of episode beside training episodes
 (``episode_seed(s, e)`` in [0, 2^30)) and held-out ones (``episode_seed(s, e, held_out=True)``
@@ -69,10 +70,11 @@ class ValidationConfig:
     episodes: int = 20  # validation episodes 0..V-1 of the run seed, each time the same
     select_by: str = "reward"  # SELECT_BY
     patience: int = 0  # stop after P validations in a row without a new best (0: never)
+    min_steps: int = 0  # [environment steps] of training before the patience may stop it
 
     def __post_init__(self) -> None:
-        if self.eval_every < 1 or self.episodes < 1 or self.patience < 0:
-            raise ValueError("eval_every and episodes must be >= 1, patience >= 0")
+        if self.eval_every < 1 or self.episodes < 1 or self.patience < 0 or self.min_steps < 0:
+            raise ValueError("eval_every and episodes must be >= 1, patience and min_steps >= 0")
         if self.select_by not in SELECT_BY:
             raise ValueError(f"select_by must be one of {SELECT_BY}, got {self.select_by!r}")
 
@@ -82,6 +84,7 @@ class ValidationConfig:
             "episodes": self.episodes,
             "select_by": self.select_by,
             "patience": self.patience,
+            "min_steps": self.min_steps,
         }
 
 
@@ -249,7 +252,9 @@ class Validator:
             self.best_score, self.best_episode, self.since_best = figures["score"], done, 0
         else:
             self.since_best += 1
-        self.stopped = 0 < self.cfg.patience <= self.since_best
+        self.stopped = (
+            0 < self.cfg.patience <= self.since_best and agent.env_steps >= self.cfg.min_steps
+        )
         row = {"episode": done, "steps": int(agent.env_steps), **figures, "best": int(better)}
         self.rows.append(row)
         return row
@@ -270,6 +275,8 @@ class Validator:
         )
         if self.stopped:
             text += f"; stopped early: {self.cfg.patience} validations in a row without a new best"
+            if self.cfg.min_steps:
+                text += f" (after at least {self.cfg.min_steps} steps)"
         return text
 
 
@@ -301,6 +308,8 @@ def check_resumable(saved: dict[str, Any] | None, cfg: ValidationConfig | None, 
         UserError: one line naming the checkpoint's setting and the command's.
     """
     was = None if saved is None else saved.get("config")
+    if was is not None:
+        was = {"min_steps": 0, **was}  # checkpoints from before --min-steps have no such key
     now = None if cfg is None else cfg.to_dict()
     if was == now:
         return
@@ -310,7 +319,8 @@ def check_resumable(saved: dict[str, Any] | None, cfg: ValidationConfig | None, 
             return "no --eval-every"
         return (
             f"--eval-every {d['eval_every']} --validation-episodes {d['episodes']} "
-            f"--select-by {d['select_by']} --patience {d['patience']}"
+            f"--select-by {d['select_by']} --patience {d['patience']} "
+            f"--min-steps {d['min_steps']}"
         )
 
     raise UserError(f"{path} was trained with {flags(was)}, the command asks for {flags(now)}")
