@@ -101,6 +101,14 @@ class InspectorConfig:
     # ahead is foreseen (issue 30, item 2). 0: off, the default until issue 30's changes are
     # measured together on its test bed; 50 m is the value measured so far (README).
     leader_reach: float = 0.0
+    # [m] the ego's own prediction sees its leader (the nearest vehicle ahead on the action's
+    # path) up to this far, bumper to bumper: an action whose profile would close on it inside
+    # IDM's desired gap is also predicted capped by IDM behind that leader (at constant speed),
+    # which is what the controller will drive (the MPC keeps its distance, the following mode is
+    # IDM), and both must be clear of everybody else: a FASTER towards a crossing behind a slow
+    # leader arrives later than its free profile says (issue 30, item 3). 0: off, the default
+    # until issue 30's changes are measured together.
+    ego_leader_reach: float = 0.0
     # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
     # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
     # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
@@ -160,7 +168,8 @@ class InspectorConfig:
         for name in ("margin_lateral", "margin_longitudinal",
                      "follower_min_gap", "margin_radius", "alpha_policy", "alpha_lane",
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
-                     "stop_line_tolerance", "exit_change_reach_deg", "leader_reach"):  # fmt: skip
+                     "stop_line_tolerance", "exit_change_reach_deg", "leader_reach",
+                     "ego_leader_reach"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 

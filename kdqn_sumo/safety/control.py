@@ -160,6 +160,31 @@ def _can_stop_behind(
     return room > 0.0 and v * v <= 2.0 * cfg.idm.comfortable_decel * room
 
 
+def path_leader(fc: Forecast, row: tuple[float, ...]) -> tuple[VehicleState, float] | None:
+    """The nearest neighbour ahead on the ego's path ``row`` (one of ``fc``'s paths: its lane,
+    through the entry, round the ring and out to its outlet) and the bumper-to-bumper gap to
+    it [m]; None if nobody is. A neighbour is on the path when its centre is within half a lane
+    of the path (projected onto a 1 m polyline of it, up to ``d_safe``) and it heads within 60
+    deg of the path's direction there."""
+    nbs, cfg, ego = fc.nbs, fc.cfg, fc.ego
+    if not nbs:
+        return None
+    s_poly = np.arange(0.0, cfg.d_safe + 1.0, 1.0)[None, :]
+    zp, up, _ = evaluate_paths(Paths.of([row]), s_poly)
+    zn = np.array([complex(*centre(n, cfg)) for n in nbs])
+    dist = np.abs(zn[:, None] - zp)  # (N, M)
+    idx = np.argmin(dist, axis=1)
+    lat = dist[np.arange(len(nbs)), idx]
+    hn = np.exp(1j * np.array([n.heading for n in nbs], dtype=float))
+    aligned = (hn * np.conj(up[0, idx])).real > 0.5  # within 60 deg of the path's direction
+    on_path = (idx > 0) & (lat < 0.5 * fc.geometry.lane_width) & aligned
+    if not on_path.any():
+        return None
+    j = int(np.flatnonzero(on_path)[np.argmin(s_poly[0, idx[on_path]])])
+    leader = nbs[j]
+    return leader, float(s_poly[0, idx[j]]) - 0.5 * (ego.length + leader.length)
+
+
 def idm_follow_command(
     ego: VehicleState,
     neighbours: Iterable[VehicleState],
@@ -204,22 +229,12 @@ def idm_follow_command(
         return acc
     row = fc.ego_path(0)  # keeping its lane
 
-    # 1) the leader on the ego's path: project the neighbours onto a polyline of the path.
-    s_poly = np.arange(0.0, cfg.d_safe + 1.0, 1.0)[None, :]
-    zp, up, _ = evaluate_paths(Paths.of([row]), s_poly)
-    zn = np.array([complex(*centre(n, cfg)) for n in nbs])
-    dist = np.abs(zn[:, None] - zp)  # (N, M)
-    idx = np.argmin(dist, axis=1)
-    lat = dist[np.arange(len(nbs)), idx]
-    hn = np.exp(1j * np.array([n.heading for n in nbs], dtype=float))
-    aligned = (hn * np.conj(up[0, idx])).real > 0.5  # within 60 deg of the path's direction
-    on_path = (idx > 0) & (lat < 0.5 * geometry.lane_width) & aligned
+    # 1) the leader on the ego's path
     leader_id, acc_leader = None, math.inf
-    if on_path.any():
-        j = int(np.flatnonzero(on_path)[np.argmin(s_poly[0, idx[on_path]])])
-        leader = nbs[j]
+    found = path_leader(fc, row)
+    if found is not None:
+        leader, gap = found
         leader_id = leader.id
-        gap = float(s_poly[0, idx[j]]) - 0.5 * (ego.length + leader.length)
         acc_leader = idm_acceleration(v, v_des, gap, leader.speed, cfg.idm)
     acc = min(acc, acc_leader)
 
@@ -360,6 +375,7 @@ __all__ = [
     "can_stop_at_line",
     "idm_follow_command",
     "line_stop_acceleration",
+    "path_leader",
     "stop_line_gap",
     "target_speed_acceleration",
 ]

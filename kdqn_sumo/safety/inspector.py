@@ -43,7 +43,8 @@ from kdqn_sumo.safety.actions import LANE_SHIFT as _LANE_SHIFT
 from kdqn_sumo.safety.actions import ego_path, lane_after, target_speed_after
 from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.conflicts import PairResult, Status, classify_pair
-from kdqn_sumo.safety.control import can_stop_at_line
+from kdqn_sumo.safety.control import can_stop_at_line, path_leader
+from kdqn_sumo.safety.leaders import behind_leaders, can_bind
 from kdqn_sumo.safety.prediction import (
     Forecast,
     Scene,
@@ -199,6 +200,59 @@ def _angle_margin(scene: Scene, a: int, radius: float) -> float:
     return float(np.min(np.minimum(ang, math.pi - ang)))
 
 
+@dataclass(frozen=True, slots=True)
+class _Held:
+    """The ego's candidates held behind their leaders (:func:`_held_behind_leaders`)."""
+
+    scene: Scene  # one ego row per held candidate
+    rows: dict[int, int]  # action -> its row in ``scene``
+    leader: dict[int, str]  # action -> the id of the leader it is held behind
+
+
+def _held_behind_leaders(
+    fc: Forecast,
+    candidates: Sequence[int],
+    rows: Sequence[tuple[float, ...]],
+    targets: Sequence[float],
+    scene: Scene,
+) -> _Held | None:
+    """The candidates whose free profile (towards their target speed at ``ego_accel`` /
+    ``ego_decel``) would close on the leader on their path (:func:`path_leader`, within
+    ``ego_leader_reach``) inside IDM's desired gap, predicted again with that profile capped by
+    IDM behind the leader at constant speed (:func:`behind_leaders`, the HDVs' twins' model):
+    the speed the controller will hold. None when no candidate is held."""
+    cfg, ego, t = fc.cfg, fc.ego, fc.t
+    v0 = max(ego.speed, 0.0)
+    held_rows, profiles, index, leader = [], [], {}, {}
+    for i, a in enumerate(candidates):
+        found = path_leader(fc, rows[i])
+        if found is None or found[1] > cfg.ego_leader_reach:
+            continue
+        lead, gap = found
+        v_t = float(targets[i])
+        acc = cfg.ego_accel if v_t >= v0 else -cfg.ego_decel
+        v_lead = max(lead.speed, 0.0)
+        if not can_bind(v0, acc, v_t, gap, v_lead, float(t[-1]), cfg.idm):
+            continue
+        s, v, bound = behind_leaders(
+            scene.s_ego[i : i + 1], scene.v_ego[i : i + 1], np.array([acc]), np.array([v_t]),
+            np.array([gap]), np.array([v_lead]), t, cfg.idm,
+        )  # fmt: skip
+        if bound[0]:
+            index[a], leader[a] = len(held_rows), lead.id
+            held_rows.append(rows[i])
+            profiles.append((s[0], v[0]))
+    if not held_rows:
+        return None
+    s_e = np.stack([p[0] for p in profiles])
+    v_e = np.stack([p[1] for p in profiles])
+    held_scene = predict(
+        fc, held_rows, [targets[candidates.index(a)] for a in index], ego_half(ego, cfg),
+        ego_profiles=(s_e, v_e),
+    )  # fmt: skip
+    return _Held(held_scene, index, leader)
+
+
 # ---------------------------------------------------------------------------------------------
 # Public entry points
 # ---------------------------------------------------------------------------------------------
@@ -269,12 +323,9 @@ def inspect(
     scene, min_ttc = None, math.inf
     if hyps:
         lane_now = current_lane(ego, geometry)
-        scene = predict(
-            fc,
-            [fc.ego_path(lane_after(ego, a, geometry) - lane_now) for a in candidates],
-            [target_speed_after(target_speed, a, cfg) for a in candidates],
-            ego_half(ego, cfg),
-        )
+        rows = [fc.ego_path(lane_after(ego, a, geometry) - lane_now) for a in candidates]
+        targets = [target_speed_after(target_speed, a, cfg) for a in candidates]
+        scene = predict(fc, rows, targets, ego_half(ego, cfg))
         # (the same paths: the ego's keeping its lane, the neighbours' in theirs)
         min_ttc = time_to_collision(ego, fc.nbs, geometry, cfg, forecast=fc)
     # P_t: equal scores are ordered by the safety margin of eq. 41, i.e. a later first
@@ -303,28 +354,50 @@ def inspect(
     yielding = cfg.yield_at_line and can_stop_at_line(ego, geometry, cfg)
     v_policy = target_speed_after(target_speed, policy_action, cfg)
 
+    # The ego held behind its leader (InspectorConfig.ego_leader_reach): a second profile for
+    # the actions whose own would close on it, judged against everybody but that leader.
+    held = (
+        _held_behind_leaders(fc, candidates, rows, targets, scene)
+        if scene is not None and cfg.ego_leader_reach > 0.0
+        else None
+    )
+
+    def judge(
+        sc: Scene, i: int, keep: bool, skip: str | None, found: tuple[Status, list, str, float]
+    ) -> tuple[Status, list, str, float]:
+        """The worst outcome of ego row ``i`` of ``sc`` over its neighbours (but ``skip``),
+        continuing ``found``: (status, conflicts, kind, first overlap)."""
+        status, conflicts, kind, t_first = found
+        ov = sc.overlap[i]
+        pairs = np.flatnonzero(ov.any(axis=1) | sc.tail[i])
+        first_k = np.where(ov[pairs].any(axis=1), np.argmax(ov[pairs], axis=1), ov.shape[1])
+        for j in pairs[np.argsort(first_k, kind="stable")]:
+            nb = hyps[int(j)].vehicle
+            if nb.id == skip:
+                continue
+            res = classify_pair(sc, i, int(j), nb, ego, keep, cfg)
+            if res.status is Status.SAFE:
+                continue
+            if nb.id not in conflicts:
+                conflicts.append(nb.id)
+            if float(sc.t[res.first_k]) < t_first:
+                t_first, kind = float(sc.t[res.first_k]), res.kind
+            if res.status is Status.UNSAFE:
+                status = Status.UNSAFE
+                break  # decided: the remaining neighbours cannot make it safe
+            status = Status.LEADER
+        return status, conflicts, kind, t_first
+
     def assess(a: int) -> ActionAssessment:
-        """Alg. 2 lines 3-10 for one action: the worst outcome over its neighbours."""
-        status, conflicts, kind, t_first = Status.SAFE, [], "", math.inf
+        """Alg. 2 lines 3-10 for one action: the worst outcome over its neighbours (and, held
+        behind its leader, over everybody else)."""
+        found: tuple[Status, list, str, float] = (Status.SAFE, [], "", math.inf)
         if scene is not None:
-            i = row_of[a]
             keep = lane_after(ego, a, geometry) == lane_now
-            ov = scene.overlap[i]
-            pairs = np.flatnonzero(ov.any(axis=1) | scene.tail[i])
-            first_k = np.where(ov[pairs].any(axis=1), np.argmax(ov[pairs], axis=1), ov.shape[1])
-            for j in pairs[np.argsort(first_k, kind="stable")]:
-                nb = hyps[int(j)].vehicle
-                res = classify_pair(scene, i, int(j), nb, ego, keep, cfg)
-                if res.status is Status.SAFE:
-                    continue
-                if nb.id not in conflicts:
-                    conflicts.append(nb.id)
-                if float(scene.t[res.first_k]) < t_first:
-                    t_first, kind = float(scene.t[res.first_k]), res.kind
-                if res.status is Status.UNSAFE:
-                    status = Status.UNSAFE
-                    break  # decided: the remaining neighbours cannot make it safe
-                status = Status.LEADER
+            found = judge(scene, row_of[a], keep, None, found)
+            if held is not None and a in held.rows and found[0] is not Status.UNSAFE:
+                found = judge(held.scene, held.rows[a], keep, held.leader[a], found)
+        status, conflicts, kind, t_first = found
         return ActionAssessment(a, status, scores[a], t_first, margin[a], tuple(conflicts), kind)
 
     def why(x: ActionAssessment) -> str:

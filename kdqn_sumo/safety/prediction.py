@@ -677,6 +677,7 @@ def predict(
     e_half: tuple[float, float],
     ego_rates: tuple[np.ndarray, np.ndarray] | None = None,
     core_from: int | None = None,
+    ego_profiles: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Scene:
     """Sample every ego candidate (A rows: its paths ``ego_rows`` and target speeds) at the
     forecast's instants and test them for overlaps with every neighbour hypothesis (N rows, see
@@ -684,15 +685,20 @@ def predict(
 
     ``ego_rates`` are the (acceleration, braking) [m/s^2] of each ego row, > 0; default the
     config's ``ego_accel`` / ``ego_decel``. ``core_from`` also tests the bare ego rectangle, for
-    the ego rows from that one on.
+    the ego rows from that one on. ``ego_profiles``: the rows' (s [m], v [m/s]) at the
+    forecast's instants, each (A, K), instead of those of the targets and rates (e.g. an ego
+    held behind its leader).
     """
     ego, cfg, t = forecast.ego, forecast.cfg, forecast.t
     n_a = len(ego_rows)
     if ego_rates is None:
         ego_rates = (np.full(n_a, cfg.ego_accel), np.full(n_a, cfg.ego_decel))
-    s_e, v_e = speed_profile(
-        max(ego.speed, 0.0), np.asarray(ego_targets, dtype=float), *ego_rates, t
-    )
+    if ego_profiles is not None:
+        s_e, v_e = ego_profiles
+    else:
+        s_e, v_e = speed_profile(
+            max(ego.speed, 0.0), np.asarray(ego_targets, dtype=float), *ego_rates, t
+        )
     if forecast._samples is None:  # the neighbours' and the ego's in one evaluation
         ego_part = forecast._sample(ego_rows, s_e)
         assert ego_part is not None
