@@ -103,6 +103,12 @@ def test_sumo_output_keeps_tripinfo_fcd_and_collisions(cli, tmp_path):
         (("--route-file", "/no/such.rou.xml"), "not found"),
         (("--net", "/no/such.net.xml"), "not found"),
         (("--horizon", "-2"), "horizon"),
+        (("--inspector-config", '{"nope": 1}'), "unknown key(s) nope"),
+        (("--inspector-config", '{"horizon_steps": 3}'), "set by the env (--horizon"),
+        (("--inspector-config", '{"leader_reach": -1}'), "leader_reach must be non-negative"),
+        (("--inspector-config", '{"leader_reach": "x"}'), "expected a number"),
+        (("--inspector-config", "{nope"), "not valid JSON"),
+        (("--inspector-config", "/no/such.json"), "cannot read it"),
     ],
 )
 def test_bad_input_one_line_exit_2_no_csv(cli, tmp_path, args, message):
@@ -245,3 +251,22 @@ def test_keep_right_moves_to_the_right_entrance_lane_then_presses_faster():
                 assert set(actions) == {FASTER} and set(lanes) == {0}
     finally:
         env.close()
+
+
+def test_inspector_config_reaches_the_env_and_its_record(cli, tmp_path):
+    """``--inspector-config`` overrides the inspector's fields in the env the episodes run in,
+    and config.json records them; the fields the env sets itself (T_n from --horizon) stay the
+    env's."""
+    import json
+
+    csv = tmp_path / "a.csv"
+    code, _, err = cli(
+        "run", "--policy", "faster", "--episodes", "1", "--seed", "3", "--horizon", "6",
+        "--inspector-config", '{"ego_leader_reach": 40, "leader_reach": 50}', "--csv", csv,
+        "--no-progress",
+    )  # fmt: skip
+    assert code == 0, err
+    env = json.loads(csv.with_suffix(".config.json").read_text())["env"]
+    ic = env["inspector_config"]
+    assert ic["ego_leader_reach"] == 40 and ic["leader_reach"] == 50
+    assert ic["margin_lateral"] == 1.05 and env["horizon"] == 6

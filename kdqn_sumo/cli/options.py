@@ -9,6 +9,7 @@ module: it imports no command module, so every command may import it.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -128,6 +129,35 @@ def add_env_flags(
         if name == "horizon":
             kw = {**kw, "default": horizon_default, "type": horizon_type}
         p.add_argument(f"--{name}", **kw)
+
+
+def read_overrides(text: str, flag: str = "--config") -> dict[str, Any]:
+    """``flag`` (``train --config``, ``run --inspector-config``): a JSON object given inline (it
+    starts with ``{``) or a file holding one.
+
+    Raises:
+        UserError: one line: the file cannot be read, or it is not a JSON object.
+    """
+    if text.lstrip().startswith("{"):
+        source, raw = flag, text
+    else:
+        source = f"{flag} {text}"
+        path = Path(text)
+        if path.is_dir():
+            raise UserError(f"{source}: is a directory, expected a JSON file or object")
+        try:
+            raw = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise UserError(f"{source}: cannot read it ({exc.strerror or exc})") from None
+        except UnicodeDecodeError:
+            raise UserError(f"{source}: not a text file (expected JSON)") from None
+    try:
+        overrides = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{source}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(overrides, dict):
+        raise UserError(f"{source}: expected a JSON object, got {type(overrides).__name__}")
+    return overrides
 
 
 def reward_config(time_cost: float):

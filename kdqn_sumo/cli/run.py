@@ -27,16 +27,20 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kdqn_sumo.cli.decision_log import DecisionLog
-from kdqn_sumo.cli.options import DEMAND_FLAGS, add_env_flags, env_kwargs
+from kdqn_sumo.cli.options import DEMAND_FLAGS, add_env_flags, env_kwargs, read_overrides
 from kdqn_sumo.cli.signals import GracefulStop
 from kdqn_sumo.errors import UserError
 from kdqn_sumo.io import check_writable_file, ensure_writable_dir
 from kdqn_sumo.policies import ROLLOUT_POLICIES, LookaheadConfig, keep_right
 from kdqn_sumo.world.metrics import EpisodeCsv, EpisodeRecorder, resumable_rows
+
+if TYPE_CHECKING:
+    from kdqn_sumo.safety.config import InspectorConfig
 
 # run's env flags (options.ENV_FLAGS), in the order of its --help
 ENV_FLAG_NAMES: tuple[str, ...] = (
@@ -53,6 +57,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="idm",
         help="idm, random, faster, idle, keep-right, lookahead (tries every action on a copy of "
         "the simulation), or a checkpoint path (default idm)",
+    )
+    p.add_argument(
+        "--inspector-config",
+        metavar="JSON",
+        help="overrides of the action inspector's parameters (InspectorConfig, "
+        'kdqn_sumo/safety/config.py): a JSON object such as {"leader_reach": 50}, or the path '
+        "of a file holding one; --horizon sets T_n",
     )
     p.add_argument(
         "--lookahead-horizon",
@@ -332,8 +343,41 @@ def lookahead_config(args: argparse.Namespace) -> LookaheadConfig | None:
         raise UserError(f"--{exc}") from None
 
 
+# InspectorConfig fields the env sets from its own config (SafetyLayer.for_ego): an override
+# of them would be silently replaced, so --inspector-config refuses them.
+ENV_SET_INSPECTOR_FIELDS = ("horizon_steps", "target_speeds", "idm", "ego_brake_max")
+
+
+def inspector_config(text: str | None) -> InspectorConfig | None:
+    """``--inspector-config``: the inspector's defaults with these overrides (None: not given).
+
+    Raises:
+        UserError: one line: not a JSON object, an unknown field, a field the env sets, or a
+            bad value.
+    """
+    if text is None:
+        return None
+    from kdqn_sumo.config import config_from_dict
+    from kdqn_sumo.safety.config import InspectorConfig
+
+    overrides = read_overrides(text, "--inspector-config")
+    fixed = sorted(set(overrides) & set(ENV_SET_INSPECTOR_FIELDS))
+    if fixed:
+        raise UserError(
+            f"--inspector-config: {', '.join(fixed)} is set by the env (--horizon for "
+            "horizon_steps; the others by its own config)"
+        )
+    try:
+        return config_from_dict(InspectorConfig, overrides)
+    except UserError as exc:
+        raise UserError(f"--inspector-config: {exc}") from None
+
+
 def main(args: argparse.Namespace) -> int:
     kw = env_kwargs(args)
+    inspector = inspector_config(args.inspector_config)
+    if inspector is not None:
+        kw["inspector_config"] = inspector
     lookahead = lookahead_config(args)
     if args.sumo_output is not None:
         kw["sumo_output_dir"] = str(ensure_writable_dir(args.sumo_output))

@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 import time
@@ -65,6 +64,7 @@ from kdqn_sumo.cli.options import (
     demand_kwargs,
     non_negative_int,
     positive_int,
+    read_overrides,
     reward_config,
 )
 from kdqn_sumo.cli.signals import GracefulStop
@@ -327,30 +327,6 @@ def algo_preset(name: str, algo: str) -> Any:
         known = ", ".join(sorted(p for p, by_algo in presets.items() if algo in by_algo))
         raise UserError(f"--preset {name}: no such preset for {algo} (expected one of: {known})")
     return presets[name][algo]
-
-
-def read_overrides(text: str) -> dict[str, Any]:
-    """``--config``: a JSON object given inline (it starts with ``{``) or a file holding one."""
-    if text.lstrip().startswith("{"):
-        source, raw = "--config", text
-    else:
-        source = f"--config {text}"
-        path = Path(text)
-        if path.is_dir():
-            raise UserError(f"{source}: is a directory, expected a JSON file or object")
-        try:
-            raw = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise UserError(f"{source}: cannot read it ({exc.strerror or exc})") from None
-        except UnicodeDecodeError:
-            raise UserError(f"{source}: not a text file (expected JSON)") from None
-    try:
-        overrides = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{source}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-    if not isinstance(overrides, dict):
-        raise UserError(f"{source}: expected a JSON object, got {type(overrides).__name__}")
-    return overrides
 
 
 def _apply_overrides(base: Any, text: str) -> Any:
