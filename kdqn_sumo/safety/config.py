@@ -109,6 +109,25 @@ class InspectorConfig:
     # leader arrives later than its free profile says (issue 30, item 3). 0: off, the default
     # until issue 30's changes are measured together.
     ego_leader_reach: float = 0.0
+    # Gap acceptance at the yield line (issue 30, item 1; kdqn_sumo/safety/gaps.py): short of a
+    # line it can still stop at, the ego crosses only into a gap a driver accepts. False: off,
+    # the default until issue 30's changes are measured together.
+    gap_acceptance: bool = False
+    # [s] critical headway t_c by entry lane (0 right, 1 left): the next conflicting HDV
+    # reaches the conflict point no sooner than this after the ego reaches its line. HCM 2010
+    # (ch. 21, two-lane entry, two conflicting lanes): A = 3600 / t_f, B = (t_c - t_f / 2) /
+    # 3600 with world/capacity.py's A = 1130 veh/h, B = 0.00084 / 0.00075 h/veh.
+    critical_headway_s: tuple[float, float] = (4.62, 4.29)
+    # [s] t_c of the inner ring lane's exit across the outer lane: not a movement HCM gives;
+    # ours: about the ~1 s the ego takes to cross a 4 m lane at 10-15 m/s plus gap_pass_s.
+    exit_critical_headway_s: float = 2.0
+    # [s] follow-up headway t_f: behind a vehicle crossing the same entry line ahead of it, the
+    # ego reaches the line no sooner than this after it (HCM 2010: 3600 / A).
+    follow_up_headway_s: float = 3.19
+    # [s] an HDV the ego goes behind must have cleared the conflict point this long before the
+    # ego reaches its line: a post-encroachment time (PET) of 1 s, the usual threshold of a
+    # serious conflict in traffic-conflict studies.
+    gap_pass_s: float = 1.0
     # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
     # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
     # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
@@ -150,6 +169,9 @@ class InspectorConfig:
         object.__setattr__(self, "target_speeds", tuple(float(v) for v in self.target_speeds))
         object.__setattr__(self, "entry_join_deg", tuple(float(v) for v in self.entry_join_deg))
         object.__setattr__(self, "exit_split_deg", tuple(float(v) for v in self.exit_split_deg))
+        object.__setattr__(
+            self, "critical_headway_s", tuple(float(v) for v in self.critical_headway_s)
+        )
         ts = self.target_speeds
         if not ts or list(ts) != sorted(ts) or ts[0] < 0.0 or ts[-1] <= 0.0:
             raise ValueError(f"target_speeds must be increasing, >= 0 and end > 0, got {ts}")
@@ -159,6 +181,11 @@ class InspectorConfig:
             )
         if len(self.entry_join_deg) != 2 or len(self.exit_split_deg) != 2:
             raise ValueError("entry_join_deg and exit_split_deg need one angle per ring lane")
+        if len(self.critical_headway_s) != 2 or min(self.critical_headway_s) < 0.0:
+            raise ValueError(
+                f"critical_headway_s needs two values >= 0 (right, left entry lane), got "
+                f"{self.critical_headway_s}"
+            )
         for name in ("prediction_dt", "d_safe", "port_end_distance", "ego_accel",
                      "ego_decel", "lane_change_duration", "lane_convergence_time",
                      "follow_desired_speed", "ttc_horizon_s", "ttc_step_s", "ego_brake_max",
@@ -169,7 +196,8 @@ class InspectorConfig:
                      "follower_min_gap", "margin_radius", "alpha_policy", "alpha_lane",
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
                      "stop_line_tolerance", "exit_change_reach_deg", "leader_reach",
-                     "ego_leader_reach"):  # fmt: skip
+                     "ego_leader_reach", "exit_critical_headway_s", "follow_up_headway_s",
+                     "gap_pass_s"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 

@@ -12,13 +12,14 @@ The inspector builds on this module (:func:`can_stop_at_line`), not the other wa
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
 from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.conflicts import STANDING_SPEED as _STANDING
 from kdqn_sumo.safety.conflicts import Status, classify_pair
+from kdqn_sumo.safety.gaps import critical_headway, gap_check
 from kdqn_sumo.safety.prediction import (
     Forecast,
     Paths,
@@ -331,8 +332,23 @@ def idm_follow_command(
     if committed:
         ups = sorted({a for a in (*_follow_profiles(cfg), cfg.idm.a_max) if a > acc + 0.05})
     scene = predicted([acc, *lower, *waits, *ups])
+    # Gap acceptance (InspectorConfig.gap_acceptance): short of a line it can stop at, a
+    # command that crosses it into a gap a driver rejects is not clear (the wait at the line
+    # is not checked: it stops there).
+    gap_ok: Callable[[float], bool] = lambda a: True  # noqa: E731
+    if cfg.gap_acceptance and a_line is not None and not committed:
+        assert gap_line is not None
+        t_c = critical_headway(ego, current_lane(ego, geometry), cfg)
+        lead = found if ego.road is Road.APPROACH else None
+
+        def gap_ok(a: float) -> bool:
+            return gap_check(
+                fc, row, gap_line, (v, a, v_des if a > 0.0 else 0.0), critical_headway=t_c,
+                leader=lead,
+            ).accepted  # fmt: skip
+
     first_try = judge(scene, 0, acc, rank=not wait_unchecked)
-    if first_try[1]:
+    if first_try[1] and gap_ok(acc):
         return acc
     if wait_unchecked:
         # Wait at the yield line (behind any queue) for a gap, as the HDVs do (Sec. IV-A).
@@ -351,8 +367,8 @@ def idm_follow_command(
         tried.append(wait_try)
     up_from = 1 + len(lower) + len(waits)
     higher = [judge(scene, up_from + i, a, rank=True) for i, a in enumerate(ups)]
-    for a, free, _ in tried:
-        if free:
+    for k, (a, free, _) in enumerate(tried):
+        if free and (k == len(lower) + 1 or gap_ok(a)):  # (that row is the wait at the line)
             return a
     if committed:
         # Clear of everybody, faster than the IDM if need be; else without contact, and then

@@ -43,7 +43,8 @@ from kdqn_sumo.safety.actions import LANE_SHIFT as _LANE_SHIFT
 from kdqn_sumo.safety.actions import ego_path, lane_after, target_speed_after
 from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.conflicts import PairResult, Status, classify_pair
-from kdqn_sumo.safety.control import can_stop_at_line, path_leader
+from kdqn_sumo.safety.control import can_stop_at_line, path_leader, stop_line_gap
+from kdqn_sumo.safety.gaps import critical_headway, gap_check
 from kdqn_sumo.safety.leaders import behind_leaders, can_bind
 from kdqn_sumo.safety.prediction import (
     Forecast,
@@ -55,7 +56,7 @@ from kdqn_sumo.safety.prediction import (
 )
 from kdqn_sumo.safety.ttc import time_to_collision
 from kdqn_sumo.world.geometry import RoundaboutGeometry
-from kdqn_sumo.world.records import Action, VehicleState
+from kdqn_sumo.world.records import Action, Road, VehicleState
 
 HALF_PI = 0.5 * math.pi
 
@@ -388,15 +389,38 @@ def inspect(
             status = Status.LEADER
         return status, conflicts, kind, t_first
 
+    # Gap acceptance (InspectorConfig.gap_acceptance): short of a line it can stop at, an
+    # action whose profile crosses it into a gap a driver rejects is unsafe.
+    line_gap = (
+        stop_line_gap(ego, geometry, cfg) if cfg.gap_acceptance and scene is not None else None
+    )
+    gaps_apply = line_gap is not None and can_stop_at_line(ego, geometry, cfg)
+
+    def gap_rejected(a: int) -> str | None:
+        """The vehicle that rejects the gap action ``a`` takes at the line, if any."""
+        i = row_of[a]
+        v0, v_t = max(ego.speed, 0.0), float(targets[i])
+        acc = cfg.ego_accel if v_t >= v0 else -cfg.ego_decel
+        verdict = gap_check(
+            fc, rows[i], float(line_gap), (v0, acc, v_t),
+            critical_headway=critical_headway(ego, lane_after(ego, a, geometry), cfg),
+            leader=path_leader(fc, rows[i]) if ego.road is Road.APPROACH else None,
+        )  # fmt: skip
+        return None if verdict.accepted else verdict.blocker
+
     def assess(a: int) -> ActionAssessment:
         """Alg. 2 lines 3-10 for one action: the worst outcome over its neighbours (and, held
-        behind its leader, over everybody else)."""
+        behind its leader, over everybody else; and the gap it takes at the line)."""
         found: tuple[Status, list, str, float] = (Status.SAFE, [], "", math.inf)
         if scene is not None:
             keep = lane_after(ego, a, geometry) == lane_now
             found = judge(scene, row_of[a], keep, None, found)
             if held is not None and a in held.rows and found[0] is not Status.UNSAFE:
                 found = judge(held.scene, held.rows[a], keep, held.leader[a], found)
+            if gaps_apply and found[0] is Status.SAFE:
+                blocker = gap_rejected(a)
+                if blocker is not None:
+                    found = (Status.UNSAFE, [blocker], "gap", 0.0)
         status, conflicts, kind, t_first = found
         return ActionAssessment(a, status, scores[a], t_first, margin[a], tuple(conflicts), kind)
 
