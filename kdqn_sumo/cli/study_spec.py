@@ -36,7 +36,7 @@ RESERVED = {
 }
 # Flags that take a path: made absolute (relative to where `study` is run), since a cell runs in
 # its own folder. On a Ray cluster these files must be readable on every node.
-PATH_FLAGS = {"net", "route-file", "config", "policy"}
+PATH_FLAGS = {"net", "route-file", "config", "inspector-config", "policy"}
 
 
 @dataclass(frozen=True)
@@ -315,7 +315,8 @@ def _check_flag(kind, where, key, value, dests, bad, cwd: Path) -> Any:
         from kdqn_sumo.cli.run import NAMED_POLICIES
 
         named = key == "policy" and value in NAMED_POLICIES
-        inline = key == "config" and value.lstrip().startswith("{")  # a JSON object, not a file
+        # a JSON object, not a file
+        inline = key in ("config", "inspector-config") and value.lstrip().startswith("{")
         if not (named or inline):
             value = str((cwd / value).resolve()) if not Path(value).is_absolute() else value
     return value
