@@ -8,7 +8,8 @@ explained from this output.
 
 Episode ``E`` of run seed ``S`` is reset with ``episode_seed(S, E, held_out=True)``, as
 ``kdqn-sumo run --seed S`` resets its episode ``E``, so the same policy replays the same
-episode. ``--inspector-config`` takes the same JSON as ``run``; ``--last N`` prints only the
+episode (``--policy random`` with ``--csv RUN.csv``: its generator advanced past the actions
+of the run's earlier episodes, as ``run`` draws them). ``--inspector-config`` takes the same JSON as ``run``; ``--last N`` prints only the
 last N decisions; ``--steps N`` also prints the ego and its nearest vehicle at every SUMO step
 of the last N decisions (a collision happens between two decisions).
 """
@@ -48,7 +49,12 @@ def _neighbours(ego, nbs, k: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--mode", default="normal")
-    p.add_argument("--policy", choices=("faster", "idle", "keep-right"), default="faster")
+    p.add_argument("--policy", choices=("faster", "idle", "keep-right", "random"), default="faster")
+    p.add_argument(
+        "--csv",
+        default=None,
+        help="--policy random: the run's CSV, whose earlier episodes' steps advance the generator",
+    )
     p.add_argument("--seed", type=int, required=True, help="the run seed")
     p.add_argument("--episode", type=int, required=True)
     p.add_argument("--inspector-config", metavar="JSON", default=None)
@@ -56,6 +62,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=0, help="SUMO steps of the last N decisions")
     p.add_argument("--near", type=int, default=3, help="nearest vehicles to print")
     args = p.parse_args(argv)
+    rng = None
+    if args.policy == "random":  # as kdqn-sumo run: one generator over the run's episodes
+        if args.csv is None:
+            p.error("--policy random needs --csv (the run's CSV)")
+        import numpy as np
+        import pandas as pd
+
+        done = pd.read_csv(args.csv)
+        rng = np.random.default_rng(args.seed)
+        for _ in range(int(done.steps[done.episode < args.episode].sum())):
+            rng.integers(len(Action))
     kw = {"mode": args.mode}
     ic = inspector_config(args.inspector_config)
     if ic is not None:
@@ -91,10 +108,12 @@ def main(argv: list[str] | None = None) -> int:
         while not done:
             ego = base.ego_state
             nbs = list(base.neighbour_states)
-            action = (
-                keep_right(obs, env) if args.policy == "keep-right"
-                else int(Action.FASTER if args.policy == "faster" else Action.IDLE)
-            )  # fmt: skip
+            if rng is not None:
+                action = int(rng.integers(len(Action)))
+            elif args.policy == "keep-right":
+                action = keep_right(obs, env)
+            else:
+                action = int(Action.FASTER if args.policy == "faster" else Action.IDLE)
             steps.append([])
             obs, _, terminated, truncated, info = env.step(action)
             d = seen.get("decision")
