@@ -186,3 +186,18 @@ def test_the_inner_lane_exit_waits_for_an_hdv_alongside_on_the_outer_lane():
     hdv = on_ring("h", 60.0, 0, 13.8, exit_arm=0)
     faster = inspect(ego, [hdv], G, ON, policy_action=int(Action.FASTER), target_speed=20.0)
     assert faster.reason != "pass" and faster.assessments[0].kind == "gap"
+
+
+def test_no_creeping_into_a_junction_lane_an_hdv_is_about_to_use():
+    """Issue 30, item 4 (the class of the test bed's random-policy collisions, old world
+    episode 695 and corrected world 386: the ego standing with its front just over its line,
+    the following mode rolling it on into the entry junction beside an HDV that starts or
+    changes lanes there). The ego stands 0.3 m past its line at arm 1; an HDV on the inner
+    lane 16 deg upstream at 4 m/s leaves by arm 2, so it may change to the outer lane now:
+    without gap acceptance the following mode drives off (the IDM command is clear of its
+    predicted boxes), with it the ego stays at the line."""
+    ego = on_approach("ego", 1, 0, 27.7, 0.0, exit_arm=3)
+    hdv = on_ring("h", -16.0, 1, 4.0, exit_arm=2)
+    assert stop_line_gap(ego, G, ON) < 0.0  # over the line, within the tolerance
+    assert idm_follow_command(ego, [hdv], G, OFF) > 1.0
+    assert idm_follow_command(ego, [hdv], G, ON) <= 0.0
