@@ -44,13 +44,13 @@ def test_conflict_points_are_where_the_entry_meets_each_ring_lane():
         ego, line = _entry(lane)
         fc = Forecast(ego, [], G, ON)
         pts = conflict_points(fc, fc.ego_path(0), line)
-        assert [ln for ln, _ in pts] == lanes
+        assert [ln for ln, _, _ in pts] == lanes
         # downstream of the arm's axis (-90 deg), before the join (about 17-19 deg past it)
-        assert all(-90.0 < math.degrees(th) < -70.0 for _, th in pts)
+        assert all(-90.0 < math.degrees(th) < -70.0 for _, th, _ in pts)
     ego = on_ring("ego", 50.0, 1, 8.0, exit_arm=2)
     fc = Forecast(ego, [], G, ON)
     pts = conflict_points(fc, fc.ego_path(0), stop_line_gap(ego, G, ON))
-    assert [ln for ln, _ in pts] == [0] and 70.0 < math.degrees(pts[0][1]) < 90.0
+    assert [ln for ln, _, _ in pts] == [0] and 70.0 < math.degrees(pts[0][1]) < 90.0
 
 
 @pytest.mark.parametrize(("lane", "t_c"), [(0, 4.62), (1, 4.29)])
@@ -62,7 +62,7 @@ def test_the_lag_a_driver_accepts_on_a_grid_of_headways(lane, t_c):
     ego, line = _entry(lane)
     fc0 = Forecast(ego, [], G, ON)
     row = fc0.ego_path(0)
-    (_, theta), *_ = conflict_points(fc0, row, line)
+    (_, theta, _), *_ = conflict_points(fc0, row, line)
     t_line = arrival_time(8.0, ON.ego_accel, 20.0, line)
     for lag in np.arange(0.2, 6.0, 0.3):
         d_front = (t_line + lag) * 20.0 + BUFFER  # [m] of arc from its front to the point
@@ -83,7 +83,7 @@ def test_a_vehicle_gone_before_the_ego_arrives_and_one_that_is_not():
     ego, line = _entry(0)
     fc0 = Forecast(ego, [], G, ON)
     row = fc0.ego_path(0)
-    ((_, theta),) = conflict_points(fc0, row, line)
+    ((_, theta, _),) = conflict_points(fc0, row, line)
     t_line = arrival_time(8.0, ON.ego_accel, 20.0, line)
     prof = (8.0, ON.ego_accel, 20.0)
 
@@ -115,10 +115,11 @@ def test_the_follow_up_headway_behind_a_vehicle_entering_ahead():
     prof = (8.0, ON.ego_accel, 20.0)
     v = gap_check(fc, row, line, prof, critical_headway=4.62, leader=lead)
     assert not v.accepted and v.why == "follow-up" and v.blocker == "l"
-    # the same car at 15 m/s, its front 20 m past the line (1.3 s ago: the ego, 1.2 s from the
-    # line, would follow 2.5 s after it), then 75 m (5 s ago)
+    # the same car at 15 m/s with its front 5 m past the line, still in the entry (0.3 s ago:
+    # the ego, 1.2 s from the line, would follow 1.5 s after it); 40 m past it, it is a ring
+    # vehicle beyond the entry and not in the ego's queue
     fast = on_approach("l", 0, 0, 28.0, 15.0)
-    for past, ok in ((20.0, False), (75.0, True)):
+    for past, ok in ((5.0, False), (40.0, True)):
         gone = (fast, line + past - 4.7)
         assert gap_check(fc, row, line, prof, critical_headway=4.62, leader=gone).accepted == ok
 
@@ -135,7 +136,7 @@ def test_a_stop_short_of_the_line_is_always_accepted():
 def _scene():
     ego, line = _entry(0, speed=8.0)
     fc0 = Forecast(ego, [], G, ON)
-    ((_, theta),) = conflict_points(fc0, fc0.ego_path(0), line)
+    ((_, theta, _),) = conflict_points(fc0, fc0.ego_path(0), line)
     t_line = arrival_time(8.0, ON.ego_accel, 20.0, line)
     d_front = (t_line + 2.5) * 15.0 + BUFFER
     return ego, on_ring("h", math.degrees(theta - d_front / R0), 0, 15.0, exit_arm=1)

@@ -22,8 +22,9 @@ lane's centre line), the HDV either
 * reaches it (its front, less the same margin) no sooner than t_c after the ego reaches its
   line: the lag is a gap a driver accepts;
 
-and, when a vehicle ahead on the ego's path crosses the same line, the ego reaches it at least
-t_f after that vehicle does. The earliest arrival and the latest clearing over a vehicle's
+and, when a vehicle ahead on the ego's path crosses the same line (short of it, or past it
+but not yet through the ego's last conflict point), the ego reaches it at least t_f after that
+vehicle does. The earliest arrival and the latest clearing over a vehicle's
 hypotheses count (each is a future it may have); beyond the prediction's horizon a hypothesis
 keeps its last speed. Only neighbours within ``d_safe`` are seen, as by the rest of the
 inspector.
@@ -96,11 +97,12 @@ def _time_to(h: Hypothesis, d: float, t: np.ndarray) -> float:
 
 def conflict_points(
     fc: Forecast, row: tuple[float, ...], line_gap: float
-) -> list[tuple[int, float]]:
-    """(ring lane, polar angle [rad]) of each ring lane the ego's path ``row`` (one of ``fc``'s)
-    meets past its yield line ``line_gap`` [m] ahead of its front, other than the lane it is on:
-    where the path's centre first comes within ``_STEP`` of that lane's centre radius, in path
-    order (the left entry lane crosses the outer ring lane, then joins the inner one)."""
+) -> list[tuple[int, float, float]]:
+    """(ring lane, polar angle [rad], distance along the path past the line [m]) of each ring
+    lane the ego's path ``row`` (one of ``fc``'s) meets past its yield line ``line_gap`` [m]
+    ahead of its front, other than the lane it is on: where the path's centre first comes
+    within ``_STEP`` of that lane's centre radius, in path order (the left entry lane crosses
+    the outer ring lane, then joins the inner one)."""
     ego, geo = fc.ego, fc.geometry
     own = current_lane(ego, geo) if ego.road is Road.RING else None
     s = np.arange(max(line_gap, 0.0), max(line_gap, 0.0) + _REACH, _STEP)[None, :]
@@ -114,7 +116,7 @@ def conflict_points(
         if hit.size:
             k = int(hit[0])
             out.append((k, lane, math.atan2(z[k].imag, z[k].real)))
-    return [(lane, th) for _, lane, th in sorted(out)]
+    return [(lane, th, k * _STEP) for k, lane, th in sorted(out)]
 
 
 def _times_at(
@@ -167,18 +169,22 @@ def gap_check(
     t_line = arrival_time(v0, accel, v_end, max(line_gap, 0.0))
     if not math.isfinite(t_line):
         return GapVerdict(True, t_line)  # it stops short of the line
-    if leader is not None:
+    points = conflict_points(fc, row, line_gap)
+    if leader is not None and points:
         lead, gap = leader
         front = gap + lead.length  # [m] of its front ahead of the ego's
-        t_lead = (
-            (line_gap - front) / lead.speed
-            if lead.speed > _MOVING
-            else (math.inf if front < line_gap else -math.inf)
-        )
-        if t_line < t_lead + cfg.follow_up_headway_s:
-            return GapVerdict(False, t_line, lead.id, "follow-up")
+        # entering ahead of the ego: short of the line, or past it but not yet through the
+        # last conflict point (a ring vehicle further on is not in the same queue)
+        if front - line_gap <= points[-1][2] + lead.length:
+            t_lead = (
+                (line_gap - front) / lead.speed
+                if lead.speed > _MOVING
+                else (math.inf if front < line_gap else -math.inf)
+            )
+            if t_line < t_lead + cfg.follow_up_headway_s:
+                return GapVerdict(False, t_line, lead.id, "follow-up")
     buffer = 0.5 * ego.width + cfg.margin_longitudinal
-    for lane, theta in conflict_points(fc, row, line_gap):
+    for lane, theta, _ in points:
         for vid, (t_arr, t_clear) in _times_at(fc.hyps, lane, theta, fc, buffer).items():
             if t_clear + cfg.gap_pass_s <= t_line:
                 continue  # gone before the ego reaches its line
