@@ -22,7 +22,8 @@ Observation Space:
     nearest first: presence flag, relative position in the ego's frame (forward, left) /
     ``obs_range``, relative speed / ``v_max``, relative heading / pi. Absent rows are zero.
     With ``observe_lane`` (not the paper's state), ``(9 + 5 K,)``: the ego's lane (0 right /
-    outer, 1 left / inner) follows the eight ego features.
+    outer, 1 left / inner) follows the eight ego features. With ``observe_emergency``, six
+    features per neighbour: the sixth is 1 for an emergency vehicle (``(8 + 6 K,)``).
 
 Rewards:
     Eq. 11, r = w1 r_c + w2 r_s + w3 r_lc + w4 r_h + w5 r_a, plus the low-speed penalty of
@@ -129,6 +130,9 @@ class EnvConfig:
     # ego's start, and merging HDVs per entrance [veh/h]; None keeps the preset's.
     hdvs: int | None = None
     merge_rate_veh_h: float | None = None
+    # SUMO's emergency vehicles (vClass "emergency", blue-light device) per entrance [veh/h],
+    # routed as the merging HDVs (issue 32); 0: none, the route file as before.
+    emergency_rate_veh_h: float = 0.0
     # "paper": the paper's ring, no curve-speed cap (HDVs circulate at 20 m/s); "physical": every
     # lane's speed capped at 5.5 m/s^2 of lateral acceleration (sumo_net.generate.WORLDS)
     world: str = "paper"
@@ -171,6 +175,9 @@ class EnvConfig:
     # lane, 1 the left / inner) as one more ego feature after the eight. The position shows it
     # only as 4 m in 128 m, yet the entrance lane decides most of a trip's time (issue 10).
     observe_lane: bool = False
+    # Not the paper's state either: one more feature per neighbour slot, 1 for an emergency
+    # vehicle (SUMO's vClass "emergency"), 0 else (issue 32).
+    observe_emergency: bool = False
     # HDVs
     inner_rule_lookahead: float = 25.0  # [m] reach of the inner-lane following rule
     # Who drives the ego: "agent" (the actions, through our controller, SUMO's checks off) or
@@ -182,6 +189,9 @@ class EnvConfig:
     # The route planner (Sec. IV-B): the modified BFS re-run every decision and the lane choice
     # that leads P_t; off, the route stays the shortest and the inspector has no planner lane.
     planner: bool = True
+    # The inspector's response to an emergency vehicle approaching from behind (issue 32;
+    # InspectorConfig.emergency_*); off: it is predicted and checked as an HDV.
+    emergency_response: bool = True
     mpc_config: MpcConfig = field(default_factory=MpcConfig)  # the env aligns its limits
     horizon: int = HORIZON_STEPS  # T_n, the inspector's prediction steps (paper's best)
     follow_period: int = (
@@ -210,7 +220,7 @@ class EnvConfig:
             raise ValueError(f"unknown world {self.world!r} (expected one of: paper, physical)")
         check_demand(
             self.mode, self.geometry, self.hdvs, self.merge_rate_veh_h, self.hdv_driver,
-            self.route_file,
+            self.route_file, self.emergency_rate_veh_h,
         )  # fmt: skip
         if self.step_length <= 0 or self.decision_period < 1:
             raise ValueError("step_length must be > 0 and decision_period >= 1")
@@ -233,12 +243,14 @@ class EnvConfig:
 
     @property
     def scenario(self) -> ScenarioConfig:
-        return demand(self.mode, self.hdvs, self.merge_rate_veh_h)
+        return demand(self.mode, self.hdvs, self.merge_rate_veh_h, self.emergency_rate_veh_h)
 
     @property
     def custom_demand(self) -> bool:
-        """Whether the merging rate differs from the mode's route file (one is then written)."""
-        return self.scenario.merge_rate != scenario_for(self.mode).merge_rate
+        """Whether the merging rate differs from the mode's route file or emergency vehicles
+        are asked for (a route file of the env's own is then written)."""
+        scen = self.scenario
+        return scen.merge_rate != scenario_for(self.mode).merge_rate or scen.emergency_rate > 0
 
     @property
     def net_path(self) -> Path:
@@ -315,6 +327,7 @@ class RoundaboutEnv(gym.Env):
             gui_delay_ms=cfg.gui_delay_ms,
             gui_view=(-view, -view, view, view),
         )
+        self.adapter.emergency_demand = cfg.emergency_rate_veh_h > 0
         self._files = EpisodeFiles(cfg)  # the route file, SUMO's outputs, the edge data
         self._route_path = self._files.route_path
         self._episode = -1
@@ -337,9 +350,12 @@ class RoundaboutEnv(gym.Env):
 
         cfg = self.cfg
         agent = cfg.ego_driver == "agent"
+        icfg = cfg.inspector_config
+        if not cfg.emergency_response:
+            icfg = replace(icfg, emergency_response=False)
         self.layer = SafetyLayer.for_ego(
             self.adapter, self.geo, RoadGraph.from_sumolib(sumolib.net.readNet(str(cfg.net_path))),
-            cfg.inspector_config, cfg.planner_config, cfg.mpc_config if cfg.mpc and agent else None,
+            icfg, cfg.planner_config, cfg.mpc_config if cfg.mpc and agent else None,
             planner=cfg.planner and agent, inspector=cfg.inspector and agent,
             horizon=cfg.horizon, target_speeds=cfg.target_speeds, idm=cfg.idm,
             v_max=cfg.v_max, accel_max=cfg.ego_accel_max, decel_max=cfg.ego_decel_max,
@@ -410,6 +426,8 @@ class RoundaboutEnv(gym.Env):
         )
         self._n_circulating_at_start = self._start.populate(rng, entry, exit_, ego_lane)
         self._measure_begin = self.adapter.time  # [s] SUMO time of the ego's start
+        if cfg.emergency_rate_veh_h > 0:
+            self.adapter.emergency_episode_start()
 
         self.entry_arm, self.exit_arm = entry, exit_
         self._target_outlet = f"out{exit_}"
@@ -640,6 +658,9 @@ class RoundaboutEnv(gym.Env):
         if self._done and self.cfg.traffic_measures and not sim.end_reason.startswith("sumo_error"):
             # SUMO's edge data of the episode
             info["traffic"] = self._files.traffic(self.adapter, self._measure_begin)
+        if self._done and self.cfg.emergency_rate_veh_h > 0:  # SUMO's timeLoss since the start
+            n, lost = self.adapter.emergency_time_lost()
+            info["emergency"] = {"vehicles": n, "time_lost_s": lost}
         return info
 
     def render(self) -> np.ndarray | None:

@@ -11,6 +11,10 @@ Per cell (one seed), from its per-episode CSVs (``run.csv``; or ``eval.csv`` and
   ``eval_speed_std_mps`` (the mean of the per-episode speed standard deviations: smoothness),
   ``eval_overrides_per_episode``, ``eval_mpc_fallback_rate`` [% of MPC solves], ``eval_reward``,
   ``eval_hdv_collisions_per_episode`` (SUMO's distinct HDV-HDV collisions, where the CSV has them);
+  with emergency vehicles in the demand (``--emergency-rate``; CSVs without the columns have
+  none) ``eval_emergency_vehicles_per_episode`` and ``eval_emergency_time_lost_s`` (their time
+  lost in the episodes, SUMO's timeLoss, per emergency vehicle: summed over the episodes, over
+  their number);
 * the paper's reading, during training: ``train_collisions_per_100`` (over all of training) and
   ``train_last100_collisions_per_100``, ``train_last100_speed_mps`` (pooled),
   ``train_last100_reward``.
@@ -56,6 +60,8 @@ METRICS: dict[str, tuple[str, str]] = {
     "eval_mpc_fallback_rate": ("MPC fallbacks", "% of solves"),
     "eval_reward": ("reward", ""),
     "eval_hdv_collisions_per_episode": ("HDV-HDV collisions / episode", ""),
+    "eval_emergency_vehicles_per_episode": ("emergency vehicles / episode", ""),
+    "eval_emergency_time_lost_s": ("emergency time lost / vehicle", "s"),
     "ring_density_veh_per_km": ("ring density", "veh/km"),
     "ring_flow_veh_per_h": ("ring flow", "veh/h"),
     "ring_speed_mps": ("ring speed", "m/s"),
@@ -78,6 +84,8 @@ RANGES: dict[str, tuple[float, float]] = {
     "eval_overrides_per_episode": _NON_NEGATIVE,
     "eval_mpc_fallback_rate": _PERCENT,
     "eval_hdv_collisions_per_episode": _NON_NEGATIVE,
+    "eval_emergency_vehicles_per_episode": _NON_NEGATIVE,
+    "eval_emergency_time_lost_s": _NON_NEGATIVE,
     "ring_density_veh_per_km": _NON_NEGATIVE,
     "ring_flow_veh_per_h": _NON_NEGATIVE,
     "ring_speed_mps": _NON_NEGATIVE,
@@ -123,12 +131,29 @@ def episode_metrics(df: pd.DataFrame) -> dict[str, float]:
             if "hdv_collisions" in df
             else {}
         ),
+        **_emergency_metrics(df),
         # SUMO's traffic measures (--traffic-measures), the mean over the episodes
         **{
             k: float(pd.to_numeric(df[k], errors="coerce").mean())
             for k in TRAFFIC_COLUMNS
             if k in df and pd.to_numeric(df[k], errors="coerce").notna().any()
         },
+    }
+
+
+def _emergency_metrics(df: pd.DataFrame) -> dict[str, float]:
+    """The emergency vehicles' metrics, where the CSV has their columns (an emergency rate > 0;
+    older CSVs and those without emergency vehicles have none)."""
+    if "emergency_vehicles" not in df or "emergency_time_lost_s" not in df:
+        return {}
+    n = pd.to_numeric(df["emergency_vehicles"], errors="coerce")
+    lost = pd.to_numeric(df["emergency_time_lost_s"], errors="coerce")
+    if not n.notna().any():
+        return {}
+    total = float(n.sum())
+    return {
+        "eval_emergency_vehicles_per_episode": float(n.mean()),
+        "eval_emergency_time_lost_s": float(lost.sum()) / total if total > 0 else math.nan,
     }
 
 

@@ -88,13 +88,17 @@ def load_policy(path: Path) -> GreedyPolicy | GreedyActorCritic:
     }
     env_kwargs |= {
         k: run[k]
-        for k in ("world", "hdv_driver", "hdvs", "merge_rate_veh_h")
+        for k in ("world", "hdv_driver", "hdvs", "merge_rate_veh_h", "emergency_rate_veh_h")
         if run.get(k) is not None
     }  # a demand the policy was trained on, unless eval overrides it
     if run["env_id"] == ENV_ID and run.get("time_cost") is not None:
         env_kwargs["reward"] = reward_config(run["time_cost"])  # the reward it was trained on
     if run["env_id"] == ENV_ID and run.get("observe_lane"):
         env_kwargs["observe_lane"] = True  # the observation it was trained on
+    if run["env_id"] == ENV_ID and run.get("observe_emergency"):
+        env_kwargs["observe_emergency"] = True
+    if run["env_id"] == ENV_ID and run.get("emergency_response") is False:
+        env_kwargs["emergency_response"] = False  # the layer it was trained with
     info = {
         "algo": algo,
         "env_id": run["env_id"],
@@ -125,6 +129,7 @@ def check_fits(policy: GreedyPolicy | GreedyActorCritic, env_id: str, env: Any) 
         f"{dims[1]} actions): it was trained on {info['env_id']} (observation "
         f"{info['obs_dim']}, {info['n_actions']} actions)"
         + (" with --observe-lane" if info["env_kwargs"].get("observe_lane") else "")
+        + (" with --observe-emergency" if info["env_kwargs"].get("observe_emergency") else "")
     )
 
 

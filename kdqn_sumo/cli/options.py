@@ -97,6 +97,25 @@ ENV_FLAGS: dict[str, dict[str, Any]] = {
         help="the ego's lane (0 right/outer, 1 left/inner) as a ninth ego feature of the "
         "observation (not the paper's state)",
     ),
+    "emergency-rate": dict(
+        type=float,
+        default=None,
+        metavar="R",
+        help="SUMO's emergency vehicles (vClass emergency, blue-light device) per entrance "
+        "[veh/h], routed like the merging HDVs (default 0: none)",
+    ),
+    "observe-emergency": dict(
+        action="store_true",
+        default=None,
+        help="one more feature per neighbour slot of the observation: 1 for an emergency "
+        "vehicle (not the paper's state)",
+    ),
+    "no-emergency-response": dict(
+        action="store_true",
+        default=None,
+        help="switch the inspector's response to emergency vehicles off (they are then "
+        "predicted and checked as HDVs)",
+    ),
     "net": dict(type=Path, default=None, help="network file (default: the committed one)"),
     "route-file": dict(
         type=Path, default=None, help="route file (default: scenarios/<mode>.rou.xml)"
@@ -105,7 +124,8 @@ ENV_FLAGS: dict[str, dict[str, Any]] = {
 # The demand flags: every command that builds the roundabout takes them (eval: to evaluate a
 # policy on another demand than its training run's).
 DEMAND_FLAGS: tuple[str, ...] = (
-    "world", "hdv-driver", "hdvs", "merge-rate", "time-cost", "observe-lane",
+    "world", "hdv-driver", "hdvs", "merge-rate", "time-cost", "observe-lane", "emergency-rate",
+    "observe-emergency", "no-emergency-response",
 )  # fmt: skip
 
 
@@ -185,6 +205,12 @@ def demand_kwargs(args: argparse.Namespace) -> dict:
         kw["hdvs"] = args.hdvs
     if getattr(args, "merge_rate", None) is not None:
         kw["merge_rate_veh_h"] = args.merge_rate
+    if getattr(args, "emergency_rate", None) is not None:
+        kw["emergency_rate_veh_h"] = args.emergency_rate
+    if getattr(args, "observe_emergency", False):
+        kw["observe_emergency"] = True
+    if getattr(args, "no_emergency_response", False):
+        kw["emergency_response"] = False
     return kw
 
 

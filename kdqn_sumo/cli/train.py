@@ -116,6 +116,11 @@ class RunConfig:
     time_cost: float | None = None  # roundabout only: [1/s] reward per second (None: eq. 11's 0)
     observe_lane: bool | None = None  # roundabout only: the ego's lane in the observation
     torch_threads: int = 1  # torch intra-op threads (small networks: 1 is fastest)
+    # roundabout only (issue 32), recorded only when set (OPTIONAL_RUN_KEYS): emergency
+    # vehicles per entrance [veh/h], their marker in the observation, the inspector's response
+    emergency_rate_veh_h: float | None = None
+    observe_emergency: bool | None = None
+    emergency_response: bool | None = None
 
     def env_kwargs(self) -> dict[str, Any]:
         if self.env_id != ENV_ID:
@@ -131,7 +136,22 @@ class RunConfig:
                                  ("merge_rate_veh_h", self.merge_rate_veh_h)) if v is not None},
             **({"reward": reward_config(self.time_cost)} if self.time_cost is not None else {}),
             **({"observe_lane": True} if self.observe_lane else {}),
+            **({"emergency_rate_veh_h": self.emergency_rate_veh_h}
+               if self.emergency_rate_veh_h else {}),
+            **({"observe_emergency": True} if self.observe_emergency else {}),
+            **({"emergency_response": False} if self.emergency_response is False else {}),
         }  # fmt: skip
+
+    def as_dict(self) -> dict[str, Any]:
+        """The run as checkpoints and ``config.json`` record it: the options added later
+        (:data:`OPTIONAL_RUN_KEYS`) only when set, so that a run without them is recorded byte
+        for byte as before."""
+        d = config_to_dict(self)
+        return {k: v for k, v in d.items() if k not in OPTIONAL_RUN_KEYS or v is not None}
+
+
+# RunConfig fields recorded only when set (RunConfig.as_dict)
+OPTIONAL_RUN_KEYS = ("emergency_rate_veh_h", "observe_emergency", "emergency_response")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -269,6 +289,9 @@ def resolve_run(args: argparse.Namespace) -> tuple[RunConfig, Any]:
                 ("--merge-rate", args.merge_rate is not None),
                 ("--time-cost", args.time_cost is not None),
                 ("--observe-lane", bool(args.observe_lane)),
+                ("--emergency-rate", args.emergency_rate is not None),
+                ("--observe-emergency", bool(args.observe_emergency)),
+                ("--no-emergency-response", bool(args.no_emergency_response)),
             )
             if on
         ]
@@ -291,6 +314,9 @@ def resolve_run(args: argparse.Namespace) -> tuple[RunConfig, Any]:
             "merge_rate_veh_h": args.merge_rate,
             "time_cost": args.time_cost,
             "observe_lane": args.observe_lane,
+            "emergency_rate_veh_h": args.emergency_rate or None,
+            "observe_emergency": args.observe_emergency,
+            "emergency_response": False if args.no_emergency_response else None,
         }
         check_env_config({"mode": mode, **demand_kwargs(args)})
     preset = args.preset
@@ -348,6 +374,7 @@ def _check_resumable(ckpt: dict[str, Any], run: RunConfig, path: Path) -> None:
     for key in (
         "algo", "env_id", "mode", "seed", "inspector", "mpc", "horizon", "planner", "hdvs",
         "merge_rate_veh_h", "world", "hdv_driver", "time_cost", "observe_lane",
+        *OPTIONAL_RUN_KEYS,
     ):  # fmt: skip
         was = old.get(key, True if key == "planner" and old.get("env_id") == ENV_ID else None)
         if was != getattr(run, key):
@@ -442,9 +469,11 @@ def _start(
         except (KeyError, ValueError, RuntimeError) as exc:
             raise UserError(f"{ckpt_path} does not match this run: {exc}") from None
     if validation is None:
-        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg)
+        write_config(out / CONFIG_NAME, run=run.as_dict(), learner=learner_cfg)
     else:
-        write_config(out / CONFIG_NAME, run=run, learner=learner_cfg, validation=validation)
+        write_config(
+            out / CONFIG_NAME, run=run.as_dict(), learner=learner_cfg, validation=validation
+        )
     csv = EpisodeCsv(csv_path, rows, min_interval_s=CSV_INTERVAL_S)
     csv.flush()
     if validator is not None:
@@ -470,7 +499,7 @@ def _train(
 
     def payload() -> dict[str, Any]:
         return {
-            "run": config_to_dict(run),
+            "run": run.as_dict(),
             "learner": config_to_dict(learner_cfg),
             "obs_dim": obs_dim,
             "n_actions": n_actions,

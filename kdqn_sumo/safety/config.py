@@ -154,6 +154,19 @@ class InspectorConfig:
     # at 20 m/s moves a car length between two samples, and their bare rectangles (no margin)
     # may touch between them unseen.
     ttc_step_s: float = 0.1
+    # The response to an emergency vehicle approaching from behind (issue 32, the paper's Sec. III
+    # "yielding or changing lanes"; kdqn_sumo.safety.emergency): the actions that would hold it
+    # up are unsafe, the lane change that clears its path is preferred, else slowing on the
+    # ring or waiting at the yield line. Off (--no-emergency-response): an HDV like the others.
+    emergency_response: bool = True
+    # [m] "approaching" within this distance behind the ego along the road, bumper to bumper:
+    # SUMO's device.bluelight.reactiondist default (25 m, the distance at which its drivers react
+    # to the siren), so that the ego reacts where SUMO's HDVs (and the idm ego) do.
+    emergency_reach_m: float = 25.0
+    # [s] ...or, closing in, reaching the ego within this time: the inspector's own horizon
+    # (T_n = 8 steps of 0.5 s), so that one the prediction already meets counts. At 25 m/s on
+    # an ego at 15 m/s that is 40 m.
+    emergency_reach_s: float = 4.0
     # IDM parameters (eqs. 26-27): the ego's following mode and the HDVs' predicted braking.
     idm: IdmConfig = field(default_factory=IdmConfig)
 
@@ -197,7 +210,7 @@ class InspectorConfig:
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
                      "stop_line_tolerance", "exit_change_reach_deg", "leader_reach",
                      "ego_leader_reach", "exit_critical_headway_s", "follow_up_headway_s",
-                     "gap_pass_s"):  # fmt: skip
+                     "gap_pass_s", "emergency_reach_m", "emergency_reach_s"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 

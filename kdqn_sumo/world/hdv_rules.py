@@ -21,7 +21,7 @@ def inner_lane_speed_caps(
     vehicles: Sequence[VehicleState],
     geo: RoundaboutGeometry,
     lookahead: float,
-    is_hdv: Callable[[VehicleState], bool] = lambda v: v.id != "ego",
+    is_hdv: Callable[[VehicleState], bool] = lambda v: v.id != "ego" and not v.emergency,
 ) -> dict[str, float]:
     """Speed caps [m/s] for inner-lane HDVs whose nearest vehicle ahead is on the outer lane.
 
@@ -32,7 +32,8 @@ def inner_lane_speed_caps(
     Returns:
         ``{hdv id: speed of the nearest vehicle ahead}`` for each inner-lane HDV whose nearest
         vehicle ahead (on either ring lane, within ``lookahead``) is on the outer lane. An HDV
-        whose nearest leader shares its lane is left to IDM and gets no cap.
+        whose nearest leader shares its lane is left to IDM and gets no cap; so is an emergency
+        vehicle (the paper's rule is the HDVs', and SUMO's blue-light device drives it).
     """
     ring = [v for v in vehicles if v.road is Road.RING and v.ring_lane is not None]
     r_inner = geo.lane_radius(1)

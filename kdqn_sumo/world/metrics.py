@@ -62,6 +62,12 @@ CSV_COLUMNS: tuple[str, ...] = (
     # vehicles once; the warm-up and the ego's insertion included)
     "hdv_collisions",
 )
+# SUMO's emergency vehicles (issue 32), only with an emergency rate > 0 (so that every other CSV
+# keeps its bytes): how many were on the road during the episode (from the ego's start), and
+# the time they lost in it [s], SUMO's timeLoss (TraCI's vehicle.getTimeLoss: the time lost
+# against driving at their desired speed; tripinfo's timeLoss only counts finished trips, and
+# most are not finished when a 60 s episode ends).
+EMERGENCY_COLUMNS: tuple[str, ...] = ("emergency_vehicles", "emergency_time_lost_s")
 
 
 @dataclass
@@ -98,6 +104,7 @@ class EpisodeRecorder:
     collision_type: str = ""
     collision_lane: str = ""
     hdv_collisions: int = 0  # the episode's distinct HDV-HDV collisions (info, cumulative)
+    emergency: dict[str, float] | None = None  # the emergency vehicles' (info, episode's end)
     _speed_sum: float = 0.0
     _speed_sq_sum: float = 0.0
     _speed_n: int = 0
@@ -126,6 +133,8 @@ class EpisodeRecorder:
         self.hdv_collisions = max(self.hdv_collisions, int(info.get("hdv_collisions", 0)))
         if info.get("traffic") is not None:
             self.traffic = dict(info["traffic"])
+        if info.get("emergency") is not None:
+            self.emergency = dict(info["emergency"])
         if info.get("collision_role") and not self.collision_role:
             self.collision_role = str(info["collision_role"])
             self.collision_type = str(info.get("collision_type", ""))
@@ -162,6 +171,13 @@ class EpisodeRecorder:
         return math.sqrt(var)
 
     def row(self) -> dict[str, Any]:
+        row = self._row()
+        if self.emergency is not None:  # (only with emergency vehicles in the demand)
+            row["emergency_vehicles"] = int(self.emergency["vehicles"])
+            row["emergency_time_lost_s"] = round(float(self.emergency["time_lost_s"]), 3)
+        return row
+
+    def _row(self) -> dict[str, Any]:
         return {
             "algo": self.algo,
             "mode": self.mode,
@@ -225,8 +241,11 @@ class EpisodeCsv:
 
     def flush(self) -> None:
         buf = io.StringIO()
+        columns = list(CSV_COLUMNS)
+        if any("emergency_vehicles" in r for r in self.rows):
+            columns += EMERGENCY_COLUMNS
         writer = csv.DictWriter(
-            buf, fieldnames=list(CSV_COLUMNS), extrasaction="ignore", lineterminator="\n"
+            buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n", restval=""
         )
         writer.writeheader()
         writer.writerows(self.rows)

@@ -27,6 +27,7 @@ class ObservationConfig(Protocol):
     n_neighbours: int  # K
     obs_range: float  # [m]
     observe_lane: bool  # the ego's lane as one more ego feature (not the paper's state)
+    observe_emergency: bool  # one more feature per neighbour: 1 for an emergency vehicle
 
 
 def lane_feature(ego: VehicleState) -> float:
@@ -46,7 +47,8 @@ class Observer:
         self.geo = cfg.geometry
         self._position_scale = self.geo.outer_radius + self.geo.arm_length  # [m]
         self._ego_features = EGO_FEATURES + int(cfg.observe_lane)
-        self.shape = (self._ego_features + NEIGHBOUR_FEATURES * cfg.n_neighbours,)
+        self._slot = NEIGHBOUR_FEATURES + int(cfg.observe_emergency)  # features per neighbour
+        self.shape = (self._ego_features + self._slot * cfg.n_neighbours,)
 
     def observe(
         self, ego: VehicleState | None, neighbours: Sequence[VehicleState], exit_arm: int
@@ -89,7 +91,9 @@ class Observer:
                 (n.speed - ego.speed) / cfg.v_max,
                 wrap_angle(n.heading - ego.heading) / math.pi,
             )
-            row += 5
+            if cfg.observe_emergency:
+                obs[row + 5] = float(n.emergency)
+            row += self._slot
         np.clip(obs, -1.0, 1.0, out=obs)
         return obs
 

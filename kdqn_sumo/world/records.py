@@ -55,6 +55,8 @@ class VehicleState:
     accel: float = 0.0  # [m/s^2] last longitudinal acceleration
     length: float = VEHICLE_LENGTH  # [m]
     width: float = VEHICLE_WIDTH  # [m]
+    # SUMO's vClass "emergency" (with its blue-light device): the inspector makes way for it
+    emergency: bool = False
 
     @property
     def position(self) -> tuple[float, float]:

@@ -24,6 +24,11 @@ from kdqn_sumo.world.records import VEHICLE_LENGTH, VEHICLE_WIDTH
 
 HDV_TYPE = "hdv"
 EGO_TYPE = "ego"
+EMERGENCY_TYPE = "emergency"  # SUMO's own emergency vehicles (issue 32), off by default
+# [m] SUMO's device.bluelight.reactiondist default: how far ahead of an emergency vehicle SUMO's
+# drivers react to its siren (MSDevice_Bluelight). Written into the vType so that the route file
+# says what the HDVs react to; the inspector's InspectorConfig.emergency_reach_m is the same.
+BLUELIGHT_REACTION_M = 25.0
 # The HDVs' drivers: more attributes of their vType over IdmConfig's. "paper" (the default):
 # none, SUMO's defaults for the junction model and the lane changes. "calibrated": chosen by a
 # search against HCM 2010's entry capacity (results/capacity/calibration: paper world, short
@@ -73,12 +78,17 @@ class ScenarioConfig:
         12.0  # [m] centre-to-centre, between circulating HDVs on one lane at the start
     )
     max_insert_time: float = 30.0  # [s] give up (scenario error) if HDVs cannot be inserted
+    # [veh/s] SUMO's emergency vehicles per entrance (SUMO flow probability per s), routed like
+    # the merging HDVs; 0 (the default and every mode's): none, the route file as before.
+    emergency_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if self.n_circulating < 0:
             raise ValueError(f"n_circulating must be >= 0, got {self.n_circulating}")
         if not 0.0 <= self.merge_rate <= 1.0:
             raise ValueError(f"merge_rate must be in [0, 1] veh/s, got {self.merge_rate}")
+        if not 0.0 <= self.emergency_rate <= 1.0:
+            raise ValueError(f"emergency_rate must be in [0, 1] veh/s, got {self.emergency_rate}")
         if self.hdv_speed_mean <= 0.0 or not 0.0 <= self.hdv_speed_spread < 1.0:
             raise ValueError("bad HDV speed distribution")
         if not 0.0 <= self.warmup_min <= self.warmup_max:
@@ -99,16 +109,22 @@ def ring_capacity(geo: RoundaboutGeometry, min_spacing: float) -> int:
 
 
 def demand(
-    mode: str, hdvs: int | None = None, merge_rate_veh_h: float | None = None
+    mode: str,
+    hdvs: int | None = None,
+    merge_rate_veh_h: float | None = None,
+    emergency_rate_veh_h: float = 0.0,
 ) -> ScenarioConfig:
     """The demand of ``mode`` (a named preset) with the circulating HDVs and the merging rate
-    per entrance [veh/h] overridden where given."""
+    per entrance [veh/h] overridden where given, and ``emergency_rate_veh_h`` emergency vehicles
+    per entrance [veh/h] (none by default)."""
     base = scenario_for(mode)
     changes: dict[str, float | int] = {}
     if hdvs is not None:
         changes["n_circulating"] = int(hdvs)
     if merge_rate_veh_h is not None:
         changes["merge_rate"] = float(merge_rate_veh_h) / 3600.0
+    if emergency_rate_veh_h:
+        changes["emergency_rate"] = float(emergency_rate_veh_h) / 3600.0
     return replace(base, **changes) if changes else base
 
 
@@ -119,11 +135,13 @@ def check_demand(
     merge_rate_veh_h: float | None,
     hdv_driver: str,
     route_file: str,
+    emergency_rate_veh_h: float = 0.0,
 ) -> None:
     """Raise ``ValueError`` naming the problem unless the demand options go together: a known
     HDV driver, ``hdvs`` within the ring's capacity (:func:`ring_capacity` at the mode's
-    spacing), ``merge_rate_veh_h`` within 0..3600 veh/h per entrance, and neither a driver of
-    its own nor a merging rate with a ``route_file`` (theirs is a route file of its own)."""
+    spacing), ``merge_rate_veh_h`` and ``emergency_rate_veh_h`` within 0..3600 veh/h per
+    entrance, and neither a driver of its own nor a merging or emergency rate with a
+    ``route_file`` (theirs is a route file of its own)."""
     hdv_driver_attributes(hdv_driver)  # raises on an unknown driver, naming the known
     if hdv_driver != "paper" and route_file:
         raise ValueError(
@@ -145,6 +163,16 @@ def check_demand(
         raise ValueError(
             "merge_rate_veh_h and route_file exclude each other: the rate is "
             "written into a route file of its own"
+        )
+    if not (math.isfinite(emergency_rate_veh_h) and 0.0 <= emergency_rate_veh_h <= 3600.0):
+        raise ValueError(
+            "emergency_rate_veh_h (--emergency-rate) must be in 0..3600 veh/h per entrance, "
+            f"got {emergency_rate_veh_h}"
+        )
+    if emergency_rate_veh_h and route_file:
+        raise ValueError(
+            "emergency_rate_veh_h and route_file exclude each other: the emergency vehicles "
+            "are written into a route file of its own"
         )
 
 
@@ -206,6 +234,33 @@ def hdv_vtype_xml(
     )
 
 
+def emergency_vtype_xml(idm: IdmConfig) -> str:
+    """The emergency vehicles' ``<vType>``: SUMO's own (``vClass="emergency"`` with its
+    blue-light device), so that SUMO's HDVs react to them as SUMO models it (within
+    ``device.bluelight.reactiondist`` ahead of one, a share of them per second stops changing
+    lanes; junction foes on its way are made to brake) and the vehicle itself disregards the
+    right of way at the yield lines (the device sets its speed mode to 7).
+
+    Chosen, not SUMO's vClass defaults: the paper's 4.7 m x 2.1 m car (the inspector's and the
+    MPC's models size every neighbour so; an emergency car such as a police car or an
+    emergency doctor's), the HDVs' IDM parameters (SUMO's default Krauss with sigma 0.5 would
+    add a random driver), and a speed factor of 1: the edges' limit, 25 m/s in the paper world
+    (25 % over the HDVs' 20 m/s mean, so it comes up behind the traffic), the curve cap in the
+    physical one. SUMO's 1.5 would be 37.5 m/s round a 24 m ring.
+    """
+    return (
+        f'<vType id="{EMERGENCY_TYPE}" vClass="emergency" length="{VEHICLE_LENGTH}" '
+        f'width="{VEHICLE_WIDTH}" carFollowModel="IDM" accel="{idm.a_max}" '
+        f'decel="{idm.comfortable_decel}" emergencyDecel="{idm.emergency_decel}" '
+        f'tau="{idm.time_gap}" minGap="{idm.min_gap}" delta="{idm.delta}" '
+        f'actionStepLength="{idm.reaction_time}" speedFactor="1" color="0,0,1" '
+        f'guiShape="emergency">'
+        '<param key="has.bluelight.device" value="true"/>'
+        f'<param key="device.bluelight.reactiondist" value="{BLUELIGHT_REACTION_M:g}"/>'
+        "</vType>"
+    )
+
+
 def route_xml(
     cfg: ScenarioConfig,
     geo: RoundaboutGeometry,
@@ -240,6 +295,18 @@ def route_xml(
                     lines.append(
                         f'    <flow id="merge_{a}_{b}" type="{HDV_TYPE}" route="{route_id(a, b)}" begin="0" '
                         f'end="86400" probability="{cfg.merge_rate / n_dest:.6f}" departLane="random" '
+                        f'departPos="base" departSpeed="max"/>'
+                    )
+    if cfg.emergency_rate > 0.0:  # after the HDVs' flows: their lines stay as they were
+        lines.insert(5, "    " + emergency_vtype_xml(idm))  # after the ego's vType
+        n_dest = geo.n_arms - 1
+        for a in range(geo.n_arms):
+            for b in range(geo.n_arms):
+                if a != b:
+                    lines.append(
+                        f'    <flow id="emergency_{a}_{b}" type="{EMERGENCY_TYPE}" '
+                        f'route="{route_id(a, b)}" begin="0" end="86400" '
+                        f'probability="{cfg.emergency_rate / n_dest:.6f}" departLane="random" '
                         f'departPos="base" departSpeed="max"/>'
                     )
     lines.append("</routes>")

@@ -155,6 +155,15 @@ class SumoAdapter:
         self._collisions: list[tuple[str, str, str, str]] = []
         self._hdv_pairs: set[frozenset[str]] = set()
         self.log_file: Path | None = None  # SUMO's messages of the loaded simulation, if kept
+        # Whether the demand has emergency vehicles: then each neighbour's vClass is read (once
+        # per vehicle and episode) and the ego kept from SUMO's blue-light reactions.
+        self.emergency_demand = False
+        self._emergency: dict[str, bool] = {}  # vehicle id -> vClass "emergency"
+        self._agent_ego = False  # the ego is our controller's (setup_ego)
+        # each emergency vehicle's SUMO timeLoss [s]: at the ego's start, and as last read
+        self._ev_loss_start: dict[str, float] = {}
+        self._ev_loss: dict[str, float] = {}
+        self._ev_on_road: set[str] = set()
 
     # --- life cycle ------------------------------------------------------------------------
 
@@ -248,6 +257,9 @@ class SumoAdapter:
         self.time = 0.0
         self._neigh_cache = None
         self._routes = {}  # (ids are used again in the next episode, with other routes)
+        self._emergency = {}
+        self._ev_loss_start, self._ev_loss, self._ev_on_road = {}, {}, set()
+        self._agent_ego = False
         self._collisions = []
         self._hdv_pairs = set()
 
@@ -345,6 +357,8 @@ class SumoAdapter:
             raise SimulationError(f"sumo-gui closed the connection: {exc}") from None
         self.time += self.step_length
         self._steps += 1
+        if self.emergency_demand:
+            self._emergency_step()
         if self._sim.simulation.getCollidingVehiclesNumber() == 0:
             self._collisions = []
             return
@@ -354,6 +368,40 @@ class SumoAdapter:
         for collider, victim, *_ in self._collisions:
             if EGO_ID not in (collider, victim):
                 self._hdv_pairs.add(frozenset((collider, victim)))
+
+    def _emergency_step(self) -> None:
+        """After a step with emergency vehicles in the demand: each one's time lost so far
+        (SUMO's ``vehicle.getTimeLoss``, read every step while it is on the road), and the
+        agent's ego kept out of SUMO's blue-light reactions. SUMO's device gives the vehicles
+        ahead of an emergency vehicle lane-change mode 1605 (its own strategic and keep-right
+        changes): for the ego that would be SUMO driving it, so its mode 0 is set again. (Its
+        speed is ours anyway: the ego's speed command, given every step, replaces the braking
+        the device asks of junction foes.)"""
+        sim = self._sim
+        for vid in sim.simulation.getDepartedIDList():
+            if self.is_emergency(vid):
+                self._ev_on_road.add(vid)
+        for vid in tuple(self._ev_on_road):
+            try:
+                self._ev_loss[vid] = sim.vehicle.getTimeLoss(vid)
+            except CommandError:  # arrived (or removed) in this step: its last value stands
+                self._ev_on_road.discard(vid)
+        if self._agent_ego and self._ego_subscribed:
+            with _suppress():
+                if sim.vehicle.getLaneChangeMode(EGO_ID) != LANE_CHANGE_MODE_EGO:
+                    sim.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
+
+    def emergency_episode_start(self) -> None:
+        """The ego's start: the emergency vehicles' time lost from now on is the episode's."""
+        self._ev_loss = {v: self._ev_loss.get(v, 0.0) for v in self._ev_on_road}
+        self._ev_loss_start = dict(self._ev_loss)
+
+    def emergency_time_lost(self) -> tuple[int, float]:
+        """(emergency vehicles on the road at some time since :meth:`emergency_episode_start`,
+        their time lost in that time [s]: SUMO's timeLoss, the time a vehicle lost against
+        driving at its desired speed, at its last reading less its value at the start)."""
+        lost = sum(t - self._ev_loss_start.get(v, 0.0) for v, t in self._ev_loss.items())
+        return len(self._ev_loss), max(0.0, lost)
 
     def colliding_pairs(self) -> list[tuple[str, str, str, str]]:
         """(collider, victim, type, lane) of every collision SUMO detected in the last step:
@@ -504,6 +552,7 @@ class SumoAdapter:
         if agent_driven:
             self._sim.vehicle.setSpeedMode(EGO_ID, SPEED_MODE_EGO)
             self._sim.vehicle.setLaneChangeMode(EGO_ID, LANE_CHANGE_MODE_EGO)
+        self._agent_ego = agent_driven
         self._sim.vehicle.subscribe(EGO_ID, _EGO_VARS)
         self._sim.vehicle.subscribeContext(
             EGO_ID, libsumo.CMD_GET_VEHICLE_VARIABLE, self.context_range, _CTX_VARS
@@ -560,12 +609,24 @@ class SumoAdapter:
             return cache[1]
         ctx = self._sim.vehicle.getContextSubscriptionResults(EGO_ID)
         out = [
-            self._state(vid, raw, exit_arm=self._exit_of(vid, raw[libsumo.VAR_ROUTE_INDEX]))
+            self._state(
+                vid,
+                raw,
+                exit_arm=self._exit_of(vid, raw[libsumo.VAR_ROUTE_INDEX]),
+                emergency=self.emergency_demand and self.is_emergency(vid),
+            )  # fmt: skip
             for vid, raw in ctx.items()
             if vid != EGO_ID
         ]
         self._neigh_cache = (self._steps, out)
         return out
+
+    def is_emergency(self, vid: str) -> bool:
+        """Whether vehicle ``vid`` is of SUMO's vClass "emergency" (read once per episode)."""
+        known = self._emergency.get(vid)
+        if known is None:
+            known = self._emergency[vid] = self._sim.vehicle.getVehicleClass(vid) == "emergency"
+        return known
 
     def _exit_of(self, vid: str, route_index: int) -> int | None:
         """The arm by which vehicle ``vid`` leaves, once that is less than a lap away: the
@@ -668,6 +729,7 @@ class SumoAdapter:
         raw: dict[int, object],
         speed: float | None = None,
         exit_arm: int | None = None,
+        emergency: bool = False,
     ) -> VehicleState:
         """A vehicle's state, its speed over the ground. For other vehicles on the ring the
         factor of a whole lap is used, not the current lane's: their speed is kept over the
@@ -695,6 +757,7 @@ class SumoAdapter:
             arm=info.arm if info else None,
             accel=raw[libsumo.VAR_ACCELERATION],
             exit_arm=exit_arm,
+            emergency=emergency,
         )
 
 
