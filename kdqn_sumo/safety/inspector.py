@@ -44,6 +44,7 @@ from kdqn_sumo.safety.actions import ego_path, lane_after, target_speed_after
 from kdqn_sumo.safety.config import InspectorConfig
 from kdqn_sumo.safety.conflicts import PairResult, Status, classify_pair
 from kdqn_sumo.safety.control import can_stop_at_line, path_leader, stop_line_gap
+from kdqn_sumo.safety.emergency import EmergencyPlan, emergency_plan, emergency_threat
 from kdqn_sumo.safety.gaps import critical_headway, gap_check
 from kdqn_sumo.safety.leaders import behind_leaders, can_bind
 from kdqn_sumo.safety.prediction import (
@@ -254,6 +255,20 @@ def _held_behind_leaders(
     return _Held(held_scene, index, leader)
 
 
+def _emergency_order(
+    order: tuple[int, ...], plan: EmergencyPlan, policy_action: int
+) -> tuple[int, ...]:
+    """P_t with an emergency vehicle behind: the actions that clear its path first, then the
+    policy's action (unless it holds it up or is the fallback), the fallback, the rest."""
+    head = [*plan.prefer]
+    if policy_action not in plan.blocked and policy_action != plan.fallback:
+        head.append(policy_action)
+    if isinstance(plan.fallback, int) and plan.fallback in order:
+        head.append(plan.fallback)
+    head = list(dict.fromkeys(head))
+    return (*head, *(a for a in order if a not in head))
+
+
 # ---------------------------------------------------------------------------------------------
 # Public entry points
 # ---------------------------------------------------------------------------------------------
@@ -354,6 +369,22 @@ def inspect(
     # enters, none that it waits at the line as the HDVs do (Sec. IV-A). It yields instead.
     yielding = cfg.yield_at_line and can_stop_at_line(ego, geometry, cfg)
     v_policy = target_speed_after(target_speed, policy_action, cfg)
+    # An emergency vehicle approaching from behind (kdqn_sumo.safety.emergency): the actions
+    # that would hold it up are unsafe and the one that clears its path is tried first. None
+    # without one: the walk below is the inspector's as before.
+    threat = emergency_threat(ego, fc.nbs, geometry, cfg)
+    plan = emergency_plan(
+        threat, ego, geometry, [a for a in candidates if scores[a] > -math.inf],
+        can_yield=threat is not None and can_stop_at_line(ego, geometry, cfg),
+    )  # fmt: skip
+    if plan is not None:
+        if plan.fallback == "yield" and not plan.prefer and len(plan.blocked) == N_ACTIONS:
+            return InspectorDecision(
+                int(Action.IDLE), True, True, min_ttc, margin[IDLE],
+                f"yield to emergency vehicle {plan.threat.vehicle.id} at the line: IDM "
+                "following", order, (),
+            )  # fmt: skip
+        order = _emergency_order(order, plan, policy_action)
 
     # The ego held behind its leader (InspectorConfig.ego_leader_reach): a second profile for
     # the actions whose own would close on it, judged against everybody but that leader.
@@ -411,6 +442,9 @@ def inspect(
     def assess(a: int) -> ActionAssessment:
         """Alg. 2 lines 3-10 for one action: the worst outcome over its neighbours (and, held
         behind its leader, over everybody else; and the gap it takes at the line)."""
+        if plan is not None and a in plan.blocked:  # it would hold the emergency vehicle up
+            ev = (plan.threat.vehicle.id,)
+            return ActionAssessment(a, Status.UNSAFE, scores[a], 0.0, margin[a], ev, "emergency")
         found: tuple[Status, list, str, float] = (Status.SAFE, [], "", math.inf)
         if scene is not None:
             keep = lane_after(ego, a, geometry) == lane_now
