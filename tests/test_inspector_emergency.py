@@ -136,3 +136,17 @@ def test_beyond_reach_no_response_and_closing_in_counts_by_time() -> None:
     fast = replace(slow, speed=20.0)  # 30 m at 10 m/s closing: 3 s < 4 s
     assert emergency_threat(ego, [fast], G, CFG).time_s == pytest.approx(3.0)
     assert emergency_threat(ego, [fast], G, OFF) is None
+
+
+def test_an_emergency_vehicle_about_to_exit_is_on_its_way_to_the_outer_lane() -> None:
+    # behind the ego on the inner lane, but its outlet (arm 3) is next: it will move to the
+    # outer lane to leave, so the ego changing there would be in its way
+    ego = on_ring("ego", 130.0, 1, 15.0, exit_arm=0)
+    ev = behind_on_ring("ev", 130.0, 1, 15.0, 18.0, emergency=True, exit_arm=3)
+    threat = emergency_threat(ego, [ev], G, CFG)
+    assert threat is not None and threat.where == "other_lane"
+    dec = decide(ego, [ev], LR, 15.0)
+    assert dec.action != LR and dec.assessments[0].kind == "emergency"
+    # its outlet a lap away (None: not yet known) or beyond the reach: its own lane
+    far = replace(ev, exit_arm=None)
+    assert emergency_threat(ego, [far], G, CFG).where == "lane"

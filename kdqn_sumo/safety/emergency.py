@@ -8,7 +8,8 @@ such as yielding or changing lanes"): pure functions, no SUMO.
 ``emergency_reach_s``. Behind means upstream on the ego's way: on the ring, behind it round the
 ring, or on an approach whose entry joins the ring behind it; on an approach, behind it on the
 same approach, or on the ring coming up to the ego's entry. A vehicle ahead of the ego is no
-threat: the ego cannot hold it up.
+threat: the ego cannot hold it up. Its lane is the one its path takes: on the ring, the outer
+lane once its outlet is near (``exit_change_reach_deg``), where it will move to leave.
 
 :func:`emergency_plan` says what the inspector then does (:func:`kdqn_sumo.safety.inspector.inspect`
 walks it):
@@ -83,7 +84,7 @@ def _gap_behind(
     if ego.road is Road.RING:
         r = geometry.lane_radius(current_lane(ego, geometry))
         if v.road is Road.RING:
-            return _along_ring(v, ego, r), current_lane(v, geometry)
+            return _along_ring(v, ego, r), _path_lane(v, geometry, cfg)
         if v.road is Road.APPROACH and v.arm is not None:
             join = geometry.merge_angle(v.arm)  # it comes onto the ring there, then round
             d = ccw_delta(join, ego.polar_angle)
@@ -96,6 +97,18 @@ def _gap_behind(
         d = v.radius - ego.radius  # both drive towards the centre
         return (d, min(max(v.lane_index, 0), 1)) if d > 0.0 else (math.inf, None)
     return math.inf, None
+
+
+def _path_lane(v: VehicleState, geometry: RoundaboutGeometry, cfg: InspectorConfig) -> int:
+    """The ring lane a ring vehicle's path takes: its own, or the outer one when its outlet is
+    within ``exit_change_reach_deg`` ahead (SUMO's vehicles leave from the outer lane and move
+    to it before their exit, as the prediction's exit-change hypothesis has them): a lane change
+    to the outer lane would then be in its way, not out of it."""
+    if v.exit_arm is not None:
+        d = ccw_delta(v.polar_angle, geometry.diverge_angle(v.exit_arm))
+        if d <= math.radians(cfg.exit_change_reach_deg):
+            return 0
+    return current_lane(v, geometry)
 
 
 def _within_reach(gap: float, closing: float, cfg: InspectorConfig) -> tuple[bool, float]:
