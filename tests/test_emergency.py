@@ -171,3 +171,72 @@ def test_run_idm_with_emergency_vehicles_writes_their_columns(cli, tmp_path) -> 
     with open(out) as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 2 and all(r["emergency_vehicles"] != "" for r in rows)
+
+
+@pytest.mark.parametrize("kind", ["run", "train"])
+def test_a_study_cell_can_set_the_emergency_flags(kind: str) -> None:
+    from kdqn_sumo.cli.study_spec import spec_from_dict
+
+    learner = {"policy": ["faster", "idm"]} if kind == "run" else {"algo": ["kdqn"]}
+    raw = {
+        "kind": kind, "episodes": 2, **({"eval_episodes": 2} if kind == "train" else {}),
+        "grid": {**learner, "mode": ["normal"], "seed": [0], "emergency-rate": [30.0]},
+        "variant": [{"name": "response"}, {"name": "no_response", "no-emergency-response": True}],
+    }  # fmt: skip
+    cells = spec_from_dict(raw).cells()
+    argv = [c.commands()[0] for c in cells]
+    assert all("--emergency-rate" in a and "30.0" in a for a in argv)
+    assert sum("--no-emergency-response" in a for a in argv) == len(cells) // 2
+    with pytest.raises(Exception, match="emergency"):
+        spec_from_dict({**raw, "grid": {**raw["grid"], "emergency-rate": [-5.0]}}).cells()
+
+
+def test_the_emergency_options_reach_training_the_checkpoint_eval_and_resume(cli, tmp_path):
+    import json
+
+    from kdqn_sumo.cli.evaluate import load_policy
+
+    out = tmp_path / "run"
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "2", "--no-mpc",
+        "--emergency-rate", "300", "--observe-emergency", "--no-emergency-response",
+        "--out", out,
+    )  # fmt: skip
+    assert code == 0, err
+    run = json.loads((out / "config.json").read_text())["run"]
+    assert run["emergency_rate_veh_h"] == 300.0 and run["observe_emergency"] is True
+    assert run["emergency_response"] is False
+    with open(out / "episodes.csv") as fh:
+        assert list(EMERGENCY_COLUMNS) == next(csv.reader(fh))[-2:]
+    policy = load_policy(out / "checkpoint.pt")
+    kw = policy.info["env_kwargs"]
+    assert (kw["emergency_rate_veh_h"], kw["observe_emergency"], kw["emergency_response"]) == (
+        300.0,
+        True,
+        False,
+    )
+    assert policy.info["obs_dim"] == 44
+    code, _, err = cli(
+        "eval", "--checkpoint", out / "checkpoint.pt", "--episodes", "1", "--csv",
+        tmp_path / "eval.csv",
+    )  # fmt: skip
+    assert code == 0, err
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "3", "--no-mpc",
+        "--out", out, "--resume",
+    )  # fmt: skip
+    assert code == 2 and "emergency_rate_veh_h=300.0" in err
+    # a run without them records none of the three (its files keep their bytes)
+    plain = tmp_path / "plain"
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--mode", "normal", "--episodes", "1", "--no-mpc",
+        "--out", plain,
+    )  # fmt: skip
+    assert code == 0, err
+    run = json.loads((plain / "config.json").read_text())["run"]
+    assert not {"emergency_rate_veh_h", "observe_emergency", "emergency_response"} & set(run)
+    code, _, err = cli(
+        "train", "--algo", "dqn", "--env", "CartPole-v1", "--episodes", "1",
+        "--emergency-rate", "30", "--out", tmp_path / "cp",
+    )  # fmt: skip
+    assert code == 2 and "--emergency-rate" in err
