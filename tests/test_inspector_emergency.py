@@ -150,3 +150,13 @@ def test_an_emergency_vehicle_about_to_exit_is_on_its_way_to_the_outer_lane() ->
     # its outlet a lap away (None: not yet known) or beyond the reach: its own lane
     far = replace(ev, exit_arm=None)
     assert emergency_threat(ego, [far], G, CFG).where == "lane"
+
+
+def test_one_leaving_by_the_egos_arm_is_out_before_the_egos_entry() -> None:
+    ego = on_approach("ego", 0, 0, 45.0, 10.0, exit_arm=2)
+    merge = math.degrees(G.merge_angle(0))
+    ev = on_ring(
+        "ev", merge - math.degrees(30.0 / G.centre_radius), 0, 20.0, emergency=True, exit_arm=0
+    )
+    assert emergency_threat(ego, [ev], G, CFG) is None
+    assert emergency_threat(ego, [replace(ev, exit_arm=1)], G, CFG).where == "entry"

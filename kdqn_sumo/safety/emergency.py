@@ -136,7 +136,12 @@ def emergency_threat(
             gap = front - ego.length
             ok, t = _within_reach(max(gap, 0.0), v.speed - ego.speed, cfg)
             where = "lane" if lane == lane_now else "other_lane"
-        elif ego.road is Road.APPROACH and ego.arm is not None and v.road is Road.RING:
+        elif (
+            ego.road is Road.APPROACH
+            and ego.arm is not None
+            and v.road is Road.RING
+            and v.exit_arm != ego.arm  # (one leaving by the ego's arm is out before its entry)
+        ):
             # coming round to the ego's entry: its arc to the merge point, at its own pace
             gap = _along_ring(v, _at_merge(geometry, ego.arm), geometry.centre_radius)
             ok, t = _within_reach(gap, v.speed, cfg)
