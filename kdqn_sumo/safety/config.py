@@ -128,6 +128,10 @@ class InspectorConfig:
     # ego reaches its line: a post-encroachment time (PET) of 1 s, the usual threshold of a
     # serious conflict in traffic-conflict studies.
     gap_pass_s: float = 1.0
+    # [s] a profile is judged on the gap only if, driven this long (the next decision), it
+    # could no longer stop short of the line at ego_decel: a driver far from the line does not
+    # choose a gap yet, and an HDV's arrival more than a few seconds ahead is a guess.
+    gap_commit_s: float = 1.0
     # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
     # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
     # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
@@ -210,7 +214,8 @@ class InspectorConfig:
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
                      "stop_line_tolerance", "exit_change_reach_deg", "leader_reach",
                      "ego_leader_reach", "exit_critical_headway_s", "follow_up_headway_s",
-                     "gap_pass_s", "emergency_reach_m", "emergency_reach_s"):  # fmt: skip
+                     "gap_pass_s", "gap_commit_s", "emergency_reach_m",
+                     "emergency_reach_s"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 

@@ -12,7 +12,9 @@ inner): the defaults of :class:`~kdqn_sumo.safety.config.InspectorConfig`.
 
 Here, for the ego short of a yield line it can still stop at (on an approach, or on the inner
 ring lane before its exit, which crosses the outer lane: :func:`~kdqn_sumo.safety.control.
-stop_line_gap`), a speed profile is **accepted** when, for every neighbour hypothesis on a
+stop_line_gap`), a speed profile that commits it to the crossing (after ``gap_commit_s``, the
+next look at the scene, it could no longer stop short of the line at ``ego_decel``; until then
+the choice waits, as a driver's does) is **accepted** when, for every neighbour hypothesis on a
 ring lane the ego's path meets past the line (the prediction's own path: where it reaches that
 lane's centre line), the HDV either
 
@@ -169,6 +171,8 @@ def gap_check(
     t_line = arrival_time(v0, accel, v_end, max(line_gap, 0.0))
     if not math.isfinite(t_line):
         return GapVerdict(True, t_line)  # it stops short of the line
+    if can_still_stop(profile, line_gap, cfg.gap_commit_s, cfg.ego_decel):
+        return GapVerdict(True, t_line)  # the choice is not made yet: decided next time
     points = conflict_points(fc, row, line_gap)
     if leader is not None and points:
         lead, gap = leader
@@ -194,6 +198,21 @@ def gap_check(
     return GapVerdict(True, t_line)
 
 
+def can_still_stop(
+    profile: tuple[float, float, float], line_gap: float, after_s: float, decel: float
+) -> bool:
+    """Whether the ego, driving ``profile`` (v0, acceleration, end speed) for ``after_s`` [s],
+    can then still stop short of its line ``line_gap`` [m] ahead braking at ``decel``
+    [m/s^2]: if so, the gap is not yet chosen (the next look decides it)."""
+    v0, accel, v_end = profile
+    v0 = max(v0, 0.0)
+    t_r = (v_end - v0) / accel if accel != 0.0 else 0.0
+    t_r = min(max(t_r, 0.0), after_s)
+    v1 = max(v0 + accel * t_r, 0.0)
+    s1 = v0 * t_r + 0.5 * accel * t_r * t_r + v1 * (after_s - t_r)
+    return v1 * v1 <= 2.0 * decel * (line_gap - s1) and s1 < line_gap
+
+
 def critical_headway(ego: VehicleState, lane_after: int, cfg: InspectorConfig) -> float:
     """[s] t_c for the ego's crossing: by its entry lane on an approach (0 right, 1 left), the
     exit's on the inner ring lane."""
@@ -202,4 +221,7 @@ def critical_headway(ego: VehicleState, lane_after: int, cfg: InspectorConfig) -
     return cfg.exit_critical_headway_s
 
 
-__all__ = ["GapVerdict", "arrival_time", "conflict_points", "critical_headway", "gap_check"]
+__all__ = [
+    "GapVerdict", "arrival_time", "can_still_stop", "conflict_points", "critical_headway",
+    "gap_check",
+]  # fmt: skip
