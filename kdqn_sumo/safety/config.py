@@ -132,8 +132,6 @@ class InspectorConfig:
     # could no longer stop short of the line at ego_decel: a driver far from the line does not
     # choose a gap yet, and an HDV's arrival more than a few seconds ahead is a guess.
     gap_commit_s: float = 1.0
-    # [m] with gap acceptance, the ego waiting for a gap stops this far short of its line.
-    gap_hold_short_m: float = 0.5
     # [deg] an HDV on the inner ring lane whose outlet is this close ahead (around the ring, to
     # where its exit leaves the outer lane) is also predicted changing to the outer lane: SUMO's
     # HDVs leave from the outer lane, and those on the inner lane change to it (a strategic,
@@ -216,7 +214,7 @@ class InspectorConfig:
                      "alpha_speed", "alpha_lane_change", "accel_hold_time",
                      "stop_line_tolerance", "exit_change_reach_deg", "leader_reach",
                      "ego_leader_reach", "exit_critical_headway_s", "follow_up_headway_s",
-                     "gap_pass_s", "gap_commit_s", "gap_hold_short_m", "emergency_reach_m",
+                     "gap_pass_s", "gap_commit_s", "emergency_reach_m",
                      "emergency_reach_s"):  # fmt: skip
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")

@@ -129,11 +129,7 @@ def line_stop_acceleration(
         return None
     v_des = cfg.follow_desired_speed if desired_speed is None else desired_speed
     v_des = max(min(v_des, geometry.speed_limit), 0.1)
-    # With gap acceptance the wait ends short of the line (gap_hold_short_m): IDM's approach
-    # to a standing leader creeps on, and a front a centimetre over the line is on the
-    # junction's lane, where SUMO's ring HDVs stop for the ego and the ring can jam.
-    short = cfg.gap_hold_short_m if cfg.gap_acceptance else 0.0
-    a_line = idm_acceleration(v, v_des, max(gap - short + cfg.idm.min_gap, 0.1), 0.0, cfg.idm)
+    a_line = idm_acceleration(v, v_des, max(gap + cfg.idm.min_gap, 0.1), 0.0, cfg.idm)
     return max(a_line, -b)
 
 
