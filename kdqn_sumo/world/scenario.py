@@ -261,6 +261,20 @@ def emergency_vtype_xml(idm: IdmConfig) -> str:
     )
 
 
+def _flows(geo: RoundaboutGeometry, prefix: str, vtype: str, rate: float) -> list[str]:
+    """One flow per (entrance, other outlet): ``rate`` [veh/s] per entrance split evenly over
+    the outlets, random arrivals (``probability`` per second), inserted at full speed."""
+    n_dest = geo.n_arms - 1
+    return [
+        f'    <flow id="{prefix}_{a}_{b}" type="{vtype}" route="{route_id(a, b)}" begin="0" '
+        f'end="86400" probability="{rate / n_dest:.6f}" departLane="random" '
+        f'departPos="base" departSpeed="max"/>'
+        for a in range(geo.n_arms)
+        for b in range(geo.n_arms)
+        if a != b
+    ]
+
+
 def route_xml(
     cfg: ScenarioConfig,
     geo: RoundaboutGeometry,
@@ -288,27 +302,10 @@ def route_xml(
                     f'    <route id="{route_id(a, b)}" edges="{" ".join(ring_path(geo, a, b, False))}"/>'
                 )
     if cfg.merge_rate > 0.0:
-        n_dest = geo.n_arms - 1
-        for a in range(geo.n_arms):
-            for b in range(geo.n_arms):
-                if a != b:
-                    lines.append(
-                        f'    <flow id="merge_{a}_{b}" type="{HDV_TYPE}" route="{route_id(a, b)}" begin="0" '
-                        f'end="86400" probability="{cfg.merge_rate / n_dest:.6f}" departLane="random" '
-                        f'departPos="base" departSpeed="max"/>'
-                    )
+        lines += _flows(geo, "merge", HDV_TYPE, cfg.merge_rate)
     if cfg.emergency_rate > 0.0:  # after the HDVs' flows: their lines stay as they were
         lines.insert(5, "    " + emergency_vtype_xml(idm))  # after the ego's vType
-        n_dest = geo.n_arms - 1
-        for a in range(geo.n_arms):
-            for b in range(geo.n_arms):
-                if a != b:
-                    lines.append(
-                        f'    <flow id="emergency_{a}_{b}" type="{EMERGENCY_TYPE}" '
-                        f'route="{route_id(a, b)}" begin="0" end="86400" '
-                        f'probability="{cfg.emergency_rate / n_dest:.6f}" departLane="random" '
-                        f'departPos="base" departSpeed="max"/>'
-                    )
+        lines += _flows(geo, "emergency", EMERGENCY_TYPE, cfg.emergency_rate)
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
 
