@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, required=True, help="the run seed")
     p.add_argument("--episode", type=int, required=True)
     p.add_argument("--inspector-config", metavar="JSON", default=None)
+    p.add_argument("--emergency-rate", type=float, default=0.0, help="as run's [veh/h]")
     p.add_argument("--last", type=int, default=0, help="print only the last N decisions")
     p.add_argument("--steps", type=int, default=0, help="SUMO steps of the last N decisions")
     p.add_argument("--near", type=int, default=3, help="nearest vehicles to print")
@@ -74,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(int(done.steps[done.episode < args.episode].sum())):
             rng.integers(len(Action))
     kw = {"mode": args.mode}
+    if args.emergency_rate:
+        kw["emergency_rate_veh_h"] = args.emergency_rate
     ic = inspector_config(args.inspector_config)
     if ic is not None:
         kw["inspector_config"] = ic
