@@ -751,3 +751,21 @@ def test_every_committed_spec_parses_into_cells(spec: Path) -> None:
     cells = load_spec(spec, cwd=REPO_ROOT).cells()
     assert cells and len({c.id for c in cells}) == len(cells)
     assert all(c.commands() for c in cells)
+
+
+def test_a_second_driver_on_a_running_study_folder_is_refused(tmp_path, cli):
+    """While one `kdqn-sumo study` holds its folder, a second one on the same folder says so
+    in one line and exits 2, writing nothing; once the first is gone, the folder is free."""
+    from kdqn_sumo.io import exclusive_dir
+
+    spec = _write(tmp_path, TINY)
+    out = tmp_path / "study"
+    out.mkdir()
+    with exclusive_dir(out, "study"):  # the first driver, as far as the lock goes
+        code, _, stderr = cli("study", spec, "--out", out, "--no-progress")
+        assert code == 2
+        assert stderr.strip().count("\n") == 0 and "in use by another study process" in stderr
+        assert list(out.iterdir()) == []
+    code, _, stderr = cli("study", spec, "--out", out, "--no-progress")
+    assert code == 0, stderr
+    assert (out / "study.json").is_file()

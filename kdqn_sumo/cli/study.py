@@ -64,7 +64,7 @@ from kdqn_sumo.cli.study_cell import (
 from kdqn_sumo.cli.study_spec import Cell, Spec, load_spec, spec_from_dict
 from kdqn_sumo.cli.study_state import StudyState, reuse_finished, set_aside_stale
 from kdqn_sumo.errors import UserError
-from kdqn_sumo.io import atomic_write_bytes, ensure_writable_dir
+from kdqn_sumo.io import atomic_write_bytes, ensure_writable_dir, exclusive_dir
 
 STOP_POLL_S = 1.0  # [s] how often a Ray task asks the driver's stop flag (an RPC each time)
 
@@ -248,7 +248,29 @@ def run_study(
         raise UserError(f"--workers must be >= 1, got {workers}")
     if ray_address and backend != "ray":
         raise UserError("--ray-address needs --backend ray")
-    state = StudyState.open(Path(out), spec)
+    # One driver per study folder: a second one would run the same cells at once, each
+    # writing the same files. It is refused in one line (exit 2) while the first runs.
+    with exclusive_dir(ensure_writable_dir(Path(out)), "study"):
+        return _run_locked(
+            spec, spec_path, Path(out), workers, backend, ray_address, progress, aggregate,
+            reuse, remake_stale,
+        )  # fmt: skip
+
+
+def _run_locked(
+    spec: Spec,
+    spec_path: Path,
+    out: Path,
+    workers: int,
+    backend: str,
+    ray_address: str | None,
+    progress: bool,
+    aggregate: bool,
+    reuse: list[Path] | None,
+    remake_stale: Sequence[str],
+) -> int:
+    """:func:`run_study`'s work, with the study folder locked."""
+    state = StudyState.open(out, spec)
     ensure_writable_dir(state.out)
     spec_copy = state.out / "study.toml"
     if not spec_copy.exists():
