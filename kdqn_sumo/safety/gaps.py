@@ -121,7 +121,7 @@ def conflict_points(
     return [(lane, th, k * _STEP) for k, lane, th in sorted(out)]
 
 
-def _times_at(
+def times_at(
     hyps: Sequence[Hypothesis], lane: int, theta: float, fc: Forecast, buffer: float
 ) -> dict[str, tuple[float, float]]:
     """{vehicle id: (earliest arrival, latest clearing) [s]} at polar angle ``theta`` on ring
@@ -189,7 +189,7 @@ def gap_check(
                 return GapVerdict(False, t_line, lead.id, "follow-up")
     buffer = 0.5 * ego.width + cfg.margin_longitudinal
     for lane, theta, _ in points:
-        for vid, (t_arr, t_clear) in _times_at(fc.hyps, lane, theta, fc, buffer).items():
+        for vid, (t_arr, t_clear) in times_at(fc.hyps, lane, theta, fc, buffer).items():
             if t_clear + cfg.gap_pass_s <= t_line:
                 continue  # gone before the ego reaches its line
             if t_arr >= t_line + critical_headway:
@@ -223,5 +223,5 @@ def critical_headway(ego: VehicleState, lane_after: int, cfg: InspectorConfig) -
 
 __all__ = [
     "GapVerdict", "arrival_time", "can_still_stop", "conflict_points", "critical_headway",
-    "gap_check",
+    "gap_check", "times_at",
 ]  # fmt: skip
