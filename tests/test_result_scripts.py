@@ -145,3 +145,31 @@ def test_policy_diff_tables_where_a_policy_leaves_the_reference_and_renders_both
             kind = line.split("|")[1].strip()
             for name in ("keep-right", "faster"):
                 assert (tmp_path / "diff" / f"{kind}_{ep}_{name}.png").stat().st_size > 1000
+
+
+def test_paired_runs_gives_the_conflicts_screen_row():
+    """scripts/paired_runs.py on the committed test-bed cell and screen run A (hard): the row
+    results/conflicts/README.md quotes."""
+    base = ROOT / "results" / "conflicts" / "cells" / "policy-faster__mode-hard__seed-500000"
+    out = _script("paired_runs.py", str(base / "run.csv"),
+                  str(ROOT / "results" / "conflicts" / "issue30_screen" / "A_hard.csv"),
+                  "--label", "A hard")  # fmt: skip
+    assert out.strip() == (
+        "| A hard | 100 | 5.83 -> 5.80 | -0.14 [-0.32, +0.04] | 0 -> 0 | 100 -> 100 | 0 -> 0 "
+        "| +0.10 / +0.00 |"
+    )
+    readme = (ROOT / "results" / "conflicts" / "README.md").read_text()
+    assert "| 5.83 -> 5.80 | -0.14 [-0.32, +0.04] | 0 -> 0 | 0 -> 0 | +0.10 / +0.00 |" in readme
+
+
+@pytest.mark.slow
+def test_replay_episode_replays_the_test_beds_collision():
+    """scripts/replay_episode.py on the test bed's normal-mode always-FASTER collision (622):
+    the collision at 6.2 s with the ego as SUMO's victim, as the cell's CSV has it."""
+    cell = ROOT / "results" / "conflicts" / "cells" / "policy-faster__mode-normal__seed-500000"
+    row = pd.read_csv(cell / "run.csv").iloc[622]
+    assert row.collision == 1 and row.collision_role == "victim"
+    out = _script("replay_episode.py", "--mode", "normal", "--policy", "faster", "--seed",
+                  "500000", "--episode", "622", "--last", "1")  # fmt: skip
+    assert out.splitlines()[-1].startswith(f"end: collision at {row.sim_time_s:.1f} s")
+    assert "victim" in out.splitlines()[-1]
