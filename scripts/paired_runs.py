@@ -38,8 +38,9 @@ def row(before: pd.DataFrame, after: pd.DataFrame, label: str) -> str:
     lo, hi = stats.t.interval(0.95, n - 1, loc=ds.mean(), scale=stats.sem(ds))
     both = (a.arrived == 1) & (b.arrived == 1)
     dt = (a.sim_time_s - b.sim_time_s)[both]
+    hit = a.collision == 1
     roles = ", ".join(
-        f"{r} {e}" for r, e in zip(a.collision_role[a.collision == 1], a.episode[a.collision == 1])
+        f"{r} {e}" for r, e in zip(a.collision_role[hit], a.episode[hit], strict=True)
     )
     return (
         f"| {label} | {n} | {pooled(b):.2f} -> {pooled(a):.2f} | {ds.mean():+.2f} "
