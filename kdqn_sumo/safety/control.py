@@ -12,7 +12,7 @@ The inspector builds on this module (:func:`can_stop_at_line`), not the other wa
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -335,17 +335,20 @@ def idm_follow_command(
     # Gap acceptance (InspectorConfig.gap_acceptance): short of a line it can stop at, a
     # command that crosses it into a gap a driver rejects is not clear (the wait at the line
     # is not checked: it stops there).
-    gap_ok: Callable[[float], bool] = lambda a: True  # noqa: E731
-    if cfg.gap_acceptance and a_line is not None and not committed:
-        assert gap_line is not None
-        t_c = critical_headway(ego, current_lane(ego, geometry), cfg)
-        lead = found if ego.road is Road.APPROACH else None
+    gaps_apply = cfg.gap_acceptance and a_line is not None and not committed
+    t_c = critical_headway(ego, current_lane(ego, geometry), cfg)
+    lead = found if ego.road is Road.APPROACH else None
 
-        def gap_ok(a: float) -> bool:
-            return gap_check(
-                fc, row, gap_line, (v, a, v_des if a > 0.0 else 0.0), critical_headway=t_c,
-                leader=lead,
-            ).accepted  # fmt: skip
+    def gap_ok(a: float) -> bool:
+        """Whether constant acceleration ``a`` takes a gap a driver accepts (always, where gap
+        acceptance does not apply)."""
+        if not gaps_apply:
+            return True
+        assert gap_line is not None
+        return gap_check(
+            fc, row, gap_line, (v, a, v_des if a > 0.0 else 0.0), critical_headway=t_c,
+            leader=lead,
+        ).accepted  # fmt: skip
 
     first_try = judge(scene, 0, acc, rank=not wait_unchecked)
     if first_try[1] and gap_ok(acc):
